@@ -1,0 +1,1 @@
+"""Interfaces over :mod:`index` and :mod:`shapelib`: the ``shapelib`` CLI and the HTTP API."""

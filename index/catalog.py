@@ -1,0 +1,121 @@
+"""Read-only views of the store: fit summaries, full fit records, specimen pages, spaces."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import TYPE_CHECKING, Any
+
+from sqlalchemy import func, select
+
+from .codec import signature_array
+from .db import read_session
+from .defaults import DEFAULTS
+from .errors import BadRequest, NotFound
+from .models import Experiment, IndexState, Scan, Specimen
+
+if TYPE_CHECKING:
+    from .store import ShapeDB
+
+MAX_PAGE = DEFAULTS.max_page
+
+
+def iso(t: datetime | None) -> str | None:
+    """ISO 8601 in UTC (SQLite hands back naive datetimes, which are UTC here)."""
+    if t is None:
+        return None
+    return (t if t.tzinfo else t.replace(tzinfo=UTC)).astimezone(UTC).isoformat()
+
+
+def fit_summary(e: Experiment, scan: Scan, spec: Specimen) -> dict[str, Any]:
+    """Short JSON-ready description of a fit."""
+    return {"fit_id": e.id, "specimen_id": spec.id, "name": spec.name, "label": spec.label,
+            "scan_id": scan.id, "source": scan.source_name, "model": e.model,
+            "signature_space": e.signature_space, "status": e.status, "eof": e.eof,
+            "runtime_s": e.runtime_s, "rerun_of": e.rerun_of, "created_at": iso(e.created_at)}
+
+
+def list_fits(db: ShapeDB, *, label: str | None = None, space: str | None = None,
+              specimen_id: int | None = None, after: int | None = None,
+              limit: int | None = None) -> list[dict[str, Any]]:
+    """Fits ordered by id, optionally filtered; ``after``/``limit`` page through them."""
+    stmt = (select(Experiment, Scan, Specimen).join(Scan, Experiment.scan_id == Scan.id)
+            .join(Specimen, Scan.specimen_id == Specimen.id).order_by(Experiment.id))
+    if label is not None:
+        stmt = stmt.where(Specimen.label == label)
+    if space is not None:
+        stmt = stmt.where(Experiment.signature_space == space)
+    if specimen_id is not None:
+        stmt = stmt.where(Specimen.id == specimen_id)
+    if after is not None:
+        stmt = stmt.where(Experiment.id > after)
+    if limit is not None:
+        stmt = stmt.limit(limit)
+    with read_session(db.engine) as s:
+        return [fit_summary(e, sc, sp) for e, sc, sp in s.execute(stmt).all()]
+
+
+def get_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
+    """Everything about one fit: result, config, provenance, scan and specimen."""
+    with read_session(db.engine) as s:
+        e = s.get(Experiment, int(fit_id))
+        if e is None:
+            raise NotFound(f"no fit with id {fit_id}")
+        scan = s.get(Scan, e.scan_id)
+        assert scan is not None
+        spec = s.get(Specimen, scan.specimen_id)
+        assert spec is not None
+        reruns = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of == e.id)))
+        return {
+            **fit_summary(e, scan, spec),
+            "uid": e.uid, "success": e.success, "message": e.message, "nfev": e.nfev,
+            "params": e.params, "metrics": e.metrics, "fit_kwargs": e.fit_kwargs,
+            "config": e.config, "seed": e.seed, "versions": e.versions, "host": e.host,
+            "started_at": iso(e.started_at), "finished_at": iso(e.finished_at),
+            "signature": signature_array(e.signature).tolist(),
+            "signature_version": e.signature_version, "signature_dim": e.signature_dim,
+            "reruns": reruns,
+            "scan": {"id": scan.id, "sha256": scan.sha256, "n_points": scan.n_points,
+                     "dim": scan.dim, "source_name": scan.source_name,
+                     "source_format": scan.source_format, "sampling": scan.sampling,
+                     "info": scan.info, "points_codec": scan.points_codec,
+                     "created_at": iso(scan.created_at)},
+            "specimen": {"id": spec.id, "name": spec.name, "label": spec.label,
+                         "meta": spec.meta, "created_at": iso(spec.created_at)},
+        }
+
+
+def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None = None,
+                   limit: int = 100) -> dict[str, Any]:
+    """One keyset page of specimens ordered by id.
+
+    Returns
+    -------
+    dict
+        ``{"specimens": [...], "next_after": id or None}``; pass ``next_after`` as ``after``
+        to get the next page.
+    """
+    if not 1 <= limit <= MAX_PAGE:
+        raise BadRequest(f"limit must be between 1 and {MAX_PAGE}, got {limit}")
+    n_fits = (select(func.count(Experiment.id)).join(Scan, Experiment.scan_id == Scan.id)
+              .where(Scan.specimen_id == Specimen.id).scalar_subquery())
+    stmt = select(Specimen, n_fits).order_by(Specimen.id).limit(limit + 1)
+    if label is not None:
+        stmt = stmt.where(Specimen.label == label)
+    if after is not None:
+        stmt = stmt.where(Specimen.id > after)
+    with read_session(db.engine) as s:
+        rows = s.execute(stmt).all()
+    page = [{"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
+             "created_at": iso(sp.created_at), "n_fits": n} for sp, n in rows[:limit]]
+    return {"specimens": page, "next_after": page[-1]["id"] if len(rows) > limit else None}
+
+
+def spaces(db: ShapeDB) -> list[dict[str, Any]]:
+    """Signature spaces with stored fits."""
+    with read_session(db.engine) as s:
+        counts = dict(s.execute(select(Experiment.signature_space, func.count())
+                                .group_by(Experiment.signature_space)).all())
+        return [{"space": st.space, "dim": st.dim, "version": st.version,
+                 "count": counts.get(st.space, 0), "index_type": st.index_type,
+                 "index_options": st.index_options}
+                for st in s.scalars(select(IndexState).order_by(IndexState.space))]

@@ -1,0 +1,71 @@
+"""Engines and sessions: SQLite with WAL, foreign keys and a busy timeout; any other URL as is.
+
+SQLite write transactions start with ``BEGIN IMMEDIATE`` (sessions from
+:func:`write_session`), so two writer processes queue on the busy timeout instead of failing
+with "database is locked" when a deferred read transaction tries to upgrade to a write lock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session
+from sqlalchemy.pool import StaticPool
+
+#: Execution option that makes a SQLite transaction start with ``BEGIN IMMEDIATE``.
+IMMEDIATE = "shapelib_begin_immediate"
+
+
+def make_engine(url: str, *, busy_timeout_s: float = 60.0) -> Engine:
+    """Create the engine for ``url``; SQLite connections get WAL, foreign keys, busy timeout."""
+    u = make_url(url)
+    if u.get_backend_name() != "sqlite":
+        return create_engine(url, pool_pre_ping=True)
+    memory = not u.database or u.database == ":memory:"
+    kwargs: dict[str, Any] = {"connect_args": {"timeout": busy_timeout_s}}
+    if memory:
+        kwargs.update(poolclass=StaticPool, connect_args={"check_same_thread": False})
+    engine = create_engine(url, **kwargs)
+    ms = int(busy_timeout_s * 1000)
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_conn: Any, _record: Any) -> None:
+        dbapi_conn.isolation_level = None  # let SQLAlchemy's "begin" event emit BEGIN
+        cur = dbapi_conn.cursor()
+        cur.execute(f"PRAGMA busy_timeout = {ms}")
+        cur.execute("PRAGMA foreign_keys = ON")
+        if not memory:
+            cur.execute("PRAGMA journal_mode = WAL")
+            # FULL: a committed fit survives power loss, not just kill -9 (cost: one fsync).
+            cur.execute("PRAGMA synchronous = FULL")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        immediate = conn.get_execution_options().get(IMMEDIATE, False)
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+    return engine
+
+
+def writer(engine: Engine) -> Engine:
+    """``engine`` with write transactions that take the SQLite write lock up front."""
+    return engine.execution_options(**{IMMEDIATE: True})
+
+
+@contextmanager
+def write_session(engine: Engine) -> Iterator[Session]:
+    """A session in one write transaction, committed on success, rolled back on error."""
+    with Session(writer(engine), expire_on_commit=False) as session, session.begin():
+        yield session
+
+
+@contextmanager
+def read_session(engine: Engine) -> Iterator[Session]:
+    """A session in one read transaction (a consistent snapshot on SQLite WAL)."""
+    with Session(engine, expire_on_commit=False) as session, session.begin():
+        yield session

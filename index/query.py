@@ -1,0 +1,205 @@
+"""k-nearest-neighbour queries over stored signatures.
+
+A query shape is fitted with the same configuration (model, options, seed) and sampling as the
+stored fits of the signature space (the most common one when they differ), so its signature is
+comparable.  Filters (label, metadata) become a FAISS id selector built from SQL.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import func, select
+
+from .codec import canonical_points, signature_array
+from .db import read_session
+from .defaults import DEFAULTS
+from .errors import BadRequest, NotFound
+from .models import Experiment, IndexState, Scan, Specimen
+from .records import load_core
+
+if TYPE_CHECKING:
+    from .store import ShapeDB
+
+MAX_K = DEFAULTS.max_k
+
+
+def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
+    """Fit kwargs and sampling used by most original fits of ``space``.
+
+    Returns
+    -------
+    dict
+        ``{"fit_kwargs": {...}, "sampling": {...}, "dim": int}``.
+    """
+    with read_session(db.engine) as s:
+        row = s.execute(
+            select(Experiment.dedup_key, func.count().label("n"), func.max(Experiment.id))
+            .where(Experiment.signature_space == space, Experiment.dedup_key.is_not(None))
+            .group_by(Experiment.dedup_key).order_by(func.count().desc(), Experiment.dedup_key)
+            .limit(1)
+        ).first()
+        if row is None:
+            raise NotFound(f"no original fits in signature space {space!r}")
+        exp = s.get(Experiment, row[2])
+        assert exp is not None
+        scan = s.get(Scan, exp.scan_id)
+        assert scan is not None
+        return {"fit_kwargs": dict(exp.fit_kwargs), "sampling": dict(scan.sampling),
+                "dim": scan.dim}
+
+
+def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> str:
+    """``space`` if given (checked), else the largest space matching the point dimension."""
+    with read_session(db.engine) as s:
+        names = list(s.scalars(select(IndexState.space)))
+        if space is not None:
+            if space not in names:
+                raise NotFound(f"no fits in signature space {space!r}")
+            return space
+        if not names:
+            raise NotFound("the database has no fits yet")
+        rows = s.execute(
+            select(Experiment.signature_space, Scan.dim, func.count())
+            .join(Scan, Experiment.scan_id == Scan.id)
+            .group_by(Experiment.signature_space, Scan.dim)
+        ).all()
+    counts: Counter[str] = Counter()
+    for sp, dim, n in rows:
+        if point_dim is None or dim == point_dim:
+            counts[sp] += n
+    if not counts:
+        raise NotFound(f"no stored fits of {point_dim}-D points")
+    return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
+
+
+def _candidates(db: ShapeDB, *, space: str, label: str | None,
+                where: dict[str, str] | None) -> np.ndarray | None:
+    if label is None and not where:
+        return None
+    stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
+            .join(Specimen, Scan.specimen_id == Specimen.id)
+            .where(Experiment.signature_space == space))
+    if label is not None:
+        stmt = stmt.where(Specimen.label == label)
+    for key, value in (where or {}).items():
+        stmt = stmt.where(Specimen.meta[key].as_string() == str(value))
+    with read_session(db.engine) as s:
+        return np.fromiter(s.scalars(stmt), np.int64)
+
+
+def describe(db: ShapeDB, ids: list[int]) -> dict[int, dict[str, Any]]:
+    """Summary rows of fits ``ids`` keyed by id (one query)."""
+    if not ids:
+        return {}
+    stmt = (select(Experiment.id, Experiment.model, Experiment.signature_space, Experiment.eof,
+                   Experiment.rerun_of, Scan.id, Scan.source_name, Specimen.id, Specimen.name,
+                   Specimen.label)
+            .join(Scan, Experiment.scan_id == Scan.id)
+            .join(Specimen, Scan.specimen_id == Specimen.id)
+            .where(Experiment.id.in_(ids)))
+    with read_session(db.engine) as s:
+        rows = s.execute(stmt).all()
+    return {r[0]: {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9],
+                   "scan_id": r[5], "source": r[6], "model": r[1], "signature_space": r[2],
+                   "eof": r[3], "rerun_of": r[4]} for r in rows}
+
+
+def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
+                 label: str | None = None, where: dict[str, str] | None = None,
+                 exclude: Any = ()) -> list[dict[str, Any]]:
+    """Ranked fits nearest to ``signature`` in ``space`` (Euclidean ``distance``)."""
+    if not 1 <= int(k) <= MAX_K:
+        raise BadRequest(f"k must be between 1 and {MAX_K}, got {k}")
+    vi = db.index.get(space)
+    sig = np.asarray(signature, np.float32).ravel()
+    if sig.size != vi.dim or not np.all(np.isfinite(sig)):
+        raise BadRequest(f"signature must be {vi.dim} finite numbers for space {space!r}")
+    subset = _candidates(db, space=space, label=label, where=where)
+    excl = {int(e) for e in exclude}
+    if subset is not None:
+        subset = subset[~np.isin(subset, list(excl))] if excl else subset
+        if subset.size == 0:
+            return []
+    d2, ids = vi.search(sig[None, :], int(k) + len(excl), subset=subset)
+    hits = [(int(i), float(d)) for i, d in zip(ids[0], d2[0], strict=True)
+            if i >= 0 and int(i) not in excl][: int(k)]
+    info = describe(db, [i for i, _ in hits])
+    out = []
+    for rank, (i, d) in enumerate(hits, start=1):
+        if i in info:  # a fit deleted by another process since the index was synced
+            out.append({**info[i], "rank": rank, "distance": float(np.sqrt(max(d, 0.0)))})
+    return out
+
+
+def query(
+    db: ShapeDB, *, path: str | Path | None = None, points: Any = None,
+    fit_id: int | None = None, space: str | None = None, k: int = 10,
+    label: str | None = None, where: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """Find the stored fits most similar to a file, a point array or a stored fit.
+
+    Exactly one of ``path``, ``points``, ``fit_id``.  A stored fit is excluded from its own
+    results.
+
+    Returns
+    -------
+    dict
+        ``{"space", "query": {...}, "results": [{"fit_id", "specimen_id", "name", "label",
+        "distance", "rank", ...}]}``.
+    """
+    given = [x is not None for x in (path, points, fit_id)]
+    if sum(given) != 1:
+        raise BadRequest("give exactly one of path, points or fit_id")
+    q: dict[str, Any]
+    if fit_id is not None:
+        with read_session(db.engine) as s:
+            exp = s.get(Experiment, int(fit_id))
+            if exp is None:
+                raise NotFound(f"no fit with id {fit_id}")
+            if space is not None and space != exp.signature_space:
+                raise BadRequest(f"fit {fit_id} is in space {exp.signature_space!r}, not {space!r}")
+            space, sig = exp.signature_space, signature_array(exp.signature)
+        q = {"fit_id": int(fit_id)}
+        results = query_vector(db, sig, space=space, k=k, label=label, where=where,
+                               exclude=[int(fit_id)])
+        return {"space": space, "query": q, "results": results}
+    core = load_core(db.core)
+    clean = getattr(core, "ShapelibError", ValueError)
+    try:
+        if path is not None:
+            p = Path(path)
+            if not p.is_file():
+                raise BadRequest(f"{p}: no such file")
+            chosen = choose_space(db, space=space, point_dim=None)
+            ref = reference_config(db, chosen)
+            pts, info = core.load_points_info(str(p), **ref["sampling"])
+            dim = np.asarray(pts).shape[-1]
+            if space is None and dim != ref["dim"]:  # e.g. a 2-D outline in a mostly 3-D DB
+                chosen = choose_space(db, space=None, point_dim=int(dim))
+                ref = reference_config(db, chosen)
+                pts, info = core.load_points_info(str(p), **ref["sampling"])
+            space = chosen
+        else:
+            pts = canonical_points(points)
+            info = {"source": None, "format": "array"}
+            space = choose_space(db, space=space, point_dim=int(pts.shape[1]))
+            ref = reference_config(db, space)
+        arr = canonical_points(pts)
+        if not np.all(np.isfinite(arr)):
+            raise BadRequest("query points contain NaN or infinite coordinates")
+        res = core.fit(arr, **ref["fit_kwargs"])
+    except clean as exc:
+        raise BadRequest(str(exc).splitlines()[0]) from None
+    if str(res.signature_space) != space:
+        raise BadRequest(f"query fit gives signature space {res.signature_space!r}, "
+                         f"not {space!r}")
+    q = {"source": info.get("source"), "fit_kwargs": ref["fit_kwargs"],
+         "sampling": ref["sampling"], "eof": float(res.eof),
+         "params": res.params.to_dict() if hasattr(res.params, "to_dict") else res.params}
+    results = query_vector(db, np.asarray(res.signature, np.float32), space=space, k=k,
+                           label=label, where=where)
+    return {"space": space, "query": q, "results": results}

@@ -1,0 +1,101 @@
+"""Storage settings, read from arguments and ``SHAPELIB_*`` environment variables.
+
+Built by :func:`load_settings` when asked, never at import, so tests pass their own database.
+
+Environment
+-----------
+``SHAPELIB_DB``
+    A bare path to a SQLite file (default ``./shapelib.db``) or any SQLAlchemy URL.
+``SHAPELIB_INDEX_DIR``
+    Directory of the FAISS index files (default: ``<sqlite file>.faiss/`` next to the
+    database; ``./shapelib.faiss/`` for server databases; in memory for ``sqlite://``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlalchemy.engine import make_url
+
+#: Default database when neither ``--db`` nor ``SHAPELIB_DB`` is given.
+DEFAULT_DB = "shapelib.db"
+
+
+@dataclass(frozen=True)
+class StoreSettings:
+    """Where the store lives and how it behaves.
+
+    Attributes
+    ----------
+    url : str
+        SQLAlchemy URL of the database.
+    index_dir : Path or None
+        Directory of the index files; ``None`` keeps indexes in memory only.
+    busy_timeout_s : float
+        How long a SQLite writer waits for the lock held by another process.
+    """
+
+    url: str
+    index_dir: Path | None
+    busy_timeout_s: float = 60.0
+
+    @property
+    def sqlite_path(self) -> Path | None:
+        """The SQLite file, or ``None`` for in-memory SQLite and server databases."""
+        return sqlite_file(self.url)
+
+
+def to_url(db: str | os.PathLike[str]) -> str:
+    """A SQLAlchemy URL for ``db``: URLs pass through, bare paths become ``sqlite:///<abs>``."""
+    s = os.fspath(db)
+    if "://" in s:
+        make_url(s)  # raises ArgumentError on garbage
+        return s
+    return "sqlite:///" + str(Path(s).expanduser().resolve())
+
+
+def sqlite_file(url: str) -> Path | None:
+    """The file of a SQLite URL, or ``None`` (memory, or not SQLite)."""
+    u = make_url(url)
+    if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
+        return None
+    if u.database.startswith("file:"):
+        return None
+    return Path(u.database)
+
+
+def load_settings(
+    db: str | os.PathLike[str] | None = None,
+    *,
+    index_dir: str | os.PathLike[str] | None = None,
+    env: Mapping[str, str] | None = None,
+) -> StoreSettings:
+    """Build the settings from explicit arguments, then the environment, then defaults.
+
+    Parameters
+    ----------
+    db : str or path, optional
+        Database path or URL (``--db``); falls back to ``SHAPELIB_DB``, then ``./shapelib.db``.
+    index_dir : str or path, optional
+        Index directory; falls back to ``SHAPELIB_INDEX_DIR``, then next to the database.
+    env : mapping, optional
+        Environment to read (default ``os.environ``).
+    """
+    env = os.environ if env is None else env
+    raw = db if db is not None else env.get("SHAPELIB_DB") or DEFAULT_DB
+    url = to_url(raw)
+    idx = index_dir if index_dir is not None else env.get("SHAPELIB_INDEX_DIR") or None
+    if idx is not None:
+        index_path: Path | None = Path(idx).expanduser().resolve()
+    else:
+        f = sqlite_file(url)
+        if f is not None:
+            index_path = f.with_name(f.name + ".faiss")
+        elif make_url(url).get_backend_name() == "sqlite":
+            index_path = None  # in-memory database: in-memory indexes
+        else:
+            index_path = Path("shapelib.faiss").resolve()
+    return StoreSettings(url=url, index_dir=index_path)

@@ -1,0 +1,371 @@
+"""The store: :class:`ShapeDB`, used by the CLI and the HTTP API.
+
+The database is the source of truth; the vector indexes are caches kept in step by
+:class:`~index.sync.IndexManager`.  Every method takes keyword-only arguments and raises
+:class:`~index.errors.StoreError` subclasses for bad requests.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.exc import DatabaseError, IntegrityError, OperationalError
+
+from . import catalog, exchange, maintenance, query
+from .codec import compress_points, POINTS_CODEC
+from .db import make_engine, write_session
+from .defaults import DEFAULTS
+from .errors import BadRequest, Conflict, StoreError
+from .migrate import ensure_schema
+from .models import Experiment, IndexState, Scan, Specimen
+from .settings import StoreSettings, load_settings
+from .sync import IndexManager, bump_state
+from .vectors import IndexFiles
+from .worker import FileTask, Prepared, init_worker, prepare
+
+#: File suffixes picked up when a directory is ingested.
+SCAN_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb", ".gltf", ".xyz", ".txt", ".csv",
+                 ".npy", ".npz", ".pts", ".json", ".jsonl")
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def expand_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Files named by ``paths``: files as given, directories recursively, globs expanded.
+
+    A name that matches nothing is kept (and reported as failed when it is loaded).
+    """
+    out: list[Path] = []
+    for raw in paths:
+        s = os.fspath(raw)
+        p = Path(s)
+        if p.is_dir():
+            out += sorted(q for q in p.rglob("*") if q.is_file()
+                          and q.suffix.lower() in SCAN_SUFFIXES)
+        elif not p.exists() and glob.has_magic(s):
+            out += sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
+        else:
+            out.append(p)
+    seen: set[Path] = set()
+    return [p for p in out if not (p in seen or seen.add(p))]  # type: ignore[func-returns-value]
+
+
+class ShapeDB:
+    """A shape database: SQL tables plus one FAISS index per signature space.
+
+    Parameters
+    ----------
+    url : str or path, optional
+        SQLite path or SQLAlchemy URL; default ``SHAPELIB_DB`` or ``./shapelib.db``.
+    index_dir : str or path, optional
+        Index directory; default ``SHAPELIB_INDEX_DIR`` or ``<db file>.faiss/``.
+    upgrade : bool or None
+        Schema migration policy (see :func:`index.migrate.ensure_schema`).
+    core : str
+        Module implementing the shapelib core contract (tests pass a fake).
+    settings : StoreSettings, optional
+        Ready settings (then ``url`` and ``index_dir`` are ignored).
+    """
+
+    def __init__(
+        self, url: str | os.PathLike[str] | None = None, *,
+        index_dir: str | os.PathLike[str] | None = None, upgrade: bool | None = None,
+        core: str = "shapelib", settings: StoreSettings | None = None,
+    ) -> None:
+        try:
+            self.settings = settings or load_settings(url, index_dir=index_dir)
+        except Exception as exc:  # noqa: BLE001 - SQLAlchemy raises ArgumentError on bad URLs
+            raise BadRequest(f"invalid database {url!r}: {exc}") from None
+        path = self.settings.sqlite_path
+        if path is not None and not path.parent.is_dir():
+            raise BadRequest(f"directory of database {path} does not exist")
+        self.core = core
+        self.engine = make_engine(self.settings.url, busy_timeout_s=self.settings.busy_timeout_s)
+        try:
+            self.revision = ensure_schema(self.engine, upgrade=upgrade)
+        except (OperationalError, DatabaseError) as exc:
+            self.engine.dispose()
+            raise BadRequest(f"cannot open database {self.settings.url}: "
+                             f"{str(exc.orig).splitlines()[0]}") from None
+        files = IndexFiles(self.settings.index_dir) if self.settings.index_dir else None
+        self.index = IndexManager(self.engine, files)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Save changed indexes and release the database."""
+        try:
+            self.index.save()
+        finally:
+            self.engine.dispose()
+
+    def __enter__(self) -> ShapeDB:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"ShapeDB({self.settings.url!r})"
+
+    # -- ingest ----------------------------------------------------------------------------
+    def ingest(
+        self, paths: Sequence[str | os.PathLike[str]], *, label: str | None = None,
+        meta: dict[str, Any] | None = None, models: Sequence[str] | None = None, seed: int = 0,
+        options: dict[str, Any] | None = None, n_samples: int = DEFAULTS.n_samples,
+        jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
+        progress: ProgressFn | None = None,
+    ) -> dict[str, Any]:
+        """Fit and store files; idempotent; a bad file is reported and the rest goes on.
+
+        Parameters
+        ----------
+        paths : sequence of str or path
+            Files, directories (recursive) or glob patterns.
+        label, meta : optional
+            Label and free metadata of new specimens (named by file stem unless ``names``).
+        models : sequence of str, optional
+            Models to fit (default: ``superquadric`` for 3D, ``superellipse`` for 2D).
+        seed : int
+            Seed of the sampling and of the fit.
+        options : dict, optional
+            Extra keyword arguments of ``shapelib.fit``.
+        n_samples : int
+            Surface samples drawn from meshes.
+        jobs : int
+            Worker processes (1 = in process).
+        save_every : int
+            Write the index files after this many stored specimens (and at the end).
+        progress : callable, optional
+            Called with each item as it completes.
+
+        Returns
+        -------
+        dict
+            ``{"items": [...], "stored": n, "exists": n, "failed": n, "fit_ids": [...]}``;
+            each item has ``path``, ``name``, ``status`` (stored/exists/failed), ``fit_ids``
+            and ``error``.
+        """
+        self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
+        files = expand_paths(paths)
+        if names is not None and len(names) != len(files):
+            raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
+        tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
+                          options=dict(options or {}), n_samples=n_samples, core=self.core,
+                          url=self.settings.url) for p in files]
+        item_names = list(names) if names is not None else [p.stem for p in files]
+        return self._run(tasks, item_names, label=label, meta=meta, jobs=jobs,
+                         save_every=save_every, progress=progress)
+
+    def ingest_points(
+        self, points: Any, *, name: str, label: str | None = None,
+        meta: dict[str, Any] | None = None, models: Sequence[str] | None = None,
+        seed: int = 0, options: dict[str, Any] | None = None, source: str | None = None,
+        info: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Fit and store one in-memory point array ``(n, 2|3)``; returns the ingest item.
+
+        Raises
+        ------
+        BadRequest
+            The points cannot be fitted (nothing is stored).
+        """
+        self._check_fit_args(models=models, seed=seed, n_samples=1, jobs=1)
+        if not name:
+            raise BadRequest("name must be a non-empty string")
+        arr = np.asarray(points, dtype=np.float64)
+        inf = {"source": source, "format": "array", "kind": "points",
+               "n_samples": int(arr.shape[0]) if arr.ndim else 0, "seed": seed, **(info or {})}
+        task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
+                        options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
+                        points=arr, info=inf)
+        rep = self._run([task], [name], label=label, meta=meta, jobs=1, save_every=1,
+                        progress=None)
+        item = rep["items"][0]
+        if item["status"] == "failed":
+            raise BadRequest(item["error"])
+        return item
+
+    @staticmethod
+    def _check_fit_args(*, models: Sequence[str] | None, seed: int, n_samples: int,
+                        jobs: int) -> None:
+        if isinstance(models, str):
+            raise BadRequest("models must be a sequence of model names, not a string")
+        if not isinstance(seed, int | np.integer) or seed < 0:
+            raise BadRequest(f"seed must be a non-negative integer, got {seed!r}")
+        if n_samples < 1:
+            raise BadRequest(f"n_samples must be >= 1, got {n_samples}")
+        if jobs < 1:
+            raise BadRequest(f"jobs must be >= 1, got {jobs}")
+
+    def _run(self, tasks: list[FileTask], names: list[str], *, label: str | None,
+             meta: dict[str, Any] | None, jobs: int, save_every: int,
+             progress: ProgressFn | None) -> dict[str, Any]:
+        items: list[dict[str, Any]] = []
+        since_save = 0
+        for prep, name in self._prepared(tasks, names, jobs):
+            item = self._store(prep, name=name, label=label, meta=meta)
+            items.append(item)
+            if item["status"] == "stored":
+                since_save += 1
+                if since_save >= save_every:
+                    self.index.save()
+                    since_save = 0
+            if progress is not None:
+                progress(item)
+        self.index.save()
+        counts = {s: sum(i["status"] == s for i in items) for s in ("stored", "exists", "failed")}
+        return {"items": items, **counts,
+                "fit_ids": [f for i in items for f in i["fit_ids"]]}
+
+    def _prepared(self, tasks: list[FileTask], names: list[str],
+                  jobs: int) -> Iterator[tuple[Prepared, str]]:
+        if jobs == 1 or len(tasks) <= 1:
+            for t, n in zip(tasks, names, strict=True):
+                yield prepare(t, self.engine), n
+            return
+        ctx = get_context("forkserver" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                 initializer=init_worker) as pool:
+            window = 4 * jobs  # bound memory: at most this many loaded files in flight
+            pending: list[tuple[Future[Prepared], str]] = []
+            it = iter(zip(tasks, names, strict=True))
+            for t, n in it:
+                pending.append((pool.submit(prepare, t), n))
+                if len(pending) >= window:
+                    break
+            while pending:
+                fut, n = pending.pop(0)
+                yield fut.result(), n
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.append((pool.submit(prepare, nxt[0]), nxt[1]))
+
+    def _store(self, prep: Prepared, *, name: str, label: str | None,
+               meta: dict[str, Any] | None) -> dict[str, Any]:
+        item: dict[str, Any] = {"path": prep.task.path, "name": name, "status": "failed",
+                                "fit_ids": [], "specimen_id": None, "scan_id": None,
+                                "error": prep.error}
+        if prep.error is not None or prep.points is None:
+            return item
+        for attempt in range(3):
+            try:
+                with write_session(self.engine) as s:
+                    self._write(s, prep, item, name=name, label=label, meta=meta)
+                break
+            except IntegrityError:
+                # Another process stored the same specimen/scan/fit meanwhile: look again.
+                if attempt == 2:
+                    raise
+                item.update(status="failed", fit_ids=[])
+            except StoreError as exc:
+                item.update(status="failed", fit_ids=[], error=str(exc))
+                return item
+        self.index.touch({r.signature_space for r in prep.records})
+        return item
+
+    def _write(self, s: Any, prep: Prepared, item: dict[str, Any], *, name: str,
+               label: str | None, meta: dict[str, Any] | None) -> None:
+        scan = s.scalar(select(Scan).where(Scan.sha256 == prep.sha256))
+        if scan is None:
+            spec = s.scalar(select(Specimen).where(Specimen.name == name))
+            if spec is None:
+                spec = Specimen(name=name, label=label, meta=dict(meta or {}))
+                s.add(spec)
+            elif label is not None and spec.label != label:
+                raise Conflict(f"specimen {name!r} exists with label {spec.label!r}, "
+                               f"not {label!r}")
+            info = prep.info
+            scan = Scan(specimen=spec, sha256=prep.sha256, n_points=int(prep.points.shape[0]),
+                        dim=int(prep.points.shape[1]),
+                        source_name=_source_name(info.get("source") or prep.task.path),
+                        source_format=info.get("format"), sampling=prep.sampling,
+                        info=info, points_codec=POINTS_CODEC,
+                        points=compress_points(prep.points))
+            s.add(scan)
+            s.flush()
+        existing = dict(s.execute(select(Experiment.dedup_key, Experiment.id).where(
+            Experiment.scan_id == scan.id, Experiment.dedup_key.is_not(None))).all())
+        new = []
+        for rec in prep.records:
+            if rec.dedup_key in existing:
+                continue
+            st = s.get(IndexState, rec.signature_space)
+            if st is not None and st.dim != rec.signature_dim:
+                raise Conflict(f"signature space {rec.signature_space!r} has dimension "
+                               f"{st.dim}, this fit gives {rec.signature_dim}")
+            e = rec.to_experiment(scan_id=scan.id)
+            s.add(e)
+            new.append(e)
+            bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
+                       version=rec.signature_version)
+        s.flush()
+        ids = [e.id for e in new] + [existing[k] for k in prep.keys if k in existing]
+        item.update(status="stored" if new else "exists", fit_ids=sorted(set(ids)),
+                    specimen_id=scan.specimen_id, scan_id=scan.id, error=None,
+                    name=scan.specimen.name)
+
+    # -- delegated services ----------------------------------------------------------------
+    def query(self, **kwargs: Any) -> dict[str, Any]:
+        """k-NN search; see :func:`index.query.query`."""
+        return query.query(self, **kwargs)
+
+    def query_vector(self, signature: Any, *, space: str, k: int = 10,
+                     label: str | None = None, where: dict[str, str] | None = None,
+                     exclude: Sequence[int] = ()) -> list[dict[str, Any]]:
+        """Ranked stored fits nearest to ``signature`` (dim,) in ``space``."""
+        return query.query_vector(self, np.asarray(signature, np.float32), space=space, k=k,
+                                  label=label, where=where, exclude=exclude)
+
+    def rerun(self, *, fit_id: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
+        """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""
+        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits)
+
+    def check(self, *, deep: bool = True) -> dict[str, Any]:
+        """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""
+        return maintenance.check(self, deep=deep)
+
+    def reindex(self, *, space: str | None = None, index_type: str | None = None,
+                options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+        """Rebuild indexes from SQL (optionally switching type); reports recall vs exact."""
+        return maintenance.reindex(self, space=space, index_type=index_type, options=options)
+
+    def delete_specimen(self, *, specimen_id: int | None = None,
+                        name: str | None = None) -> dict[str, Any]:
+        """Delete a specimen with its scans, fits and vectors."""
+        return maintenance.delete_specimen(self, specimen_id=specimen_id, name=name)
+
+    def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
+        """Summaries of stored fits; see :func:`index.catalog.list_fits`."""
+        return catalog.list_fits(self, **kwargs)
+
+    def get_fit(self, fit_id: int) -> dict[str, Any]:
+        """Everything about one fit, provenance included."""
+        return catalog.get_fit(self, fit_id=fit_id)
+
+    def list_specimens(self, **kwargs: Any) -> dict[str, Any]:
+        """A keyset page of specimens; see :func:`index.catalog.list_specimens`."""
+        return catalog.list_specimens(self, **kwargs)
+
+    def spaces(self) -> list[dict[str, Any]]:
+        """Signature spaces with fits, their dimension, count and index type."""
+        return catalog.spaces(self)
+
+    def export(self, path: str | os.PathLike[str], *, label: str | None = None) -> dict[str, Any]:
+        """Write specimens, scans (points) and fits as JSON lines; see :mod:`index.exchange`."""
+        return exchange.export(self, path=path, label=label)
+
+    def import_(self, path: str | os.PathLike[str]) -> dict[str, Any]:
+        """Read an export; all lines are validated before anything is written."""
+        return exchange.import_(self, path=path)
+
+
+def _source_name(src: Any) -> str | None:
+    return None if src is None else Path(str(src)).name

@@ -1,0 +1,223 @@
+"""Keeping the FAISS indexes in step with SQL (the source of truth).
+
+:class:`IndexManager` holds one :class:`~index.vectors.VectorIndex` per signature space.  Each
+use compares the index with the space's ``index_state`` row (one small query):
+
+* same ``uid``/``seq``: nothing to do;
+* only additions since (same ``delete_seq``): add experiments with ``id > last_id``;
+* otherwise, or when the count then differs (a writer committed ids out of order): diff the
+  id sets and add/remove the difference;
+* no file, a corrupt file, another index type or another database: rebuild from SQL.
+"""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, func, select, update
+from sqlalchemy.orm import Session
+
+from .codec import signature_array
+from .db import read_session
+from .errors import IndexCorrupt, NotFound
+from .models import Experiment, IndexState, utcnow
+from .vectors import IndexFiles, VectorIndex, index_options
+
+_CHUNK = 50_000
+
+
+def bump_state(session: Session, *, space: str, dim: int, version: int, deleted: bool = False,
+               count: int = 1) -> None:
+    """Record ``count`` changes of ``space`` in the current transaction (creates the row)."""
+    st = session.get(IndexState, space)
+    if st is None:
+        session.add(IndexState(space=space, uid=uuid.uuid4().hex, dim=dim, version=version,
+                               seq=count, delete_seq=count if deleted else 0, index_type="flat",
+                               index_options={}, updated_at=utcnow()))
+        session.flush()
+        return
+    values: dict[str, Any] = {"seq": IndexState.seq + count, "updated_at": utcnow()}
+    if deleted:
+        values["delete_seq"] = IndexState.delete_seq + count
+    session.execute(update(IndexState).where(IndexState.space == space).values(**values))
+
+
+def _vectors(session: Session, space: str, dim: int, where: Any) -> tuple[np.ndarray, np.ndarray]:
+    rows = session.execute(
+        select(Experiment.id, Experiment.signature)
+        .where(Experiment.signature_space == space, where).order_by(Experiment.id)
+    ).all()
+    ids = np.fromiter((r[0] for r in rows), np.int64, len(rows))
+    vecs = np.zeros((len(rows), dim), np.float32)
+    for i, r in enumerate(rows):
+        v = signature_array(r[1])
+        if v.size != dim:
+            raise IndexCorrupt(f"experiment {r[0]} has a signature of length {v.size}, not {dim}")
+        vecs[i] = v
+    return ids, vecs
+
+
+class IndexManager:
+    """The per-space indexes of one database, loaded lazily, saved on :meth:`save`."""
+
+    def __init__(self, engine: Engine, files: IndexFiles | None) -> None:
+        self.engine = engine
+        self.files = files
+        self._loaded: dict[str, VectorIndex] = {}
+        self._dirty: set[str] = set()
+        self._lock = threading.RLock()
+
+    # -- state ---------------------------------------------------------------------------
+    def spaces(self) -> list[IndexState]:
+        """All ``index_state`` rows (one per signature space seen)."""
+        with read_session(self.engine) as s:
+            return list(s.scalars(select(IndexState).order_by(IndexState.space)))
+
+    def get(self, space: str, *, actions: list[str] | None = None) -> VectorIndex:
+        """The index of ``space``, synced with SQL first.
+
+        Raises
+        ------
+        NotFound
+            No fits were ever stored in ``space``.
+        """
+        with self._lock:
+            done = self._sync(space)
+            if actions is not None:
+                actions.extend(done)
+            return self._loaded[space]
+
+    def _sync(self, space: str) -> list[str]:
+        with read_session(self.engine) as s:
+            st = s.get(IndexState, space)
+            if st is None:
+                raise NotFound(f"no fits in signature space {space!r}")
+            opts = index_options(st.index_type, st.index_options)
+            vi = self._loaded.get(space)
+            if vi is not None and (vi.state_uid, vi.seq, vi.delete_seq) == (
+                    st.uid, st.seq, st.delete_seq):
+                return []
+            actions: list[str] = []
+            if vi is None and self.files is not None:
+                try:
+                    vi = self.files.load(space)
+                except IndexCorrupt as exc:
+                    actions.append(f"{space}: {exc}; rebuilt")
+            if vi is not None and (vi.state_uid != st.uid or vi.dim != st.dim
+                                   or vi.index_type != st.index_type or vi.options != opts):
+                actions.append(f"{space}: index file is of another database or type; rebuilt")
+                vi = None
+            if vi is None:
+                vi = self._rebuild(s, st)
+                if not actions:
+                    actions.append(f"{space}: built from SQL ({vi.count} vectors)")
+            elif (vi.seq, vi.delete_seq) != (st.seq, st.delete_seq):
+                more, ok = self._catch_up(s, st, vi)
+                actions += more
+                if not ok:
+                    vi = self._rebuild(s, st)
+            vi.seq, vi.delete_seq = st.seq, st.delete_seq
+            self._loaded[space] = vi
+            if actions:
+                self._dirty.add(space)
+            return actions
+
+    def _rebuild(self, s: Session, st: IndexState) -> VectorIndex:
+        ids, vecs = _vectors(s, st.space, st.dim, True)
+        vi = VectorIndex.build(space=st.space, dim=st.dim, index_type=st.index_type,
+                               options=st.index_options, ids=ids, vectors=vecs)
+        vi.state_uid, vi.seq, vi.delete_seq = st.uid, st.seq, st.delete_seq
+        self._dirty.add(st.space)
+        return vi
+
+    def _catch_up(self, s: Session, st: IndexState, vi: VectorIndex) -> tuple[list[str], bool]:
+        """Bring ``vi`` to ``st`` in place; ``False`` when it must be rebuilt instead."""
+        actions = []
+        if vi.delete_seq == st.delete_seq:
+            ids, vecs = _vectors(s, st.space, st.dim, Experiment.id > vi.last_id)
+            vi.add(ids, vecs)
+            if len(ids):
+                actions.append(f"{st.space}: caught up {len(ids)} new vectors")
+        n_sql = s.scalar(select(func.count()).select_from(Experiment)
+                         .where(Experiment.signature_space == st.space)) or 0
+        if vi.delete_seq != st.delete_seq or vi.count != n_sql:
+            sql_ids = np.fromiter(s.scalars(select(Experiment.id).where(
+                Experiment.signature_space == st.space)), np.int64)
+            have = vi.ids()
+            extra = np.setdiff1d(have, sql_ids)
+            missing = np.setdiff1d(sql_ids, have)
+            if not vi.remove(extra):
+                return [f"{st.space}: {len(extra)} deleted vectors; rebuilt"], False
+            for i in range(0, len(missing), _CHUNK):
+                part = missing[i:i + _CHUNK].tolist()
+                ids, vecs = _vectors(s, st.space, st.dim, Experiment.id.in_(part))
+                vi.add(ids, vecs)
+            actions.append(f"{st.space}: removed {len(extra)}, added {len(missing)} vectors")
+        return actions, True
+
+    # -- changes ---------------------------------------------------------------------------
+    def rebuild(self, space: str, *, index_type: str | None = None,
+                options: dict[str, Any] | None = None) -> VectorIndex:
+        """Rebuild ``space`` from SQL, optionally switching its index type (persisted)."""
+        from .db import write_session
+
+        with self._lock:
+            with write_session(self.engine) as s:
+                st = s.get(IndexState, space)
+                if st is None:
+                    raise NotFound(f"no fits in signature space {space!r}")
+                if index_type is not None:
+                    index_options(index_type, options)  # validate before writing
+                    st.index_type = index_type
+                    st.index_options = dict(options or {})
+                    st.seq += 1
+                    st.updated_at = utcnow()
+            self._loaded.pop(space, None)
+            with read_session(self.engine) as s:
+                st = s.get(IndexState, space)
+                assert st is not None
+                self._loaded[space] = self._rebuild(s, st)
+            return self._loaded[space]
+
+    def forget(self, space: str | None = None) -> None:
+        """Drop the in-memory copy (next use reloads from disk and syncs)."""
+        with self._lock:
+            if space is None:
+                self._loaded.clear()
+                self._dirty.clear()
+            else:
+                self._loaded.pop(space, None)
+                self._dirty.discard(space)
+
+    def save(self, *, sync: bool = True) -> list[str]:
+        """Write every changed index to disk (after syncing it); return the spaces written."""
+        if self.files is None:
+            return []
+        with self._lock:
+            written = []
+            for space in sorted(self._dirty | (set(self._loaded) if sync else set())):
+                if sync:
+                    try:
+                        self._sync(space)
+                    except NotFound:
+                        continue
+                if space in self._dirty and space in self._loaded:
+                    self.files.save(self._loaded[space])
+                    written.append(space)
+            self._dirty.clear()
+            return written
+
+    def touch(self, spaces: Iterable[str]) -> None:
+        """Mark ``spaces`` as changed (they are synced and written at the next :meth:`save`)."""
+        with self._lock:
+            self._dirty.update(spaces)
+
+    def mark_all_dirty(self) -> None:
+        """Make the next :meth:`save` sync and write every space of the database."""
+        with self._lock:
+            for st in self.spaces():
+                self._dirty.add(st.space)

@@ -1,0 +1,111 @@
+"""Work done per file, in worker processes or in process: load, hash, fit.
+
+Workers never write to the database (the parent writes one transaction per specimen); they
+only read it to skip fits that are already stored.  BLAS is limited to one thread per worker.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, select
+
+from .codec import canonical_points, points_sha256
+from .db import make_engine, read_session
+from .models import Experiment, Scan
+from .records import FitRecord, dedup_key, default_model, load_core, run_fit
+
+
+@dataclass(frozen=True)
+class FileTask:
+    """One input to ingest.
+
+    ``points`` is given for in-memory input (``ingest_points``), else ``path`` is loaded.
+    """
+
+    path: str | None
+    models: tuple[str, ...] | None
+    seed: int
+    options: dict[str, Any]
+    n_samples: int
+    core: str = "shapelib"
+    url: str | None = None
+    points: np.ndarray | None = None
+    info: dict[str, Any] | None = None
+
+
+@dataclass
+class Prepared:
+    """A loaded and fitted file, ready to be stored (or the reason it failed)."""
+
+    task: FileTask
+    points: np.ndarray | None = None
+    sha256: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    sampling: dict[str, Any] = field(default_factory=dict)
+    keys: list[str] = field(default_factory=list)
+    records: list[FitRecord] = field(default_factory=list)
+    error: str | None = None
+
+
+def init_worker() -> None:
+    """Process-pool initializer: one BLAS/OpenMP thread per worker."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
+@lru_cache(maxsize=4)
+def _reader(url: str) -> Engine:
+    return make_engine(url)
+
+
+def stored_keys(engine: Engine, sha: str) -> set[str]:
+    """Dedup keys of the original fits already stored for the scan ``sha``."""
+    with read_session(engine) as s:
+        return set(s.scalars(
+            select(Experiment.dedup_key).join(Scan, Experiment.scan_id == Scan.id)
+            .where(Scan.sha256 == sha, Experiment.dedup_key.is_not(None))
+        ))
+
+
+def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
+    """Load, hash and fit one input; errors are returned in ``Prepared.error``, not raised."""
+    core = load_core(task.core)
+    clean: tuple[type[BaseException], ...] = (getattr(core, "ShapelibError", ValueError),
+                                              OSError, ValueError)
+    out = Prepared(task=task)
+    try:
+        if task.points is not None:
+            pts, info = task.points, dict(task.info or {})
+        else:
+            assert task.path is not None
+            pts, info = core.load_points_info(task.path, n_samples=task.n_samples,
+                                              seed=task.seed)
+        a = canonical_points(pts)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("points contain NaN or infinite coordinates")
+        out.points, out.info = a, dict(info)
+        out.sha256 = points_sha256(a)
+        out.sampling = {"n_samples": task.n_samples, "seed": task.seed}
+        if engine is None and task.url is not None:
+            engine = _reader(task.url)
+        have = stored_keys(engine, out.sha256) if engine is not None else set()
+        for model in task.models or (default_model(a.shape[1]),):
+            key = dedup_key(model=model, seed=task.seed, options=task.options)
+            out.keys.append(key)
+            if key in have:
+                continue
+            kwargs = {**task.options, "model": model, "seed": task.seed}
+            out.records.append(run_fit(core, a, kwargs=kwargs, key=key))
+    except clean as exc:
+        out.error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except Exception as exc:  # noqa: BLE001 - a bad file must not stop the batch
+        out.error = f"{type(exc).__name__}: {exc}"
+    return out

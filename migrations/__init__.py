@@ -1,0 +1,1 @@
+"""Alembic migrations of the shapelib store (configured programmatically by :mod:`index.migrate`)."""

@@ -1,0 +1,66 @@
+"""Every numeric default and tolerance of the core, in one documented place.
+
+Change a value here and every fitter, sampler and test uses it.  Values that the benchmark or a
+test measured carry the reason in a comment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Numeric defaults of :mod:`shapelib`.
+
+    Attributes
+    ----------
+    eps_min, eps_max : float
+        Bounds of every superquadric exponent (3D ``eps1``, ``eps2``; 2D ``eps``).  Exponents
+        below 0.1 make the inside-outside function numerically stiff (powers of 20 and more);
+        above 1.9 the shape becomes a star/pinched and ``grad F`` is unbounded on the axes.
+        2D uses the same range: star shapes (eps > 2) are not allowed in the plain model.
+    size_min_rel : float
+        Smallest semi-axis, relative to the cloud's RMS radius.
+    tiny : float
+        Floor used before taking logs of |coordinates| so that points on a symmetry plane have
+        finite derivatives.
+    min_points_factor : int
+        A fit needs at least ``min_points_factor * n_params`` points.
+    degenerate_rel : float
+        A cloud whose smallest principal spread is below this fraction of its largest is flat
+        (coplanar in 3D, collinear in 2D).
+    lm_ftol, lm_xtol, lm_gtol : float
+        Convergence tolerances passed to :func:`scipy.optimize.least_squares`.
+    lm_max_nfev : int
+        Evaluation budget of the final Levenberg-Marquardt polish.
+    start_max_nfev : int
+        Evaluation budget of each multi-start probe.
+    start_points : int
+        Points used by multi-start probes (a seeded subsample), so probes stay cheap.
+    robust_iters : int
+        Outer EM iterations of the robust (Gaussian + uniform mixture) fit.
+    robust_min_weight : float
+        Points whose inlier probability is below this are reported as outliers.
+    percentile : float
+        Percentile of |projection| used for the moment size estimate (robust to strays).
+    """
+
+    eps_min: float = 0.1
+    eps_max: float = 1.9
+    size_min_rel: float = 1e-3
+    tiny: float = 1e-12
+    min_points_factor: int = 2
+    degenerate_rel: float = 1e-3
+    lm_ftol: float = 1e-10
+    lm_xtol: float = 1e-10
+    lm_gtol: float = 1e-10
+    lm_max_nfev: int = 200
+    start_max_nfev: int = 30
+    start_points: int = 256
+    robust_iters: int = 12
+    robust_min_weight: float = 0.5
+    percentile: float = 97.5
+
+
+TOL = Tolerances()

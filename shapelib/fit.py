@@ -1,0 +1,210 @@
+"""The front door: :func:`fit` validates input, normalises, dispatches and reports."""
+
+from __future__ import annotations
+
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from ._threads import single_threaded_blas
+from .defaults import TOL
+from .eof import Problem, check_eof, eof_value, n_params
+from .errors import InvalidParameterError
+from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
+from .moments import moment_starts
+from .params import SuperquadricParams
+from .result import FitResult
+from .superquadric import radial_distance
+
+MODELS = ("superquadric", "superellipsoid", "superellipse", "extended")
+OPTIMIZERS = ("lm", "ga", "hybrid")
+
+
+def versions() -> dict[str, str]:
+    """Versions of shapelib and the numerical libraries a fit depends on."""
+    import scipy
+    import trimesh
+
+    return {"shapelib": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "trimesh": trimesh.__version__, "python": platform.python_version()}
+
+
+def _resolve_model(model: str, dim: int) -> str:
+    m = str(model).lower()
+    if m not in MODELS:
+        raise InvalidParameterError(f"model must be one of {', '.join(MODELS)}; got {model!r}")
+    if m == "superellipsoid":
+        m = "superquadric"
+    if m == "superellipse" and dim != 2:
+        raise InvalidParameterError(
+            f"model 'superellipse' needs (N, 2) points, got (N, {dim}); use 'superquadric'")
+    if m == "superquadric" and dim == 2:
+        m = "superellipse"
+    return m
+
+
+def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | None = None,
+        optimizer: str = "lm", robust: str | bool = "auto", multistart: bool = True,
+        max_nfev: int | None = None, **options: Any) -> FitResult:
+    """Fit a superquadric (3D) or superellipse (2D) to surface points.
+
+    Parameters
+    ----------
+    points : (N, 3) or (N, 2) array_like
+        Surface samples, any units and pose.
+    model : {"superquadric", "superellipse", "extended"}
+        ``"superquadric"`` fits a superellipsoid to 3D points (and a superellipse to 2D ones);
+        ``"extended"`` fits an extended superquadric (spline exponents, see
+        :mod:`shapelib.extended`).
+    seed : int
+        Seed of every random choice (probe subsample, GA); stored in ``config``.
+    eof : {"eof1", "eof2", "eof3", "radial"}, optional
+        Error of fit to minimise; default ``"eof3"`` in 3D and ``"eof2"`` in 2D.
+    optimizer : {"lm", "ga", "hybrid"}
+        Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
+    robust : {"auto", True, False}
+        EM inlier weighting against stray points (``"auto"``: when residuals are heavy tailed).
+    multistart : bool
+        Try every discrete ambiguity of the moment estimate.
+    max_nfev : int, optional
+        Budget of each LM polish (default ``TOL.lm_max_nfev``).
+    **options
+        Model-specific options (extended models: ``control_points``...; GA: ``population``,
+        ``generations``, ``crossover``).
+
+    Returns
+    -------
+    FitResult
+    """
+    from .validate import check_points
+
+    t0 = time.perf_counter()
+    arr = np.asarray(points, dtype=float) if not isinstance(points, np.ndarray) else points
+    dim = arr.shape[1] if arr.ndim == 2 else 0
+    if dim not in (2, 3):
+        x = check_points(arr)  # raises the precise shape error
+        dim = x.shape[1]
+    name = _resolve_model(model, dim)
+    if name == "extended":
+        from .fit_extended import fit_extended
+
+        return fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
+                            multistart=multistart, max_nfev=max_nfev, **options)
+    opt = str(optimizer).lower()
+    if opt not in OPTIMIZERS:
+        raise InvalidParameterError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; "
+                                    f"got {optimizer!r}")
+    if robust not in ("auto", True, False):
+        raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
+    eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
+    ga_keys = {"population", "generations", "crossover", "mutation_rate", "bits"}
+    unknown = set(options) - ga_keys
+    if unknown:
+        raise InvalidParameterError(f"unknown option(s) for model {name!r}: "
+                                    f"{', '.join(sorted(unknown))}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise InvalidParameterError(f"seed must be an integer, got {seed!r}")
+    nfev_budget = int(max_nfev) if max_nfev is not None else TOL.lm_max_nfev
+    if nfev_budget < 1:
+        raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
+    x = check_points(arr, dim=dim, n_params=n_params(dim))
+    centre = x.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((x - centre) ** 2, axis=1))))
+    xn = (x - centre) / scale
+    config: dict[str, Any] = {
+        "model": name, "eof": eof_name, "optimizer": opt, "seed": int(seed), "robust": robust,
+        "multistart": bool(multistart), "max_nfev": nfev_budget, **options,
+        "versions": versions(),
+    }
+    with single_threaded_blas():
+        if opt == "lm":
+            out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
+                                       multistart=multistart, max_nfev=nfev_budget)
+        else:
+            out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
+                          max_nfev=nfev_budget, **options)
+    p = out.params
+    world = SuperquadricParams(size=p.size * scale, eps=p.eps, rotation=p.rotation,
+                               translation=p.translation * scale + centre)
+    w = out.weights
+    rad = radial_distance(world, x)
+    inl = w >= TOL.robust_min_weight
+    metrics = {
+        "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
+        "eof_unweighted": eof_value(world, x, eof_name),
+        "inlier_fraction": float(inl.mean()),
+        "n_starts": out.n_starts,
+        "robust_iters": out.robust_iters,
+        "normalisation": {"centre": centre.tolist(), "scale": scale},
+    }
+    return FitResult(
+        model=name, params=world, eof=eof_value(world, x, eof_name, weights=w),
+        eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
+        runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
+        n_points=len(x), config=config, metrics=metrics,
+    )
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def ga_bounds(dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """GA search box in the normalised frame (zero mean, unit RMS radius)."""
+    n_eps = 2 if dim == 3 else 1
+    lo = np.concatenate([np.full(dim, np.log(0.05)), np.full(n_eps, TOL.eps_min),
+                         np.full(3 if dim == 3 else 1, -np.pi), np.full(dim, -0.5)])
+    hi = np.concatenate([np.full(dim, np.log(3.0)), np.full(n_eps, TOL.eps_max),
+                         np.full(3 if dim == 3 else 1, np.pi), np.full(dim, 0.5)])
+    return lo, hi
+
+
+def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: bool,
+            max_nfev: int, population: int = 64, generations: int = 150,
+            crossover: str = "two-point", mutation_rate: float = 0.1, bits: int = 16
+            ) -> LsqOutcome:
+    """Genetic-algorithm recovery (optionally followed by the LM/EM pipeline)."""
+    from .fit_ga import ga_minimize
+
+    dim = xn.shape[1]
+    rng = np.random.default_rng(seed)
+    sub = xn if len(xn) <= 1000 else xn[rng.choice(len(xn), 1000, replace=False)]
+    ref = moment_starts(xn)[0]
+    r0 = ref.rotation if dim == 3 else np.eye(3)
+    prob = Problem(x=sub, eof=eof, r0=r0)
+    lo, hi = ga_bounds(dim)
+    if dim == 2:  # the 2D angle is absolute; centre its range on the moment estimate
+        phi0 = float(np.arctan2(ref.rotation[1, 0], ref.rotation[0, 0]))
+        lo[dim + 1], hi[dim + 1] = phi0 - np.pi / 2, phi0 + np.pi / 2
+
+    def objective(pop: np.ndarray) -> np.ndarray:
+        out = np.empty(len(pop))
+        for i, th in enumerate(pop):
+            r = prob.evaluate(th, jacobian=False)[0]
+            out[i] = r @ r
+        return out
+
+    x0 = np.clip(prob.pack(ref), lo, hi)
+    res = ga_minimize(objective, lo, hi, population=population, generations=generations,
+                      crossover=crossover, mutation_rate=mutation_rate, bits=bits, seed=seed,
+                      x0=x0)
+    best = prob.unpack(res.x)
+    nfev = int(res.nfev)
+    if hybrid:
+        out = fit_superquadric_lsq(xn, eof=eof, seed=seed, robust=robust, multistart=False,
+                                   max_nfev=max_nfev, start=best)
+        return LsqOutcome(params=out.params, weights=out.weights, nfev=nfev + out.nfev,
+                          success=out.success, message="GA, then LM: " + out.message,
+                          n_starts=1, robust_iters=out.robust_iters,
+                          outlier_fraction=out.outlier_fraction)
+    return LsqOutcome(params=best, weights=np.ones(len(xn)), nfev=nfev, success=res.success,
+                      message="GA: " + res.message, n_starts=1, robust_iters=0,
+                      outlier_fraction=0.0)
+
+
+__all__ = ["MODELS", "OPTIMIZERS", "bounds", "fit", "polish", "versions"]

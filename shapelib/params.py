@@ -1,0 +1,99 @@
+"""Parameter containers for fitted and generated models.
+
+All containers are frozen dataclasses holding numpy arrays (made read-only on creation).  The
+pose convention everywhere is ``x_world = rotation @ x_object + translation``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import InvalidParameterError
+
+
+def _ro(a: Any, dtype: type = float) -> np.ndarray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class SuperquadricParams:
+    """A superellipsoid (3D) or superellipse (2D) in general position.
+
+    Attributes
+    ----------
+    size : (d,) float
+        Semi-axes ``a1, a2[, a3]`` in world units (> 0).
+    eps : (2,) float in 3D, (1,) float in 2D
+        Exponents.  3D: ``eps[0]`` = eps1 (latitude, along z), ``eps[1]`` = eps2 (longitude,
+        in the x-y plane).  2D: ``eps[0]`` = eps.
+    rotation : (d, d) float
+        Proper rotation matrix, object -> world.
+    translation : (d,) float
+        Centre in world coordinates.
+    """
+
+    size: np.ndarray
+    eps: np.ndarray
+    rotation: np.ndarray = field(default=None)  # type: ignore[assignment]
+    translation: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        size = np.asarray(self.size, dtype=float).ravel()
+        d = size.size
+        if d not in (2, 3):
+            raise InvalidParameterError(f"size must have 2 or 3 entries, got {d}")
+        eps = np.atleast_1d(np.asarray(self.eps, dtype=float)).ravel()
+        if eps.size != (2 if d == 3 else 1):
+            raise InvalidParameterError(
+                f"eps must have {2 if d == 3 else 1} entries for a {d}D model, got {eps.size}"
+            )
+        rot = np.eye(d) if self.rotation is None else np.asarray(self.rotation, dtype=float)
+        tr = np.zeros(d) if self.translation is None else np.asarray(self.translation, float)
+        if rot.shape != (d, d):
+            raise InvalidParameterError(f"rotation must be {d}x{d}, got {rot.shape}")
+        if tr.shape != (d,):
+            raise InvalidParameterError(f"translation must have {d} entries, got {tr.shape}")
+        if not (np.all(np.isfinite(size)) and np.all(size > 0)):
+            raise InvalidParameterError(f"size must be finite and > 0, got {size.tolist()}")
+        if not (np.all(np.isfinite(eps)) and np.all(eps > 0)):
+            raise InvalidParameterError(f"eps must be finite and > 0, got {eps.tolist()}")
+        object.__setattr__(self, "size", _ro(size))
+        object.__setattr__(self, "eps", _ro(eps))
+        object.__setattr__(self, "rotation", _ro(rot))
+        object.__setattr__(self, "translation", _ro(tr))
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension, 2 or 3."""
+        return int(self.size.size)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with keys ``size``, ``eps``, ``rotation``, ``translation``."""
+        return {
+            "size": self.size.tolist(),
+            "eps": self.eps.tolist(),
+            "rotation": self.rotation.tolist(),
+            "translation": self.translation.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SuperquadricParams:
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            size=d["size"], eps=d["eps"], rotation=d.get("rotation"),
+            translation=d.get("translation"),
+        )
+
+    def replace(self, **changes: Any) -> SuperquadricParams:
+        """A copy with some fields replaced."""
+        base = {
+            "size": self.size, "eps": self.eps, "rotation": self.rotation,
+            "translation": self.translation,
+        }
+        base.update(changes)
+        return SuperquadricParams(**base)

@@ -1,0 +1,160 @@
+"""The frozen result of a fit, in the manner of :class:`scipy.optimize.OptimizeResult`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from . import superquadric as sq
+from .params import SuperquadricParams
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of :func:`shapelib.fit` for a plain superquadric (3D) or superellipse (2D).
+
+    Attributes
+    ----------
+    model : str
+        ``"superquadric"`` (3D) or ``"superellipse"`` (2D).
+    params : SuperquadricParams
+        Fitted sizes, exponents and pose, world units.
+    eof : float
+        Value of the chosen error of fit (``eof_name``) at the solution, on the world-coordinate
+        points, each point weighted by its inlier probability (see :mod:`shapelib.eof`).
+    eof_name : str
+    success : bool
+        True when the optimiser reported convergence (not reaching a tolerance is reported,
+        not raised).
+    message : str
+        The optimiser's reason for stopping.
+    nfev : int
+        Residual evaluations over all starts and stages.
+    runtime_s : float
+        Wall-clock time of the fit, seconds.
+    inliers : (N,) bool
+        Points judged to lie on the surface (inlier probability >= 0.5); all True when the
+        robust stage did not run.
+    weights : (N,) float
+        Inlier probabilities in [0, 1] (ones when the robust stage did not run).
+    n_points : int
+    config : dict
+        Every option of the fit, the seed, and library versions (``config["versions"]``).
+    metrics : dict
+        Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
+        ``n_starts``, ``robust_iters``.
+    history : tuple of dict
+        Per-stage records (used by progressive extended fits).
+    """
+
+    model: str
+    params: SuperquadricParams
+    eof: float
+    eof_name: str
+    success: bool
+    message: str
+    nfev: int
+    runtime_s: float
+    inliers: np.ndarray
+    weights: np.ndarray
+    n_points: int
+    config: dict[str, Any]
+    metrics: dict[str, Any] = field(default_factory=dict)
+    history: tuple[dict[str, Any], ...] = ()
+
+    # -------------------------------------------------------------- geometry
+    @property
+    def dim(self) -> int:
+        """Spatial dimension (2 or 3)."""
+        return self.params.dim
+
+    @property
+    def volume(self) -> float:
+        """Closed-form volume (3D) or area (2D) of the fitted model, world units."""
+        return sq.volume(self.params)
+
+    def sample_surface(self, n: int, seed: int = 0) -> np.ndarray:
+        """``n`` evenly spread points (n, d) on the fitted model, world coordinates."""
+        return sq.sample_surface(self.params, int(n), seed=seed)
+
+    def mesh(self, resolution: int = 64):
+        """``trimesh.Trimesh`` of the model (3D), or closed polyline vertices (n, 2) in 2D."""
+        if self.dim == 3:
+            return sq.mesh(self.params, resolution)
+        return sq.polyline(self.params, 4 * resolution)
+
+    def inside_outside(self, x: np.ndarray) -> np.ndarray:
+        """Inside-outside function ``F`` (N,) at world points ``x`` (N, d)."""
+        return sq.inside_outside(self.params, x)
+
+    def normals(self, x: np.ndarray) -> np.ndarray:
+        """Unit outward normals (N, d) at world points ``x`` (N, d)."""
+        return sq.normals(self.params, x)
+
+    def radial_distance(self, x: np.ndarray) -> np.ndarray:
+        """Signed radial distances (N,) of world points to the fitted surface."""
+        return sq.radial_distance(self.params, x)
+
+    # -------------------------------------------------------------- reproduction
+    @property
+    def fit_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments that reproduce this fit: ``shapelib.fit(points, **fit_kwargs)``."""
+        return {k: v for k, v in self.config.items() if k != "versions"}
+
+    # -------------------------------------------------------------- signatures
+    def canonical(self) -> SuperquadricParams:
+        """Canonical parameters (see :mod:`shapelib.canonical`): the same surface, one
+        representative per shape."""
+        from .canonical import canonical
+
+        return canonical(self.params)
+
+    @cached_property
+    def signature(self) -> np.ndarray:
+        """Pose-invariant shape signature (1-D float32), see :mod:`shapelib.signature`."""
+        from .signature import signature
+
+        return signature(self)
+
+    @property
+    def signature_space(self) -> str:
+        """Name of the signature space of :attr:`signature`, e.g. ``superquadric-3d-v1``."""
+        from .signature import space_for
+
+        return space_for(self)
+
+    # -------------------------------------------------------------- export
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary: model, dim, params, eof, volume, n_points, runtime_s, config..."""
+        return {
+            "model": self.model,
+            "dim": self.dim,
+            "params": self.params.to_dict(),
+            "eof": float(self.eof),
+            "eof_name": self.eof_name,
+            "volume": self.volume,
+            "n_points": int(self.n_points),
+            "runtime_s": float(self.runtime_s),
+            "success": bool(self.success),
+            "message": self.message,
+            "nfev": int(self.nfev),
+            "n_inliers": int(np.count_nonzero(self.inliers)),
+            "metrics": _jsonable(self.metrics),
+            "history": [_jsonable(h) for h in self.history],
+            "config": _jsonable(self.config),
+        }
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
