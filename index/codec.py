@@ -40,7 +40,9 @@ def compress_points(points: np.ndarray) -> bytes:
     return zlib.compress(canonical_points(points).tobytes(), 6)
 
 
-def decompress_points(blob: bytes, n_points: int, dim: int, codec: str = POINTS_CODEC) -> np.ndarray:
+def decompress_points(
+    blob: bytes, n_points: int, dim: int, codec: str = POINTS_CODEC
+) -> np.ndarray:
     """Inverse of :func:`compress_points`; ``(n_points, dim)`` float64."""
     if codec != POINTS_CODEC:
         raise BadRequest(f"unknown points codec {codec!r}")

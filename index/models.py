@@ -148,8 +148,8 @@ class IndexState(Base):
 
     ``seq`` is bumped in the same transaction as every insert or delete of an experiment of
     the space, ``delete_seq`` on deletes only.  ``uid`` is random per database and space, so
-    index files left over from another database (same ids, other vectors) are never trusted.  ``index_type`` / ``index_options`` choose the
-    FAISS index (``flat`` exact by default).
+    index files left over from another database (same ids, other vectors) are never trusted.
+    ``index_type`` / ``index_options`` choose the FAISS index (``flat``, exact, by default).
     """
 
     __tablename__ = "index_state"

@@ -9,6 +9,8 @@ Environment
 ``SHAPELIB_INDEX_DIR``
     Directory of the FAISS index files (default: ``<sqlite file>.faiss/`` next to the
     database; ``./shapelib.faiss/`` for server databases; in memory for ``sqlite://``).
+``SHAPELIB_CORE``
+    Module implementing the core contract (default ``shapelib``; tests use a fake).
 """
 
 from __future__ import annotations
@@ -36,11 +38,14 @@ class StoreSettings:
         Directory of the index files; ``None`` keeps indexes in memory only.
     busy_timeout_s : float
         How long a SQLite writer waits for the lock held by another process.
+    core : str
+        Module that fits and loads points (``shapelib``, or a fake in tests).
     """
 
     url: str
     index_dir: Path | None
     busy_timeout_s: float = 60.0
+    core: str = "shapelib"
 
     @property
     def sqlite_path(self) -> Path | None:
@@ -98,4 +103,5 @@ def load_settings(
             index_path = None  # in-memory database: in-memory indexes
         else:
             index_path = Path("shapelib.faiss").resolve()
-    return StoreSettings(url=url, index_dir=index_path)
+    return StoreSettings(url=url, index_dir=index_path,
+                         core=env.get("SHAPELIB_CORE") or "shapelib")

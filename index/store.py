@@ -20,7 +20,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import DatabaseError, IntegrityError, OperationalError
 
 from . import catalog, exchange, maintenance, query
-from .codec import compress_points, POINTS_CODEC
+from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, Conflict, StoreError
@@ -31,9 +31,9 @@ from .sync import IndexManager, bump_state
 from .vectors import IndexFiles
 from .worker import FileTask, Prepared, init_worker, prepare
 
-#: File suffixes picked up when a directory is ingested.
-SCAN_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb", ".gltf", ".xyz", ".txt", ".csv",
-                 ".npy", ".npz", ".pts", ".json", ".jsonl")
+#: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
+SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
+                 ".txt", ".xyz")
 
 ProgressFn = Callable[[dict[str, Any]], None]
 
@@ -49,7 +49,7 @@ def expand_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
         p = Path(s)
         if p.is_dir():
             out += sorted(q for q in p.rglob("*") if q.is_file()
-                          and q.suffix.lower() in SCAN_SUFFIXES)
+                          and q.suffix.lower() in SCAN_SUFFIXES and not _hidden(q.relative_to(p)))
         elif not p.exists() and glob.has_magic(s):
             out += sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
         else:
@@ -69,8 +69,9 @@ class ShapeDB:
         Index directory; default ``SHAPELIB_INDEX_DIR`` or ``<db file>.faiss/``.
     upgrade : bool or None
         Schema migration policy (see :func:`index.migrate.ensure_schema`).
-    core : str
-        Module implementing the shapelib core contract (tests pass a fake).
+    core : str, optional
+        Module implementing the shapelib core contract (default ``SHAPELIB_CORE`` or
+        ``shapelib``; tests pass a fake).
     settings : StoreSettings, optional
         Ready settings (then ``url`` and ``index_dir`` are ignored).
     """
@@ -78,7 +79,7 @@ class ShapeDB:
     def __init__(
         self, url: str | os.PathLike[str] | None = None, *,
         index_dir: str | os.PathLike[str] | None = None, upgrade: bool | None = None,
-        core: str = "shapelib", settings: StoreSettings | None = None,
+        core: str | None = None, settings: StoreSettings | None = None,
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
@@ -87,7 +88,7 @@ class ShapeDB:
         path = self.settings.sqlite_path
         if path is not None and not path.parent.is_dir():
             raise BadRequest(f"directory of database {path} does not exist")
-        self.core = core
+        self.core = core or self.settings.core
         self.engine = make_engine(self.settings.url, busy_timeout_s=self.settings.busy_timeout_s)
         try:
             self.revision = ensure_schema(self.engine, upgrade=upgrade)
@@ -273,6 +274,8 @@ class ShapeDB:
 
     def _write(self, s: Any, prep: Prepared, item: dict[str, Any], *, name: str,
                label: str | None, meta: dict[str, Any] | None) -> None:
+        assert prep.points is not None
+        pts = prep.points
         scan = s.scalar(select(Scan).where(Scan.sha256 == prep.sha256))
         if scan is None:
             spec = s.scalar(select(Specimen).where(Specimen.name == name))
@@ -283,12 +286,12 @@ class ShapeDB:
                 raise Conflict(f"specimen {name!r} exists with label {spec.label!r}, "
                                f"not {label!r}")
             info = prep.info
-            scan = Scan(specimen=spec, sha256=prep.sha256, n_points=int(prep.points.shape[0]),
-                        dim=int(prep.points.shape[1]),
+            scan = Scan(specimen=spec, sha256=prep.sha256, n_points=int(pts.shape[0]),
+                        dim=int(pts.shape[1]),
                         source_name=_source_name(info.get("source") or prep.task.path),
                         source_format=info.get("format"), sampling=prep.sampling,
                         info=info, points_codec=POINTS_CODEC,
-                        points=compress_points(prep.points))
+                        points=compress_points(pts))
             s.add(scan)
             s.flush()
         existing = dict(s.execute(select(Experiment.dedup_key, Experiment.id).where(
@@ -365,6 +368,11 @@ class ShapeDB:
     def import_(self, path: str | os.PathLike[str]) -> dict[str, Any]:
         """Read an export; all lines are validated before anything is written."""
         return exchange.import_(self, path=path)
+
+
+def _hidden(rel: Path) -> bool:
+    """Hidden files and directories, and index directories, are not scans."""
+    return any(part.startswith(".") or part.endswith(".faiss") for part in rel.parts)
 
 
 def _source_name(src: Any) -> str | None:

@@ -102,6 +102,7 @@ class VectorIndex:
         ids = np.zeros(0, np.int64) if ids is None else np.ascontiguousarray(ids, np.int64)
         vecs = (np.zeros((0, dim), np.float32) if vectors is None
                 else np.ascontiguousarray(vectors, np.float32).reshape(-1, dim))
+        inner: Any
         if index_type == "flat":
             inner = faiss.IndexFlatL2(dim)
         elif index_type == "hnsw":
@@ -115,10 +116,12 @@ class VectorIndex:
             inner = faiss.IndexIVFFlat(quantizer, dim, int(nlist), faiss.METRIC_L2)
             inner.train(vecs if n >= nlist else np.zeros((max(int(nlist), 1), dim), np.float32))
             inner.nprobe = min(int(opts["nprobe"]), int(nlist))
+            quantizer.this.disown()  # ownership passes to the C++ index (no double free)
             inner.own_fields = True
-        vi = cls(space=space, dim=dim, index_type=index_type, options=opts,
-                 index=faiss.IndexIDMap2(inner))
-        vi._keep = inner  # type: ignore[attr-defined]  # keep the Python wrapper alive
+        idmap = faiss.IndexIDMap2(inner)
+        inner.this.disown()
+        idmap.own_fields = True
+        vi = cls(space=space, dim=dim, index_type=index_type, options=opts, index=idmap)
         if len(ids):
             vi.add(ids, vecs)
         return vi
@@ -182,15 +185,17 @@ class VectorIndex:
         """
         q = np.ascontiguousarray(np.asarray(queries, np.float32).reshape(-1, self.dim))
         k = max(1, min(int(k), max(self.count, 1)))
-        params = None
+        params: Any = None
         if subset is not None:
             sel = faiss.IDSelectorBatch(np.ascontiguousarray(subset, np.int64))
             if self.index_type == "hnsw":
-                params = faiss.SearchParametersHNSW(sel=sel, efSearch=int(self.options["ef_search"]))
+                params = faiss.SearchParametersHNSW(  # type: ignore[attr-defined]
+                    sel=sel, efSearch=int(self.options["ef_search"]))
             elif self.index_type == "ivf":
-                params = faiss.SearchParametersIVF(sel=sel, nprobe=int(self.options["nprobe"]))
+                params = faiss.SearchParametersIVF(  # type: ignore[call-arg]
+                    sel=sel, nprobe=int(self.options["nprobe"]))
             else:
-                params = faiss.SearchParameters(sel=sel)
+                params = faiss.SearchParameters(sel=sel)  # type: ignore[call-arg]
             params._sel = sel  # keep alive during the call
         d2, ids = self.index.search(q, k, params=params)
         d2 = np.where(ids < 0, np.inf, d2)
@@ -208,7 +213,8 @@ class VectorIndex:
             raise IndexCorrupt("index file is not an IndexIDMap2")
         vi = cls(index=index, **fields)
         if vi.index_type == "hnsw":
-            faiss.downcast_index(index.index).hnsw.efSearch = int(vi.options["ef_search"])
+            hnsw: Any = faiss.downcast_index(index.index)
+            hnsw.hnsw.efSearch = int(vi.options["ef_search"])
         elif vi.index_type == "ivf":
             ivf = faiss.extract_index_ivf(index)
             ivf.nprobe = min(int(vi.options["nprobe"]), int(ivf.nlist))
@@ -290,9 +296,7 @@ class IndexFiles:
             "faiss_version": faiss.__version__,
         }
         with self._lock(exclusive=True):
-            target = self.dir / name
-            if not target.exists():
-                atomic_write(target, data)
+            atomic_write(self.dir / name, data)  # even if present: it may be corrupt
             atomic_write(self.sidecar_path(vi.space), json.dumps(sidecar, indent=1).encode())
             self._clean(vi.space, keep=name)
         return sidecar

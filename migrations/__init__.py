@@ -1,1 +1,1 @@
-"""Alembic migrations of the shapelib store (configured programmatically by :mod:`index.migrate`)."""
+"""Alembic migrations of the shapelib store (configured in code by :mod:`index.migrate`)."""

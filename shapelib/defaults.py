@@ -20,8 +20,10 @@ class Tolerances:
         below 0.1 make the inside-outside function numerically stiff (powers of 20 and more);
         above 1.9 the shape becomes a star/pinched and ``grad F`` is unbounded on the axes.
         2D uses the same range: star shapes (eps > 2) are not allowed in the plain model.
-    size_min_rel : float
-        Smallest semi-axis, relative to the cloud's RMS radius.
+    size_min_rel, size_max_rel : float
+        Smallest and largest semi-axis, relative to the cloud's RMS radius about its centroid.
+        The upper bound stops partial views from running off to infinitely long cylinders
+        (which explain half a surface almost as well as the true closed shape).
     tiny : float
         Floor used before taking logs of |coordinates| so that points on a symmetry plane have
         finite derivatives.
@@ -38,10 +40,19 @@ class Tolerances:
         Evaluation budget of each multi-start probe.
     start_points : int
         Points used by multi-start probes (a seeded subsample), so probes stay cheap.
+    polish_points : int
+        Points of the subsample stage of the LM polish (the last stage uses all points).
+    escalate_factor, escalate_floor : float
+        A fit whose RMS radial residual exceeds ``escalate_factor * local noise +
+        escalate_floor`` (normalised units) is taken to sit in a wrong basin, and a wider set
+        of starts (partial-view centres included) is searched.
     robust_iters : int
         Outer EM iterations of the robust (Gaussian + uniform mixture) fit.
     robust_min_weight : float
         Points whose inlier probability is below this are reported as outliers.
+    turn_ratio : float
+        Two principal variances closer than this ratio leave the axes in their plane
+        ill-determined, so multi-start adds a start turned by pi/4 in that plane.
     percentile : float
         Percentile of |projection| used for the moment size estimate (robust to strays).
     """
@@ -49,6 +60,7 @@ class Tolerances:
     eps_min: float = 0.1
     eps_max: float = 1.9
     size_min_rel: float = 1e-3
+    size_max_rel: float = 4.0
     tiny: float = 1e-12
     min_points_factor: int = 2
     degenerate_rel: float = 1e-3
@@ -58,9 +70,13 @@ class Tolerances:
     lm_max_nfev: int = 200
     start_max_nfev: int = 30
     start_points: int = 256
+    polish_points: int = 800
+    escalate_factor: float = 2.5
+    escalate_floor: float = 2e-3
     robust_iters: int = 12
     robust_min_weight: float = 0.5
     percentile: float = 97.5
+    turn_ratio: float = 1.5
 
 
 TOL = Tolerances()

@@ -48,7 +48,7 @@ def bounds(dim: int) -> tuple[np.ndarray, np.ndarray]:
     n_rot = 3 if dim == 3 else 1
     lo = np.concatenate([np.full(dim, np.log(TOL.size_min_rel)), np.full(n_eps, TOL.eps_min),
                          np.full(n_rot, -np.inf), np.full(dim, -np.inf)])
-    hi = np.concatenate([np.full(dim, np.log(1e3)), np.full(n_eps, TOL.eps_max),
+    hi = np.concatenate([np.full(dim, np.log(TOL.size_max_rel)), np.full(n_eps, TOL.eps_max),
                          np.full(n_rot, np.inf), np.full(dim, np.inf)])
     return lo, hi
 
@@ -113,6 +113,12 @@ def mixture_weights(d: np.ndarray, sigma: float, pi_in: float, surface: float,
     return 1.0 / (1.0 + np.exp(np.clip(log_out - log_in, -700, 700)))
 
 
+def eof_cost(params: SuperquadricParams, x: np.ndarray, eof: str) -> float:
+    """Unweighted EOF of ``params`` on ``x``."""
+    pr = Problem(x=x, eof=eof, r0=params.rotation if params.dim == 3 else np.eye(3))
+    return pr.cost(pr.pack(params))
+
+
 def heavy_tailed(d: np.ndarray) -> bool:
     """True when residuals have more far points than Gaussian noise would explain."""
     mad = 1.4826 * np.median(np.abs(d - np.median(d)))
@@ -132,27 +138,101 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
     return dk > ratio * np.median(dk)
 
 
-def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str, sqrt_w, lo, hi
-           ) -> tuple[SuperquadricParams, int]:
-    """Rank starts by a few Marquardt steps; refine the best two; return the winner."""
+def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
+           rounds: tuple[tuple[int, int], ...] = ((99, 4), (2, 10))
+           ) -> tuple[list[tuple[float, SuperquadricParams]], int]:
+    """Successive halving of starts with a few Marquardt steps per round.
+
+    ``rounds`` is a sequence of ``(keep, iterations)``: keep the best ``keep`` candidates of
+    the previous round and give each ``iterations`` more steps.  Returns the survivors of the
+    last round, best first, with their costs on ``x``.
+    """
+    dim = x.shape[1]
+    lo, hi = _probe_lo_hi(dim)
+    nfev = 0
+    scored = [(np.inf, s) for s in starts]
+    for keep, iters in rounds:
+        nxt = []
+        for _, s in scored[:keep]:
+            pr = Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3))
+            th, c, k = lm_probe(pr.evaluate, pr.pack(s), lo, hi, iters=iters)
+            nfev += k
+            nxt.append((c, pr.unpack(th)))
+        scored = sorted(nxt, key=lambda t: t[0])
+    return scored, nfev
+
+
+def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
+                  weights: np.ndarray | None, max_nfev: int, rng: np.random.Generator,
+                  ) -> tuple[SuperquadricParams, int, bool, str]:
+    """Polish on a seeded subsample of TOL.polish_points, then on all points.
+
+    The subsample stage does most of the iterations at a fraction of the cost; the last stage
+    starts next to the optimum of all points and usually converges in two or three steps.
+    """
     dim = x.shape[1]
     nfev = 0
-    scored = []
-    for s in starts:
-        pr = Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3), sqrt_w=sqrt_w)
-        th, c, k = lm_probe(pr.evaluate, pr.pack(s), lo, hi, iters=4)
+    cur = start
+    if len(x) > 1.5 * TOL.polish_points:
+        idx = rng.choice(len(x), TOL.polish_points, replace=False)
+        sw = None if weights is None else np.sqrt(weights[idx])
+        prob = Problem(x=x[idx], eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
+        th, k, _, _ = polish(prob, prob.pack(cur), max_nfev)
         nfev += k
-        scored.append((c, pr.unpack(th)))
-    scored.sort(key=lambda t: t[0])
-    best = None
-    for _, s in scored[:2]:
-        pr = Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3), sqrt_w=sqrt_w)
-        th, c, k = lm_probe(pr.evaluate, pr.pack(s), lo, hi, iters=10)
-        nfev += k
-        if best is None or c < best[0]:
-            best = (c, pr.unpack(th))
-    assert best is not None
-    return best[1], nfev
+        cur = prob.unpack(th)
+    sw = None if weights is None else np.sqrt(weights)
+    prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
+    th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
+    return prob.unpack(th), nfev + k, ok, msg
+
+
+def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 300) -> float:
+    """Robust estimate of the surface noise: distances of points to their neighbours' plane.
+
+    For ``m`` seeded sample points, the RMS distance of the ``k`` nearest neighbours to their
+    best-fit plane (line in 2D); the median over the samples.  Curvature adds a little, which
+    only makes the estimate conservative.
+    """
+    pick = x if len(x) <= m else x[rng.choice(len(x), m, replace=False)]
+    _, nb = cKDTree(x).query(pick, min(k, len(x)))
+    nbr = x[nb]
+    nbr = nbr - nbr.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbr, nbr) / nbr.shape[1]
+    lam = np.linalg.eigvalsh(cov)[:, 0]
+    return float(np.sqrt(np.median(np.maximum(lam, 0.0))))
+
+
+def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
+    """Starts for partial views: the centre on the cloud's extreme along each principal axis.
+
+    A surface cut by a plane through its centre has its centroid displaced towards the dome
+    and its true centre near the cut, at the cloud's extreme along the cut normal; the semi-
+    axis along that normal is then the full extent.  Each of the 6 (axis, side) centres comes
+    with the 3 choices of z axis.
+    """
+    from .moments import principal_frame
+    from .rotation import proper
+
+    c, axes, _ = principal_frame(x)
+    proj = (x - c) @ axes
+    out: list[SuperquadricParams] = []
+    d = x.shape[1]
+    for k in range(d):
+        for side in (proj[:, k].min(), proj[:, k].max()):
+            centre = c + side * axes[:, k]
+            rel = np.abs((x - centre) @ axes)
+            size = np.maximum(np.percentile(rel, TOL.percentile, axis=0), TOL.size_min_rel)
+            if d == 2:
+                out.append(SuperquadricParams(size=size, eps=[1.0], rotation=axes,
+                                              translation=centre))
+                continue
+            for z in range(3):
+                o = [i for i in range(3) if i != z]
+                perm = [o[0], o[1], z]
+                out.append(SuperquadricParams(size=size[perm], eps=[1.0, 1.0],
+                                              rotation=proper(axes[:, perm]),
+                                              translation=centre))
+    return out
 
 
 def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bool,
@@ -195,20 +275,32 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         starts = moment_starts(x if w0 is None else x[w0 > 0])
         if not multistart:
             starts = starts[:1]
-    plo, phi = _probe_lo_hi(dim)
+    pool = np.arange(n) if w0 is None else np.flatnonzero(w0 > 0)
+    pick = pool if len(pool) <= TOL.start_points else rng.choice(pool, TOL.start_points,
+                                                                 replace=False)
     if len(starts) > 1:
-        pool = np.arange(n) if w0 is None else np.flatnonzero(w0 > 0)
-        pick = pool if len(pool) <= TOL.start_points else rng.choice(pool, TOL.start_points,
-                                                                     replace=False)
-        cur, k = _probe(x[pick], starts, eof, None, plo, phi)
+        ranked, k = _probe(x[pick], starts, eof)
         nfev += k
+        cur = ranked[0][1]
     else:
         cur = starts[0]
-    prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
-                   sqrt_w=None if w0 is None else np.sqrt(w0))
-    th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
+    cur, k, ok, msg = staged_polish(x, cur, eof, w0, max_nfev, rng)
     nfev += k
-    cur = prob.unpack(th)
+    escalated = False
+    if multistart and start is None and w0 is None:
+        # A fit much worse than the local noise is a wrong basin: search harder.
+        rms = float(np.sqrt(np.mean(radial_distance(cur, x) ** 2)))
+        noise = local_noise(x, rng)
+        if rms > TOL.escalate_factor * noise + TOL.escalate_floor:
+            escalated = True
+            more = moment_starts(x, all_turns=True) + partial_starts(x)
+            ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
+            nfev += k
+            for _, cand in ranked:
+                new, k, ok2, msg2 = staged_polish(x, cand, eof, None, max_nfev, rng)
+                nfev += k
+                if eof_cost(new, x, eof) < eof_cost(cur, x, eof):
+                    cur, ok, msg = new, ok2, msg2
     weights = np.ones(n) if w0 is None else w0
     robust_iters = 0
     d = radial_distance(cur, x)
@@ -237,5 +329,6 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 break
         weights = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
-                      n_starts=len(starts), robust_iters=robust_iters,
+                      n_starts=len(starts) + (24 if escalated else 0),
+                      robust_iters=robust_iters,
                       outlier_fraction=float(np.mean(weights < TOL.robust_min_weight)))

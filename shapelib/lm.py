@@ -13,7 +13,7 @@ import numpy as np
 
 def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0: np.ndarray,
              lower: np.ndarray, upper: np.ndarray, iters: int = 12,
-             lam0: float = 1e-2) -> tuple[np.ndarray, float, int]:
+             lam0: float = 1e-3) -> tuple[np.ndarray, float, int]:
     """Run a few damped Gauss-Newton (Marquardt) steps with box projection.
 
     Parameters
@@ -56,11 +56,11 @@ def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0:
         if np.isfinite(c_c) and c_c < cost:
             rel = (cost - c_c) / max(cost, 1e-300)
             theta, r, j, cost = cand, r_c, j_c, c_c
-            lam = max(lam / 3.0, 1e-9)
+            lam = max(lam / 10.0, 1e-9)
             if rel < 1e-6:
                 break
         else:
-            lam *= 4.0
+            lam *= 10.0
             if lam > 1e8:
                 break
     return theta, cost, nfev

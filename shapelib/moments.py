@@ -41,15 +41,24 @@ def _extent(y: np.ndarray, axes: np.ndarray, pct: float) -> np.ndarray:
     return np.maximum(np.percentile(proj, pct, axis=0), TOL.size_min_rel)
 
 
-def moment_starts(x: np.ndarray, weights: np.ndarray | None = None,
-                  eps0: float = 1.0) -> list[SuperquadricParams]:
+def _turn(d: int, i: int, j: int) -> np.ndarray:
+    """Rotation by pi/4 in the plane of axes ``i`` and ``j`` (d, d)."""
+    t = np.eye(d)
+    c = np.sqrt(0.5)
+    t[i, i], t[i, j], t[j, i], t[j, j] = c, -c, c, c
+    return t
+
+
+def moment_starts(x: np.ndarray, weights: np.ndarray | None = None, eps0: float = 1.0,
+                  all_turns: bool = False) -> list[SuperquadricParams]:
     """Starting models from the moment estimate, one per discrete ambiguity.
 
-    The covariance gives the centre and three principal directions but not which of them is
-    the model's z axis, and for a square-ish cross-section a superquadric aligned with the
-    principal axes and one turned by pi/4 about z are equally plausible.  This returns, in 3D,
-    the 3 choices of z axis times {0, pi/4} turns (6 starts); in 2D the 2 turns {0, pi/4}.
-    Axis sign flips are not enumerated: the plain model is symmetric under them.
+    The covariance gives the centre and the principal directions but not which of them is the
+    model's z axis (3 choices in 3D).  When two principal variances are close (ratio below
+    ``TOL.turn_ratio``) the directions in their plane are ill-determined: a square-ish section
+    and the same section turned by pi/4 have the same variances, so a start turned by pi/4 in
+    that plane is added (with its own 3 choices of z).  ``all_turns`` adds the turn for every
+    plane.  Axis sign flips are not enumerated: the plain model is symmetric under them.
     Sizes are robust percentiles (TOL.percentile) of |projections| on the axes.
 
     Parameters
@@ -58,23 +67,32 @@ def moment_starts(x: np.ndarray, weights: np.ndarray | None = None,
     weights : (N,) float, optional
     eps0 : float
         Exponent(s) of every start.
+    all_turns : bool
+        Add the pi/4 turn for every pair of axes, not only near-degenerate ones.
+
+    Returns
+    -------
+    list of SuperquadricParams
+        Most plausible first: unturned frames, the smallest-variance axis as z first.
     """
-    c, axes, _ = principal_frame(x, weights)
+    c, axes, var = principal_frame(x, weights)
     y = x - c
     d = x.shape[1]
+    frames = [axes]
+    for i in range(d):
+        for j in range(i + 1, d):
+            close = var[i] <= TOL.turn_ratio * max(var[j], 1e-300)
+            if all_turns or close:
+                frames.append(proper(axes @ _turn(d, i, j)))
     out: list[SuperquadricParams] = []
-    c45 = np.sqrt(0.5)
-    if d == 3:
-        for k in (2, 0, 1):  # smallest-variance axis as z first: most shapes are flat-ish
+    for fr in frames:
+        if d == 2:
+            out.append(SuperquadricParams(size=_extent(y, fr, TOL.percentile), eps=[eps0],
+                                          rotation=fr, translation=c))
+            continue
+        for k in (2, 0, 1):
             others = [i for i in range(3) if i != k]
-            rot = proper(np.stack([axes[:, others[0]], axes[:, others[1]], axes[:, k]], axis=1))
-            turn = np.array([[c45, -c45, 0.0], [c45, c45, 0.0], [0.0, 0.0, 1.0]])
-            for r in (rot, rot @ turn):
-                out.append(SuperquadricParams(size=_extent(y, r, TOL.percentile),
-                                              eps=[eps0, eps0], rotation=r, translation=c))
-    else:
-        turn = np.array([[c45, -c45], [c45, c45]])
-        for r in (axes, axes @ turn):
-            out.append(SuperquadricParams(size=_extent(y, r, TOL.percentile), eps=[eps0],
-                                          rotation=r, translation=c))
+            rot = proper(fr[:, [others[0], others[1], k]])
+            out.append(SuperquadricParams(size=_extent(y, rot, TOL.percentile),
+                                          eps=[eps0, eps0], rotation=rot, translation=c))
     return out

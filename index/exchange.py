@@ -1,0 +1,210 @@
+"""Export and import as JSON lines, with points and provenance; the round trip is exact.
+
+One line per specimen::
+
+    {"format": "shapelib-export-v1",
+     "specimen": {"name", "label", "meta", "created_at"},
+     "scans": [{"sha256", "n_points", "dim", "source_name", "source_format", "sampling",
+                "info", "created_at", "points": [[x, y, z], ...],
+                "fits": [{"uid", "rerun_of_uid", "model", ..., "signature": [...]}]}]}
+
+Floats are written with Python's shortest round-trip repr, so float64 points and float32
+signatures come back bit for bit; fits are identified by ``uid`` across databases, so an
+import is idempotent and ``export(import(export(db)))`` equals ``export(db)``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import Counter
+from datetime import datetime
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import select
+
+from .catalog import iso
+from .codec import (
+    POINTS_CODEC,
+    canonical_points,
+    compress_points,
+    decompress_points,
+    points_sha256,
+    signature_array,
+    signature_bytes,
+)
+from .db import read_session, write_session
+from .errors import BadRequest, Conflict
+from .models import Experiment, IndexState, Scan, Specimen
+from .sync import bump_state
+
+if TYPE_CHECKING:
+    from .store import ShapeDB
+
+FORMAT = "shapelib-export-v1"
+_FIT_FIELDS = ("model", "dedup_key", "fit_kwargs", "config", "seed", "versions", "host",
+               "runtime_s", "nfev", "status", "success", "message", "params", "eof", "metrics",
+               "signature_space", "signature_version", "signature_dim")
+_TIMES = ("started_at", "finished_at", "created_at")
+
+
+def export(
+    db: ShapeDB, *, path: str | os.PathLike[str], label: str | None = None
+) -> dict[str, Any]:
+    """Write every specimen (or those with ``label``) to ``path``; return counts."""
+    n = Counter[str]()
+    with read_session(db.engine) as s, open(path, "w", encoding="utf-8") as f:
+        stmt = select(Specimen).order_by(Specimen.id)
+        if label is not None:
+            stmt = stmt.where(Specimen.label == label)
+        for spec in s.scalars(stmt):
+            scans = []
+            for scan in s.scalars(select(Scan).where(Scan.specimen_id == spec.id)
+                                  .order_by(Scan.id)):
+                exps = list(s.scalars(select(Experiment).where(Experiment.scan_id == scan.id)
+                                      .order_by(Experiment.id)))
+                uid_of = {e.id: e.uid for e in exps}
+                fits = []
+                for e in exps:
+                    d = {k: getattr(e, k) for k in _FIT_FIELDS}
+                    d.update({k: iso(getattr(e, k)) for k in _TIMES})
+                    d["uid"] = e.uid
+                    d["rerun_of_uid"] = uid_of.get(e.rerun_of) if e.rerun_of else None
+                    d["signature"] = signature_array(e.signature).tolist()
+                    fits.append(d)
+                pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
+                scans.append({
+                    "sha256": scan.sha256, "n_points": scan.n_points, "dim": scan.dim,
+                    "source_name": scan.source_name, "source_format": scan.source_format,
+                    "sampling": scan.sampling, "info": scan.info,
+                    "created_at": iso(scan.created_at), "points": pts.tolist(), "fits": fits,
+                })
+                n["scans"] += 1
+                n["fits"] += len(fits)
+            line = {"format": FORMAT,
+                    "specimen": {"name": spec.name, "label": spec.label, "meta": spec.meta,
+                                 "created_at": iso(spec.created_at)},
+                    "scans": scans}
+            f.write(json.dumps(line, separators=(",", ":")) + "\n")
+            n["specimens"] += 1
+    return {"path": os.fspath(path), "specimens": n["specimens"], "scans": n["scans"],
+            "fits": n["fits"]}
+
+
+def _time(v: Any, where: str) -> datetime:
+    try:
+        return datetime.fromisoformat(str(v))
+    except ValueError:
+        raise BadRequest(f"{where}: bad timestamp {v!r}") from None
+
+
+def _parse(line: str, lineno: int) -> dict[str, Any]:
+    where = f"line {lineno}"
+    try:
+        d = json.loads(line)
+    except ValueError as exc:
+        raise BadRequest(f"{where}: not JSON ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise BadRequest(f"{where}: not a {FORMAT} line")
+    try:
+        spec = d["specimen"]
+        if not isinstance(spec["name"], str) or not spec["name"]:
+            raise BadRequest(f"{where}: specimen name must be a non-empty string")
+        spec["created_at"] = _time(spec["created_at"], where)
+        for sc in d["scans"]:
+            pts = canonical_points(sc["points"])
+            if not np.all(np.isfinite(pts)):
+                raise BadRequest(f"{where}: points are not finite")
+            if pts.shape != (sc["n_points"], sc["dim"]) or points_sha256(pts) != sc["sha256"]:
+                raise BadRequest(f"{where}: points do not match their sha256/shape")
+            sc["points"] = pts
+            sc["created_at"] = _time(sc["created_at"], where)
+            for fit in sc["fits"]:
+                sig = np.asarray(fit["signature"], np.float32)
+                if sig.ndim != 1 or sig.size != fit["signature_dim"] or not np.all(
+                        np.isfinite(sig)):
+                    raise BadRequest(f"{where}: fit {fit.get('uid')} has a bad signature")
+                fit["signature"] = signature_bytes(sig)
+                for k in _TIMES:
+                    fit[k] = _time(fit[k], where)
+                for k in (*_FIT_FIELDS, "uid", "rerun_of_uid"):
+                    fit[k]  # noqa: B018 - presence check
+    except (KeyError, TypeError) as exc:
+        raise BadRequest(f"{where}: missing or malformed field {exc}") from None
+    return d
+
+
+def import_(db: ShapeDB, *, path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Import an export file: validate every line, then write all in one transaction.
+
+    Raises
+    ------
+    BadRequest
+        A line is malformed (nothing is written).
+    Conflict
+        A specimen exists with another label, or a space with another dimension.
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = [_parse(line, i) for i, line in enumerate(f, start=1) if line.strip()]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadRequest(f"cannot read {os.fspath(path)}: {exc}") from None
+    n = Counter[str]()
+    spaces: Counter[str] = Counter()
+    with write_session(db.engine) as s:
+        for d in lines:
+            sd = d["specimen"]
+            spec = s.scalar(select(Specimen).where(Specimen.name == sd["name"]))
+            if spec is None:
+                spec = Specimen(name=sd["name"], label=sd["label"], meta=sd["meta"] or {},
+                                created_at=sd["created_at"])
+                s.add(spec)
+                n["specimens"] += 1
+            elif spec.label != sd["label"]:
+                raise Conflict(f"specimen {sd['name']!r} exists with label {spec.label!r}, "
+                               f"not {sd['label']!r}")
+            for sc in d["scans"]:
+                scan = s.scalar(select(Scan).where(Scan.sha256 == sc["sha256"]))
+                if scan is None:
+                    scan = Scan(specimen=spec, sha256=sc["sha256"], n_points=sc["n_points"],
+                                dim=sc["dim"], source_name=sc["source_name"],
+                                source_format=sc["source_format"], sampling=sc["sampling"],
+                                info=sc["info"], points_codec=POINTS_CODEC,
+                                points=compress_points(sc["points"]),
+                                created_at=sc["created_at"])
+                    s.add(scan)
+                    s.flush()
+                    n["scans"] += 1
+                id_of: dict[str, int] = {}
+                by_key = dict(s.execute(select(Experiment.dedup_key, Experiment.id).where(
+                    Experiment.scan_id == scan.id, Experiment.dedup_key.is_not(None))).all())
+                for fit in sorted(sc["fits"], key=lambda f: f["rerun_of_uid"] is not None):
+                    old = s.scalar(select(Experiment.id).where(Experiment.uid == fit["uid"]))
+                    if old is None and fit["dedup_key"] is not None:
+                        old = by_key.get(fit["dedup_key"])
+                    if old is not None:
+                        id_of[fit["uid"]] = old
+                        n["skipped"] += 1
+                        continue
+                    st = s.get(IndexState, fit["signature_space"])
+                    if st is not None and st.dim != fit["signature_dim"]:
+                        raise Conflict(f"signature space {fit['signature_space']!r} has "
+                                       f"dimension {st.dim}, the import has "
+                                       f"{fit['signature_dim']}")
+                    parent = fit["rerun_of_uid"]
+                    e = Experiment(scan_id=scan.id, uid=fit["uid"],
+                                   rerun_of=id_of.get(parent) if parent else None,
+                                   signature=fit["signature"],
+                                   **{k: fit[k] for k in (*_FIT_FIELDS, *_TIMES)})
+                    s.add(e)
+                    s.flush()
+                    id_of[fit["uid"]] = e.id
+                    bump_state(s, space=fit["signature_space"], dim=fit["signature_dim"],
+                               version=fit["signature_version"])
+                    spaces[fit["signature_space"]] += 1
+                    n["fits"] += 1
+    db.index.touch(spaces)
+    db.index.save()
+    return {"path": os.fspath(path), "lines": len(lines), "specimens": n["specimens"],
+            "scans": n["scans"], "fits": n["fits"], "skipped": n["skipped"]}

@@ -1,0 +1,301 @@
+"""Reruns, consistency checks, reindexing and deletion."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import TYPE_CHECKING, Any
+
+import faiss
+import numpy as np
+from sqlalchemy import delete, func, select, text
+
+from .codec import decompress_points, points_sha256, signature_array
+from .db import read_session, write_session
+from .defaults import DEFAULTS
+from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
+from .migrate import current_revision, head_revision, schema_diff
+from .models import Experiment, IndexState, Scan, Specimen
+from .records import load_core, run_fit
+from .sync import bump_state
+from .vectors import VectorIndex
+
+if TYPE_CHECKING:
+    from .store import ShapeDB
+
+STATUSES = ("ok", "not_converged")
+
+
+def _leaves(obj: Any) -> list[float] | None:
+    """Numeric leaves of a JSON value in a fixed order (``None`` if non-numeric leaves)."""
+    out: list[float] = []
+
+    def walk(o: Any) -> None:
+        if isinstance(o, dict):
+            for k in sorted(o):
+                walk(o[k])
+        elif isinstance(o, list | tuple):
+            for v in o:
+                walk(v)
+        elif isinstance(o, bool) or o is None or isinstance(o, str):
+            return
+        else:
+            out.append(float(o))
+
+    walk(obj)
+    return out
+
+
+def _max_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, bool]:
+    if a.shape != b.shape:
+        return float("inf"), False
+    if a.size == 0:
+        return 0.0, True
+    d = np.abs(a - b)
+    ok = bool(np.all(d <= DEFAULTS.rerun_atol + DEFAULTS.rerun_rtol * np.abs(a)))
+    return float(d.max()), ok
+
+
+def rerun(
+    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
+) -> list[dict[str, Any]]:
+    """Re-execute stored experiments from the stored points and config.
+
+    Each rerun is stored as a new experiment with ``rerun_of`` set.
+
+    Returns
+    -------
+    list of dict
+        ``{"fit_id", "new_fit_id", "match", "max_param_diff", "max_signature_diff",
+        "eof_diff"}`` per rerun.
+    """
+    if (fit_id is None) == (not all_fits):
+        raise BadRequest("give either fit_id or all_fits=True")
+    with read_session(db.engine) as s:
+        if fit_id is not None:
+            if s.get(Experiment, int(fit_id)) is None:
+                raise NotFound(f"no fit with id {fit_id}")
+            ids = [int(fit_id)]
+        else:
+            ids = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
+                                 .order_by(Experiment.id)))
+    core = load_core(db.core)
+    out = []
+    for i in ids:
+        with read_session(db.engine) as s:
+            e = s.get(Experiment, i)
+            if e is None:  # deleted meanwhile
+                continue
+            scan = s.get(Scan, e.scan_id)
+            assert scan is not None
+            pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
+            kwargs, old_params, old_sig, old_eof = (dict(e.fit_kwargs), e.params,
+                                                    signature_array(e.signature), e.eof)
+            scan_id = scan.id
+        rec = run_fit(core, pts, kwargs=kwargs, key=None)
+        with write_session(db.engine) as s:
+            new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
+            s.add(new)
+            bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
+                       version=rec.signature_version)
+            s.flush()
+            new_id = new.id
+        db.index.touch([rec.signature_space])
+        pa, pb = _leaves(old_params), _leaves(rec.params)
+        dp, okp = _max_diff(np.array(pa or []), np.array(pb or []))
+        ds, oks = _max_diff(old_sig.astype(np.float64),
+                            signature_array(rec.signature).astype(np.float64))
+        out.append({"fit_id": i, "new_fit_id": new_id, "match": okp and oks,
+                    "max_param_diff": dp, "max_signature_diff": ds,
+                    "eof_diff": None if old_eof is None or rec.eof is None
+                    else abs(rec.eof - old_eof)})
+    db.index.save()
+    return out
+
+
+def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,
+                    name: str | None = None) -> dict[str, Any]:
+    """Delete a specimen, its scans and fits (one transaction), then its vectors."""
+    if (specimen_id is None) == (name is None):
+        raise BadRequest("give exactly one of specimen_id or name")
+    with write_session(db.engine) as s:
+        spec = (s.get(Specimen, int(specimen_id)) if specimen_id is not None
+                else s.scalar(select(Specimen).where(Specimen.name == name)))
+        if spec is None:
+            raise NotFound(f"no specimen {specimen_id if name is None else repr(name)}")
+        rows = s.execute(select(Experiment.id, Experiment.signature_space)
+                         .join(Scan, Experiment.scan_id == Scan.id)
+                         .where(Scan.specimen_id == spec.id)).all()
+        n_scans = s.scalar(select(func.count()).select_from(Scan)
+                           .where(Scan.specimen_id == spec.id))
+        per_space = Counter(sp for _, sp in rows)
+        for sp, n in per_space.items():
+            bump_state(s, space=sp, dim=0, version=0, deleted=True, count=n)
+        fit_ids = [r[0] for r in rows]
+        # Children first: do not rely on the backend's ON DELETE CASCADE being enabled.
+        scan_ids = select(Scan.id).where(Scan.specimen_id == spec.id)
+        s.execute(delete(Experiment).where(Experiment.scan_id.in_(scan_ids),
+                                           Experiment.rerun_of.is_not(None)))
+        s.execute(delete(Experiment).where(Experiment.scan_id.in_(scan_ids)))
+        s.execute(delete(Scan).where(Scan.specimen_id == spec.id))
+        s.execute(delete(Specimen).where(Specimen.id == spec.id))
+        out = {"specimen_id": spec.id, "name": spec.name, "scans": int(n_scans or 0),
+               "fits": len(fit_ids), "fit_ids": sorted(fit_ids)}
+    db.index.touch(per_space)
+    db.index.save()
+    return out
+
+
+def measure_recall(vi: VectorIndex, ids: np.ndarray, vecs: np.ndarray, *,
+                   k: int = DEFAULTS.recall_k, n_queries: int = DEFAULTS.recall_queries,
+                   seed: int = 0) -> float:
+    """recall@k of ``vi`` against exact search, stored vectors used as queries."""
+    if len(ids) == 0:
+        return 1.0
+    rng = np.random.default_rng(seed)
+    k = min(k, len(ids))
+    pick = rng.choice(len(ids), size=min(n_queries, len(ids)), replace=False)
+    exact = faiss.IndexFlatL2(vi.dim)
+    exact.add(np.ascontiguousarray(vecs, np.float32))
+    _, ie = exact.search(np.ascontiguousarray(vecs[pick], np.float32), k)
+    _, ia = vi.search(vecs[pick], k)
+    truth = ids[ie]
+    hits = sum(len(set(a.tolist()) & set(t.tolist())) for a, t in zip(ia, truth, strict=True))
+    return hits / float(truth.size)
+
+
+def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = None,
+            options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Rebuild the index of ``space`` (or all) from SQL; optionally switch its type.
+
+    Returns one report per space with the recall@10 of the new index against exact search.
+    """
+    names = [st.space for st in db.index.spaces()]
+    if space is not None and space not in names:
+        raise NotFound(f"no fits in signature space {space!r}")
+    out = []
+    for sp in [space] if space else names:
+        t0 = time.perf_counter()
+        vi = db.index.rebuild(sp, index_type=index_type, options=options)
+        build_s = time.perf_counter() - t0
+        with read_session(db.engine) as s:
+            ids, vecs = _space_vectors(s, sp, vi.dim)
+        recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
+        out.append({"space": sp, "count": vi.count, "index_type": vi.index_type,
+                    "index_options": vi.options, "recall_at_10": recall,
+                    "build_s": build_s})
+    db.index.save(sync=False)
+    if db.index.files is not None and space is None:
+        for orphan in set(db.index.files.spaces_on_disk()) - set(names):
+            db.index.files.remove(orphan)
+    return out
+
+
+def _space_vectors(s: Any, space: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    from .sync import _vectors
+
+    return _vectors(s, space, dim, True)
+
+
+def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
+    """Check SQL integrity and that every index agrees exactly with SQL.
+
+    The indexes are synced first (what that did is listed under ``repaired``; it is the normal
+    recovery after a crash, not a problem).  ``deep`` also re-hashes every stored point array
+    and compares every indexed vector with its stored signature.
+
+    Returns
+    -------
+    dict
+        ``{"ok": bool, "problems": [str], "repaired": [str], "counts": {...}}``.
+    """
+    problems: list[str] = []
+    repaired: list[str] = []
+    rev = current_revision(db.engine)
+    if rev != head_revision():
+        problems.append(f"schema at {rev}, not {head_revision()}")
+    elif diff := schema_diff(db.engine):
+        problems.append(f"schema differs from the models: {diff[:3]}")
+    with read_session(db.engine) as s:
+        if db.engine.dialect.name == "sqlite":
+            res = s.execute(text("PRAGMA quick_check")).scalars().all()
+            if res != ["ok"]:
+                problems.append(f"sqlite quick_check: {res[:3]}")
+            fk = s.execute(text("PRAGMA foreign_key_check")).all()
+            if fk:
+                problems.append(f"{len(fk)} rows violate foreign keys, e.g. {tuple(fk[0])}")
+        counts = {
+            "specimens": s.scalar(select(func.count()).select_from(Specimen)) or 0,
+            "scans": s.scalar(select(func.count()).select_from(Scan)) or 0,
+            "fits": s.scalar(select(func.count()).select_from(Experiment)) or 0,
+        }
+        states = {st.space: st for st in s.scalars(select(IndexState))}
+        n = s.scalar(select(func.count()).select_from(Specimen).where(
+            ~select(Scan.id).where(Scan.specimen_id == Specimen.id).exists()))
+        if n:
+            problems.append(f"{n} specimens have no scans")
+        n = s.scalar(select(func.count()).select_from(Scan).where(
+            ~select(Experiment.id).where(Experiment.scan_id == Scan.id).exists()))
+        if n:
+            problems.append(f"{n} scans have no fits")
+        for eid, sp, sdim, blob, status in s.execute(select(
+                Experiment.id, Experiment.signature_space, Experiment.signature_dim,
+                Experiment.signature, Experiment.status)):
+            st = states.get(sp)
+            v = signature_array(blob)
+            if st is None:
+                problems.append(f"fit {eid}: signature space {sp!r} has no index state")
+            elif v.size != sdim or sdim != st.dim:
+                problems.append(f"fit {eid}: signature length {v.size}, space has {st.dim}")
+            elif not np.all(np.isfinite(v)):
+                problems.append(f"fit {eid}: signature is not finite")
+            if status not in STATUSES:
+                problems.append(f"fit {eid}: unknown status {status!r}")
+        if deep:
+            for sid, sha, blob, n_pts, dim, codec in s.execute(select(
+                    Scan.id, Scan.sha256, Scan.points, Scan.n_points, Scan.dim,
+                    Scan.points_codec)):
+                try:
+                    ok = points_sha256(decompress_points(blob, n_pts, dim, codec)) == sha
+                except (StoreError, ValueError, OSError) as exc:
+                    problems.append(f"scan {sid}: points unreadable ({exc})")
+                    continue
+                if not ok:
+                    problems.append(f"scan {sid}: points do not match their SHA-256")
+    for sp, st in sorted(states.items()):
+        try:
+            vi = db.index.get(sp, actions=repaired)
+        except IndexCorrupt as exc:
+            problems.append(f"index {sp}: {exc}")
+            continue
+        with read_session(db.engine) as s:
+            ids, vecs = _space_vectors(s, sp, st.dim)
+        have = np.sort(vi.ids())
+        if not np.array_equal(have, ids):
+            problems.append(f"index {sp}: ids differ from SQL "
+                            f"({len(np.setdiff1d(ids, have))} missing, "
+                            f"{len(np.setdiff1d(have, ids))} extra)")
+        elif deep and vi.index_type in ("flat", "hnsw") and len(ids):
+            if not np.array_equal(vi.reconstruct(ids), vecs):
+                problems.append(f"index {sp}: vectors differ from stored signatures")
+    db.index.mark_all_dirty()
+    db.index.save()
+    if db.index.files is not None:
+        for sp, st in sorted(states.items()):
+            try:
+                disk = db.index.files.load(sp)
+            except IndexCorrupt as exc:
+                problems.append(f"index file {sp}: {exc}")
+                continue
+            if disk is None or disk.count != counts_of(db, sp) or disk.state_uid != st.uid:
+                problems.append(f"index file {sp}: not in step with SQL after saving")
+        for orphan in sorted(set(db.index.files.spaces_on_disk()) - set(states)):
+            problems.append(f"index file {orphan}: no such space in SQL (run reindex)")
+    return {"ok": not problems, "problems": problems, "repaired": repaired, "counts": counts}
+
+
+def counts_of(db: ShapeDB, space: str) -> int:
+    """Number of fits stored in ``space``."""
+    with read_session(db.engine) as s:
+        return s.scalar(select(func.count()).select_from(Experiment)
+                        .where(Experiment.signature_space == space)) or 0

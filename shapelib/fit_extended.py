@@ -1,0 +1,566 @@
+"""Progressive recovery of extended superquadrics (3D) and superellipses (2D).
+
+The pipeline (the method's progressive recovery, Table 1):
+
+1. Level ``p = 1``: the plain superquadric from :func:`shapelib.fit` (multi-start, LM or GA,
+   robust EM weights).  It is the extended model with constant exponent functions.
+2. Levels ``p = 2, 3, ...``: each exponent spline is resampled to ``p`` control values (a warm
+   start from the previous level's curve) and every parameter is re-fitted by bounded LM
+   (:func:`scipy.optimize.least_squares`, ``trf``) with the analytic Jacobian through the
+   splines (:class:`ExtendedProblem`), by the GA, or by GA then LM.
+3. Stop at the maximum ``p``, when the EOF falls below ``target``, or when it improved by less
+   than ``rel_tol`` (relative) for ``patience`` consecutive levels.  The best level (at least
+   the minimum ``p``) is returned; ``history`` has one record per level.
+
+EOFs are those of :mod:`shapelib.eof`, with the latitude exponent ``f`` at each point's own
+angle in the exponent correction (``1 - F^f``; the radial residual ``|p| (1 - F^(-f/2))`` is the
+exact distance along the ray for this model).
+
+Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3)]`` (rotation
+``R0 exp(v)``); 2D: ``[ln a (2), c (p), phi, t (2)]``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ._threads import single_threaded_blas
+from .defaults import TOL
+from .eof import check_eof
+from .errors import InvalidParameterError
+from .extended import ExtendedParams, log_implicit_ext
+from .params import SuperquadricParams
+from .result import FitResult, _jsonable
+from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
+
+
+@dataclass(frozen=True)
+class ExtendedDefaults:
+    """Defaults of the progressive extended fit (one documented place).
+
+    Attributes
+    ----------
+    control_points : (int, int)
+        Minimum and maximum control values per exponent function.
+    rel_tol : float
+        A level "improves" when the EOF drops by at least this fraction.  Measured: on 4,000
+        points with 0.5% noise the EOF gain of a level that adds no shape is below 0.3%.
+    patience : int
+        Consecutive non-improving levels before stopping.
+    level_max_nfev : int
+        LM evaluation budget of each level.
+    ga_population, ga_generations : int
+        GA settings of each level (optimizer "ga" / "hybrid").
+    ga_points : int
+        Subsample used by the GA objective.
+    """
+
+    control_points: tuple[int, int] = (1, 10)
+    rel_tol: float = 0.01
+    patience: int = 1
+    level_max_nfev: int = 60
+    ga_population: int = 32
+    ga_generations: int = 40
+    ga_points: int = 600
+
+
+EXT = ExtendedDefaults()
+
+
+# ------------------------------------------------------------------------------ problem
+def pose_derivatives(dim: int, rot_param: np.ndarray, y: np.ndarray, g: np.ndarray,
+                     rot: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """d(scalar)/d(rotation params) and d/d(translation) from ``g = d scalar / d p``.
+
+    ``p = R^T (x - t)`` with ``R = R0 exp(v)`` (3D) or ``rot2d(phi)`` (2D); see
+    :meth:`shapelib.eof.Problem._pose_derivs` for the derivation.
+    """
+    if dim == 3:
+        c = np.empty_like(g)
+        c[:, 0] = g[:, 1] * p[:, 2] - g[:, 2] * p[:, 1]
+        c[:, 1] = g[:, 2] * p[:, 0] - g[:, 0] * p[:, 2]
+        c[:, 2] = g[:, 0] * p[:, 1] - g[:, 1] * p[:, 0]
+        d_rot = c @ right_jacobian_so3(rot_param)
+    else:
+        d_rot = np.einsum("nj,jk,nk->n", y, d_rot2d(float(rot_param[0])), g)[:, None]
+    return d_rot, -(g @ rot.T)
+
+
+@dataclass
+class ExtendedProblem:
+    """Least-squares problem of an extended model on fixed data.
+
+    Parameters
+    ----------
+    x : (N, d) float
+        Data points.
+    eof : str
+        One of :data:`shapelib.eof.EOF_NAMES`.
+    counts : tuple of int
+        Control values per spline (3D ``(p_eta, p_omega)``, 2D ``(p,)``).
+    r0 : (3, 3) float
+        Reference rotation (3D).
+    sqrt_w : (N,) float, optional
+        Square roots of the point weights.
+    """
+
+    x: np.ndarray
+    eof: str
+    counts: tuple[int, ...]
+    r0: np.ndarray = field(default_factory=lambda: np.eye(3))
+    sqrt_w: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        return int(self.x.shape[1])
+
+    @property
+    def n(self) -> int:
+        return (9 if self.dim == 3 else 5) + sum(self.counts)
+
+    def _slices(self) -> tuple[list[slice], slice]:
+        d = self.dim
+        out, k = [], d
+        for c in self.counts:
+            out.append(slice(k, k + c))
+            k += c
+        return out, slice(k, k + (3 if d == 3 else 1))
+
+    def pack(self, params: ExtendedParams) -> np.ndarray:
+        if self.dim == 3:
+            rp = log_so3(self.r0.T @ params.rotation)
+        else:
+            rp = np.array([angle2d(params.rotation)])
+        return np.concatenate([np.log(params.size), *params.control_lists, rp,
+                               params.translation])
+
+    def rotation(self, theta: np.ndarray) -> np.ndarray:
+        _, sr = self._slices()
+        if self.dim == 3:
+            return self.r0 @ exp_so3(theta[sr])
+        return rot2d(float(theta[sr][0]))
+
+    def unpack(self, theta: np.ndarray) -> ExtendedParams:
+        d = self.dim
+        sc, _ = self._slices()
+        cs = [theta[s] for s in sc]
+        rot, tr = self.rotation(theta), theta[-d:]
+        if d == 3:
+            return ExtendedParams(size=np.exp(theta[:d]), controls_eta=cs[0],
+                                  controls_omega=cs[1], rotation=rot, translation=tr)
+        return ExtendedParams(size=np.exp(theta[:d]), controls=cs[0], rotation=rot,
+                              translation=tr)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.dim
+        nc = sum(self.counts)
+        nr = 3 if d == 3 else 1
+        lo = np.concatenate([np.full(d, np.log(TOL.size_min_rel)), np.full(nc, TOL.eps_min),
+                             np.full(nr + d, -np.inf)])
+        hi = np.concatenate([np.full(d, np.log(1e3)), np.full(nc, TOL.eps_max),
+                             np.full(nr + d, np.inf)])
+        return lo, hi
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        return self.evaluate(theta, jacobian=False)[0]
+
+    def cost(self, theta: np.ndarray) -> float:
+        r = self.residuals(theta)
+        return float(r @ r)
+
+    def evaluate(self, theta: np.ndarray, jacobian: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (N,) and, if asked, the analytic Jacobian (N, n)."""
+        theta = np.asarray(theta, dtype=float)
+        d = self.dim
+        sc, sr = self._slices()
+        size = np.exp(theta[:d])
+        rot = self.rotation(theta)
+        y = self.x - theta[-d:]
+        p = y @ rot
+        li = log_implicit_ext(p, size, [theta[s] for s in sc], derivatives=jacobian)
+        lf, e = li.lf, li.e
+        jac = np.empty((0, self.n))
+        if self.eof == "eof1":
+            f = np.exp(np.minimum(lf, 700.0))
+            r = 1.0 - f
+            if jacobian:
+                jac = self._assemble(theta, y, rot, p, li.d_p, li.d_lnsize, li.d_c, -f)
+        elif self.eof in ("eof2", "eof3"):
+            g = np.exp(np.minimum(e * lf, 700.0))
+            r = 1.0 - g
+            if jacobian:  # d(e lf) = e dlf + lf de
+                gp, gl, gc = self._product(e, lf, li)
+                jac = self._assemble(theta, y, rot, p, gp, gl, gc, -g)
+            if self.eof == "eof3":
+                s = float(np.exp(np.sum(theta[:d]) / 4.0))
+                if jacobian:
+                    jac = s * jac
+                    jac[:, :d] += (0.25 * s) * r[:, None]
+                r = s * r
+        else:  # radial: |p| (1 - exp(-e lf / 2))
+            rho = np.linalg.norm(p, axis=1)
+            h = np.exp(-0.5 * e * lf)
+            r = rho * (1.0 - h)
+            if jacobian:
+                gp, gl, gc = self._product(e, lf, li)
+                coef = 0.5 * rho * h
+                phat = p / np.maximum(rho, 1e-300)[:, None]
+                gp = coef[:, None] * gp + (1.0 - h)[:, None] * phat
+                jac = self._assemble(theta, y, rot, p, gp, coef[:, None] * gl,
+                                     [coef[:, None] * c for c in gc], None)
+        if self.sqrt_w is not None:
+            r = r * self.sqrt_w
+            if jacobian:
+                jac = jac * self.sqrt_w[:, None]
+        return r, jac
+
+    @staticmethod
+    def _product(e: np.ndarray, lf: np.ndarray, li) -> tuple[np.ndarray, np.ndarray, list]:
+        """Derivatives of ``e * lf`` (object point, log sizes, controls)."""
+        gp = e[:, None] * li.d_p + lf[:, None] * li.de_p
+        gl = e[:, None] * li.d_lnsize + lf[:, None] * li.de_lnsize
+        gc = [e[:, None] * c for c in li.d_c]
+        gc[0] = gc[0] + lf[:, None] * li.de_c
+        return gp, gl, gc
+
+    def _assemble(self, theta: np.ndarray, y: np.ndarray, rot: np.ndarray, p: np.ndarray,
+                  gp: np.ndarray, gl: np.ndarray, gc: list[np.ndarray],
+                  scale: np.ndarray | None) -> np.ndarray:
+        _, sr = self._slices()
+        d_rot, d_t = pose_derivatives(self.dim, theta[sr], y, gp, rot, p)
+        jac = np.hstack([gl, *gc, d_rot, d_t])
+        return jac if scale is None else scale[:, None] * jac
+
+
+def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
+               ) -> tuple[np.ndarray, int, bool, str]:
+    """Bounded trust-region LM from ``theta0``; returns theta, nfev, success, message."""
+    lo, hi = prob.bounds()
+    theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    cache: dict[str, np.ndarray] = {}
+
+    def fun(t: np.ndarray) -> np.ndarray:
+        r, j = prob.evaluate(t)
+        cache["t"], cache["j"] = t.copy(), j
+        return r
+
+    def jac(t: np.ndarray) -> np.ndarray:
+        if "t" in cache and np.array_equal(cache["t"], t):
+            return cache["j"]
+        return prob.evaluate(t)[1]
+
+    sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                        ftol=1e-8, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+    return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
+
+
+def _ga_level(prob: ExtendedProblem, theta0: np.ndarray, seed: int, population: int,
+              generations: int, n_sub: int) -> tuple[np.ndarray, int, bool, str]:
+    """GA over a box about the warm start (controls over their whole range)."""
+    from .fit_ga import ga_minimize
+
+    rng = np.random.default_rng(seed)
+    n = len(prob.x)
+    idx = np.arange(n) if n <= n_sub else rng.choice(n, n_sub, replace=False)
+    sub = ExtendedProblem(x=prob.x[idx], eof=prob.eof, counts=prob.counts, r0=prob.r0,
+                          sqrt_w=None if prob.sqrt_w is None else prob.sqrt_w[idx])
+    d = prob.dim
+    sc, sr = prob._slices()
+    lo, hi = theta0 - 0.0, theta0 + 0.0
+    lo[:d], hi[:d] = theta0[:d] - 0.3, theta0[:d] + 0.3
+    for s in sc:
+        lo[s], hi[s] = TOL.eps_min, TOL.eps_max
+    lo[sr], hi[sr] = theta0[sr] - 0.15, theta0[sr] + 0.15
+    lo[-d:], hi[-d:] = theta0[-d:] - 0.1, theta0[-d:] + 0.1
+
+    def objective(pop: np.ndarray) -> np.ndarray:
+        return np.array([sub.cost(t) for t in pop])
+
+    x0 = np.clip(theta0, lo, hi)
+    res = ga_minimize(objective, lo, hi, population=population, generations=generations,
+                      seed=seed, x0=x0)
+    return np.asarray(res.x, float), int(res.nfev), bool(res.success), "GA: " + res.message
+
+
+# ------------------------------------------------------------------------------ result
+@dataclass(frozen=True)
+class ExtendedFitResult(FitResult):
+    """Outcome of :func:`fit_extended`: the :class:`~shapelib.result.FitResult` interface with
+    :class:`~shapelib.extended.ExtendedParams` and a per-level ``history``.
+
+    ``history`` holds one dict per level: ``control_points``, ``n_params``, ``size``,
+    ``controls_eta`` / ``controls_omega`` (3D) or ``controls`` (2D), ``eof`` (world units,
+    weighted), ``rms_radial``, ``nfev``, ``time_s`` and ``accepted``.
+    """
+
+    params: ExtendedParams  # type: ignore[assignment]
+
+    @property
+    def volume(self) -> float:
+        return self.params.volume
+
+    def sample_surface(self, n: int, seed: int = 0) -> np.ndarray:
+        return self.params.sample_surface(int(n), seed=seed)
+
+    def mesh(self, resolution: int = 64):
+        if self.dim == 3:
+            return self.params.mesh(resolution)
+        return self.params.polyline(4 * resolution)
+
+    def inside_outside(self, x: np.ndarray) -> np.ndarray:
+        return self.params.inside_outside(x)
+
+    def normals(self, x: np.ndarray) -> np.ndarray:
+        return self.params.normals(x)
+
+    def radial_distance(self, x: np.ndarray) -> np.ndarray:
+        return self.params.radial_distance(x)
+
+    @property
+    def n_params(self) -> int:
+        """Number of model parameters (``9 + 2p`` in 3D, ``5 + p`` in 2D)."""
+        return self.params.n_params
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        out["n_params"] = self.n_params
+        out["history"] = [_jsonable(h) for h in self.history]
+        return out
+
+
+def result_from_dict(d: dict[str, Any]) -> ExtendedParams | SuperquadricParams:
+    """Model parameters from a result's :meth:`to_dict` (plain or extended)."""
+    pd = d["params"] if "params" in d else d
+    if "controls_eta" in pd or "controls" in pd:
+        return ExtendedParams.from_dict(pd)
+    return SuperquadricParams.from_dict(pd)
+
+
+# ------------------------------------------------------------------------------ driver
+def _control_range(control_points: Any) -> tuple[int, int]:
+    cp = control_points
+    if isinstance(cp, int | np.integer) and not isinstance(cp, bool):
+        lo, hi = 1, int(cp)
+    else:
+        try:
+            lo, hi = (int(v) for v in cp)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"control_points must be an integer or (min, max), got {control_points!r}"
+            ) from None
+    if not 1 <= lo <= hi:
+        raise InvalidParameterError(f"control_points needs 1 <= min <= max, got ({lo}, {hi})")
+    if hi > 64:
+        raise InvalidParameterError(f"control_points max must be <= 64, got {hi}")
+    return lo, hi
+
+
+def _level_record(params: ExtendedParams, p: int, eof: float, rms: float, nfev: int,
+                  dt: float, accepted: bool) -> dict[str, Any]:
+    rec: dict[str, Any] = {"control_points": p, "n_params": params.n_params,
+                           "size": params.size.tolist()}
+    if params.dim == 3:
+        rec["controls_eta"] = params.controls_eta.tolist()
+        rec["controls_omega"] = params.controls_omega.tolist()
+    else:
+        rec["controls"] = params.controls.tolist()
+    rec.update(eof=float(eof), rms_radial=float(rms), nfev=int(nfev), time_s=float(dt),
+               accepted=bool(accepted))
+    return rec
+
+
+def _to_world(pn: ExtendedParams, centre: np.ndarray, scale: float) -> ExtendedParams:
+    return pn.replace(size=pn.size * scale, translation=pn.translation * scale + centre)
+
+
+def _to_norm(pw: ExtendedParams, centre: np.ndarray, scale: float) -> ExtendedParams:
+    return pw.replace(size=pw.size / scale, translation=(pw.translation - centre) / scale)
+
+
+def ext_eof_value(params: ExtendedParams, x: np.ndarray, eof: str,
+                  weights: np.ndarray | None = None) -> float:
+    """EOF of an extended model on world points ``x`` (N, d): ``sum_i w_i r_i^2``."""
+    prob = ExtendedProblem(x=np.asarray(x, float), eof=check_eof(eof),
+                           counts=tuple(len(c) for c in params.control_lists),
+                           r0=params.rotation if params.dim == 3 else np.eye(3),
+                           sqrt_w=None if weights is None else np.sqrt(weights))
+    return prob.cost(prob.pack(params))
+
+
+def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimizer: str = "lm",
+                 robust: str | bool = "auto", multistart: bool = True,
+                 max_nfev: int | None = None, control_points: Any = EXT.control_points,
+                 rel_tol: float = EXT.rel_tol, target: float | None = None,
+                 patience: int = EXT.patience, population: int | None = None,
+                 generations: int | None = None, **options: Any) -> ExtendedFitResult:
+    """Fit an extended superquadric (N, 3) or extended superellipse (N, 2) progressively.
+
+    Parameters
+    ----------
+    points : (N, 3) or (N, 2) array_like
+    seed, eof, optimizer, robust, multistart, max_nfev
+        As in :func:`shapelib.fit` (they drive the plain stage too; ``max_nfev`` is the LM
+        budget of each level, default 60).
+    control_points : int or (int, int)
+        ``(min, max)`` control values per exponent function (an int means ``(1, max)``).
+    rel_tol : float >= 0
+        Relative EOF gain below which a level does not count as an improvement.
+    target : float, optional
+        Stop as soon as the (normalised-frame) EOF is at most this.
+    patience : int >= 1
+        Consecutive non-improving levels before stopping.
+    population, generations : int, optional
+        GA settings (optimizer "ga"/"hybrid") of the plain stage and of each level.
+
+    Returns
+    -------
+    ExtendedFitResult
+        ``model == "extended"``; ``history`` has one record per level (the method's Table 1).
+    """
+    from .fit import OPTIMIZERS, versions
+    from .fit import fit as plain_fit
+    from .fit_lsq import mixture_weights
+    from .validate import check_points
+
+    t0 = time.perf_counter()
+    pmin, pmax = _control_range(control_points)
+    if not (isinstance(rel_tol, int | float) and rel_tol >= 0):
+        raise InvalidParameterError(f"rel_tol must be a number >= 0, got {rel_tol!r}")
+    if isinstance(patience, bool) or not isinstance(patience, int | np.integer) or patience < 1:
+        raise InvalidParameterError(f"patience must be an integer >= 1, got {patience!r}")
+    opt = str(optimizer).lower()
+    if opt not in OPTIMIZERS:
+        raise InvalidParameterError(f"optimizer must be one of {', '.join(OPTIMIZERS)}"
+                                    f"; got {optimizer!r}")
+    ga_keys = {"crossover", "mutation_rate", "bits"}
+    unknown = set(options) - ga_keys
+    if unknown:
+        raise InvalidParameterError(f"unknown option(s) for model 'extended': "
+                                    f"{', '.join(sorted(unknown))}")
+    x = check_points(points)
+    dim = x.shape[1]
+    eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
+    level_nfev = int(max_nfev) if max_nfev is not None else EXT.level_max_nfev
+    if level_nfev < 1:
+        raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
+    ga_opts: dict[str, Any] = dict(options)
+    if population is not None:
+        ga_opts["population"] = population
+    if generations is not None:
+        ga_opts["generations"] = generations
+    check_points(x, dim=dim, n_params=(9 if dim == 3 else 5) + 2 * pmin)
+
+    plain = plain_fit(x, model="superquadric", seed=seed, eof=eof_name, optimizer=opt,
+                        robust=robust, multistart=multistart, max_nfev=max_nfev, **ga_opts)
+    norm = plain.metrics["normalisation"]
+    centre, scale = np.asarray(norm["centre"]), float(norm["scale"])
+    xn = (x - centre) / scale
+    weights = np.asarray(plain.weights, float)
+    use_weights = plain.metrics.get("robust_iters", 0) > 0
+    cur = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
+    nfev = int(plain.nfev)
+    history: list[dict[str, Any]] = []
+    results: list[tuple[int, float, ExtendedParams, np.ndarray]] = []
+
+    def world_eof(pn: ExtendedParams, w: np.ndarray) -> tuple[float, float]:
+        pw = _to_world(pn, centre, scale)
+        rad = pw.radial_distance(x)
+        inl = w >= TOL.robust_min_weight
+        rms = float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan")
+        return ext_eof_value(pw, x, eof_name, w), rms
+
+    ew, rms = world_eof(cur, weights)
+    prob0 = ExtendedProblem(x=xn, eof=eof_name, counts=(1, 1) if dim == 3 else (1,),
+                            sqrt_w=np.sqrt(weights) if use_weights else None)
+    last_cost = prob0.cost(prob0.pack(cur))
+    history.append(_level_record(_to_world(cur, centre, scale), 1, ew, rms, plain.nfev,
+                                 plain.runtime_s, True))
+    if pmin == 1:
+        results.append((1, last_cost, cur, weights))
+    success, message = bool(plain.success), str(plain.message)
+    stall = 0
+    stopped = "reached the maximum number of control points"
+    ga_pop = int(population) if population is not None else EXT.ga_population
+    ga_gen = int(generations) if generations is not None else EXT.ga_generations
+    with single_threaded_blas():
+        for p in range(max(2, pmin), pmax + 1):
+            tl = time.perf_counter()
+            start = cur.with_controls(p)
+            counts = (p, p) if dim == 3 else (p,)
+            prob = ExtendedProblem(x=xn, eof=eof_name, counts=counts,
+                                   r0=start.rotation if dim == 3 else np.eye(3),
+                                   sqrt_w=np.sqrt(weights) if use_weights else None)
+            th = prob.pack(start)
+            k = 0
+            if opt in ("ga", "hybrid"):
+                th, k, success, message = _ga_level(prob, th, seed + p, ga_pop, ga_gen,
+                                                    EXT.ga_points)
+            if opt in ("lm", "hybrid"):
+                th, k2, success, message = polish_ext(prob, th, level_nfev)
+                k += k2
+            nfev += k
+            new = prob.unpack(th)
+            cost = prob.cost(th)
+            if use_weights:  # one EM update of the inlier weights per level
+                d = new.radial_distance(xn)
+                sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)
+                pi_in = float(np.clip(weights.mean(), 0.05, 0.999))
+                span = np.ptp(xn, axis=0)
+                surf = float(new.mesh(24).area) if dim == 3 else float(
+                    np.sum(np.linalg.norm(np.diff(new.polyline(256), axis=0), axis=1)))
+                weights = mixture_weights(d, sigma, pi_in, surf, float(np.prod(span)))
+            gain = (last_cost - cost) / max(last_cost, 1e-300)
+            improved = gain >= rel_tol
+            ew, rms = world_eof(new, weights)
+            history.append(_level_record(_to_world(new, centre, scale), p, ew, rms, k,
+                                         time.perf_counter() - tl, improved or p <= pmin))
+            results.append((p, cost, new, weights.copy()))
+            if cost < last_cost:  # warm-start the next level from the best model so far
+                cur, last_cost = new, cost
+            if target is not None and cost <= target:
+                stopped = f"EOF reached the target {target:g}"
+                break
+            stall = 0 if improved else stall + 1
+            if stall >= patience:
+                stopped = (f"EOF improved by less than rel_tol={rel_tol:g} for {patience} "
+                           "level(s)")
+                break
+    p_best, _, best_n, w_best = min(results, key=lambda r: r[1])
+    best = _to_world(best_n, centre, scale)
+    rad = best.radial_distance(x)
+    inl = w_best >= TOL.robust_min_weight
+    config: dict[str, Any] = {
+        "model": "extended", "eof": eof_name, "optimizer": opt, "seed": int(seed),
+        "robust": robust, "multistart": bool(multistart), "max_nfev": level_nfev,
+        "control_points": [pmin, pmax], "rel_tol": float(rel_tol), "target": target,
+        "patience": int(patience), **ga_opts, "versions": versions(),
+    }
+    metrics = {
+        "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
+        "eof_unweighted": ext_eof_value(best, x, eof_name),
+        "inlier_fraction": float(inl.mean()),
+        "control_points": p_best, "n_params": best.n_params, "levels": len(history),
+        "n_starts": plain.metrics.get("n_starts", 1),
+        "robust_iters": plain.metrics.get("robust_iters", 0),
+        "normalisation": {"centre": centre.tolist(), "scale": scale},
+        "stopped": stopped,
+    }
+    w_ro = np.array(w_best, copy=True)
+    w_ro.setflags(write=False)
+    inl.setflags(write=False)
+    return ExtendedFitResult(
+        model="extended", params=best, eof=ext_eof_value(best, x, eof_name, w_best),
+        eof_name=eof_name, success=success, message=f"{message}; {stopped}", nfev=nfev,
+        runtime_s=time.perf_counter() - t0, inliers=inl, weights=w_ro, n_points=len(x),
+        config=config, metrics=metrics, history=tuple(history),
+    )
+
+
+__all__ = ["EXT", "ExtendedDefaults", "ExtendedFitResult", "ExtendedProblem", "ext_eof_value",
+           "fit_extended", "polish_ext", "pose_derivatives", "result_from_dict"]

@@ -1,0 +1,366 @@
+"""Benchmark of :mod:`shapelib.signature`: invariance, determinism and retrieval on real data.
+
+Run from the repository root::
+
+    python tests/bench/bench_signature.py [--quick] [--jobs 2]
+
+Sections
+--------
+invariance
+    40 random shapes per dimension (a quarter of them ambiguous: equal sizes with square-ish or
+    diamond-ish sections, equal exponents), each in 5 random rigid poses with a random scale
+    in 0.1-10, fresh sampling (500-3000 points), shuffled points and 1 % Gaussian noise; every
+    cloud is fitted with :func:`shapelib.fit` and leave-one-out nearest neighbour by Euclidean
+    signature distance must find the same shape (target >= 99 %).
+determinism
+    The same cloud and seed, fitted twice, give bit-identical signatures.
+psb
+    Princeton Shape Benchmark training split (``../shared/data/psb-train.npz``): leave-one-out
+    nearest neighbour, first tier and second tier per signature space, next to the D2 shape
+    distribution (Osada et al. 2002) computed in the same run.
+outlines
+    The Momocs outlines (``../shared/data/outlines/*.jsonl``): the same scores against
+    normalised elliptic Fourier descriptors (pyefd, 10 harmonics).
+
+Sections that need ``../shared/data`` are skipped with a message when it is absent.  Results
+are printed as a table and written to ``tests/bench/results/signature.json``.  ``--quick``
+uses fewer shapes and a subset of PSB (finishes in a few minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import shapelib  # noqa: E402
+from shapelib.generate import generate_with_truth  # noqa: E402
+from shapelib.rotation import random_rotation  # noqa: E402
+from shapelib.signature import attach_residuals, signature, signature_spaces  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data"
+RESULTS = Path(__file__).resolve().parent / "results" / "signature.json"
+
+
+# ---------------------------------------------------------------------------- synthetic shapes
+def random_shapes(dim: int, n: int, rng: np.random.Generator
+                  ) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """``n`` random (size, eps, kind) with a mix of generic and ambiguous shapes.
+
+    Kinds cycle through: generic, square (``a1 == a2``, section exponent 0.1-0.3), diamond
+    (``a1 == a2``, section exponent 1.6-1.9), equal exponents (3D) / equal sizes (2D), generic.
+    Semi-axes are log-uniform in [0.3, 1]; exponents uniform in [0.1, 1.9].
+    """
+    kinds = ["generic", "square", "diamond", "equal", "generic"]
+    out = []
+    for i in range(n):
+        kind = kinds[i % len(kinds)]
+        a = np.exp(rng.uniform(np.log(0.3), 0.0, dim))
+        e = rng.uniform(0.1, 1.9, 2 if dim == 3 else 1)
+        if kind in ("square", "diamond"):
+            a[1] = a[0]
+            e[-1] = rng.uniform(0.1, 0.3) if kind == "square" else rng.uniform(1.6, 1.9)
+        elif kind == "equal":
+            if dim == 3:
+                e[1] = e[0]
+            else:
+                a[1] = a[0]
+        out.append((a, e, kind))
+    return out
+
+
+def synthetic_clouds(dim: int, n_shapes: int, n_poses: int, seed: int, noise: float = 0.01
+                     ) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
+    """Clouds of random shapes in random poses: (clouds, shape index per cloud, kinds)."""
+    rng = np.random.default_rng(seed)
+    shapes = random_shapes(dim, n_shapes, rng)
+    model = "superquadric" if dim == 3 else "superellipse"
+    clouds, ids = [], []
+    for s, (a, e, _) in enumerate(shapes):
+        for _ in range(n_poses):
+            scale = 10.0 ** rng.uniform(-1.0, 1.0)
+            n = int(rng.integers(500, 3001))
+            pts, _truth = generate_with_truth(model, size=a * scale, eps=e, n=n, noise=noise,
+                                              pose="random", seed=int(rng.integers(2**31)))
+            pts = pts @ random_rotation(rng, dim).T + rng.normal(0.0, 10.0 * scale, dim)
+            clouds.append(pts[rng.permutation(len(pts))])
+            ids.append(s)
+    return clouds, np.array(ids), [k for _, _, k in shapes]
+
+
+# ---------------------------------------------------------------------------- fitting
+def _fit_one(args: tuple[np.ndarray, int]) -> Any:
+    pts, seed = args
+    res = shapelib.fit(pts, seed=seed)
+    return attach_residuals(res, pts)
+
+
+def fit_all(clouds: Sequence[np.ndarray], jobs: int) -> list[Any]:
+    """Fit every cloud (seed 0), in ``jobs`` processes; results carry their residual profile."""
+    work = [(np.asarray(c, float), 0) for c in clouds]
+    if jobs <= 1:
+        return [_fit_one(w) for w in work]
+    with ProcessPoolExecutor(jobs) as ex:
+        return list(ex.map(_fit_one, work, chunksize=4))
+
+
+# ---------------------------------------------------------------------------- retrieval scores
+def pairwise(x: np.ndarray, metric: str = "l2") -> np.ndarray:
+    """Pairwise distances (n, n) between rows of ``x`` (float64), L2 or L1."""
+    x = np.asarray(x, float)
+    if metric == "l1":
+        return np.abs(x[:, None, :] - x[None, :, :]).sum(-1)
+    sq = np.sum(x * x, axis=1)
+    d2 = sq[:, None] + sq[None, :] - 2.0 * x @ x.T
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def retrieval_scores(dist: np.ndarray, labels: Sequence[Any]) -> dict[str, float]:
+    """Leave-one-out nearest neighbour, first tier and second tier (PSB conventions).
+
+    For a query of class C (|C| > 1): NN is 1 when its nearest other item is in C; first tier
+    is the fraction of C's other |C| - 1 members among the |C| - 1 nearest; second tier the
+    same among the 2(|C| - 1) nearest.  Averaged over queries; singleton classes are skipped.
+    """
+    lab = np.asarray(labels)
+    n = len(lab)
+    d = np.array(dist, float, copy=True)
+    np.fill_diagonal(d, np.inf)
+    nn, ft, st = [], [], []
+    for i in range(n):
+        same = lab == lab[i]
+        k = int(same.sum()) - 1
+        if k < 1:
+            continue
+        order = np.argsort(d[i], kind="stable")[: n - 1]
+        hit = same[order]
+        nn.append(float(hit[0]))
+        ft.append(float(hit[:k].sum()) / k)
+        st.append(float(hit[: 2 * k].sum()) / k)
+    return {"nn": float(np.mean(nn)), "ft": float(np.mean(ft)), "st": float(np.mean(st)),
+            "n_queries": len(nn)}
+
+
+# ---------------------------------------------------------------------------- baselines
+def d2_descriptor(points: np.ndarray, bins: int = 64, n_pairs: int = 200_000, seed: int = 0,
+                  max_ratio: float = 3.0) -> np.ndarray:
+    """D2 shape distribution (Osada et al. 2002): histogram of random pairwise distances.
+
+    Distances are divided by their mean (scale invariance) and binned over
+    ``[0, max_ratio]``; the histogram sums to 1 (compare with L1).
+    """
+    rng = np.random.default_rng(seed)
+    x = np.asarray(points, float)
+    i = rng.integers(0, len(x), n_pairs)
+    j = rng.integers(0, len(x), n_pairs)
+    keep = i != j
+    d = np.linalg.norm(x[i[keep]] - x[j[keep]], axis=1)
+    h, _ = np.histogram(d / d.mean(), bins=bins, range=(0.0, max_ratio))
+    return h / h.sum()
+
+
+def efd_descriptor(outline: np.ndarray, order: int = 10) -> np.ndarray:
+    """Normalised elliptic Fourier descriptors (pyefd), flattened, first 3 constants dropped."""
+    import pyefd
+
+    c = pyefd.elliptic_fourier_descriptors(np.asarray(outline, float), order=order,
+                                           normalize=True)
+    return c.ravel()[3:]
+
+
+# ---------------------------------------------------------------------------- sections
+def _spaces_for(dim: int) -> list[str]:
+    return [n for n, s in signature_spaces().items()
+            if s["spatial_dim"] == dim and s["model"] != "extended"]
+
+
+def levels_table(results: Sequence[Any], labels: Sequence[Any], dim: int
+                 ) -> dict[str, dict[str, float]]:
+    """Scores of every plain space of ``dim`` at its full length and at its coarse level."""
+    out: dict[str, dict[str, float]] = {}
+    for name in _spaces_for(dim):
+        spec = signature_spaces()[name]
+        sig = np.stack([signature(r, space=name) for r in results])
+        out[name] = retrieval_scores(pairwise(sig), labels)
+        k = spec["levels"]["coarse"]
+        out[name + " [coarse]"] = retrieval_scores(pairwise(sig[:, :k]), labels)
+    return out
+
+
+def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
+                     ) -> dict[str, Any]:
+    clouds, ids, kinds = synthetic_clouds(dim, n_shapes, n_poses, seed)
+    t0 = time.perf_counter()
+    results = fit_all(clouds, jobs)
+    t_fit = time.perf_counter() - t0
+    name = _spaces_for(dim)[0]
+    sig = np.stack([signature(r) for r in results])
+    d = pairwise(sig)
+    np.fill_diagonal(d, np.inf)
+    nn = np.argmin(d, axis=1)
+    ok = ids[nn] == ids
+    fails = [{"cloud": int(i), "shape": int(ids[i]), "kind": kinds[ids[i]],
+              "matched": int(ids[nn[i]]), "kind_matched": kinds[ids[nn[i]]]}
+             for i in np.flatnonzero(~ok)]
+    intra = [float(d[i, j]) for i in range(len(ids)) for j in range(len(ids))
+             if i < j and ids[i] == ids[j]]
+    inter = d[ids[:, None] != ids[None, :]]
+    return {"space": name, "dim": dim, "n_clouds": len(ids), "loo_nn": float(ok.mean()),
+            "failures": fails, "fit_s_total": t_fit,
+            "intra_median": float(np.median(intra)), "intra_max": float(np.max(intra)),
+            "inter_p01": float(np.percentile(inter, 1)), "inter_min": float(inter.min())}
+
+
+def bench_determinism(jobs: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for dim, model in ((3, "superquadric"), (2, "superellipse")):
+        size = (1.0, 0.6, 0.4) if dim == 3 else (1.0, 0.5)
+        eps = (0.4, 1.3) if dim == 3 else (0.5,)
+        pts, _ = generate_with_truth(model, size=size, eps=eps, n=1500, noise=0.01, seed=7)
+        a, b = fit_all([pts, pts], jobs=1)
+        out[f"{dim}d_identical"] = bool(np.array_equal(signature(a).view(np.uint32),
+                                                       signature(b).view(np.uint32)))
+    return out
+
+
+def bench_psb(jobs: int, quick: bool) -> dict[str, Any]:
+    path = DATA / "psb-train.npz"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    data = np.load(path)
+    pts, labels = data["points"], data["labels"]
+    idx = np.arange(len(labels))
+    if quick:  # classes with >= 6 members, first 6 of each: a fixed, balanced subset
+        keep: list[int] = []
+        for c in sorted(set(labels.tolist())):
+            m = np.flatnonzero(labels == c)
+            if len(m) >= 6:
+                keep.extend(m[:6].tolist())
+        idx = np.array(keep)
+    t0 = time.perf_counter()
+    results = fit_all([pts[i].astype(float) for i in idx], jobs)
+    t_fit = time.perf_counter() - t0
+    lab = labels[idx]
+    table = levels_table(results, lab, 3)
+    d2 = np.stack([d2_descriptor(pts[i].astype(float), seed=0) for i in idx])
+    table["D2 (64 bins, L1)"] = retrieval_scores(pairwise(d2, "l1"), lab)
+    table["D2 (64 bins, L2)"] = retrieval_scores(pairwise(d2, "l2"), lab)
+    return {"n": len(idx), "n_classes": len(set(lab.tolist())), "fit_s_total": t_fit,
+            "scores": table}
+
+
+def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
+    folder = DATA / "outlines"
+    if not folder.exists():
+        return {"skipped": f"{folder} not found"}
+    out: dict[str, Any] = {}
+    files = sorted(folder.glob("*.jsonl"))
+    if quick:
+        files = [f for f in files if f.stem in ("bot", "hearts", "apodemus")]
+    for f in files:
+        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        outl = [np.asarray(r["points"], float) for r in rows]
+        lab = [r["label"] for r in rows]
+        results = fit_all(outl, jobs)
+        table = levels_table(results, lab, 2)
+        efd = np.stack([efd_descriptor(o) for o in outl])
+        table["EFD (10 harmonics)"] = retrieval_scores(pairwise(efd), lab)
+        out[f.stem] = {"n": len(rows), "n_classes": len(set(lab)), "scores": table}
+    return out
+
+
+# ---------------------------------------------------------------------------- report
+def _print_scores(title: str, scores: dict[str, dict[str, float]]) -> None:
+    print(f"\n{title}")
+    print(f"  {'descriptor':34s} {'dim':>4s} {'NN':>6s} {'FT':>6s} {'ST':>6s}")
+    spaces = signature_spaces()
+    for name, s in scores.items():
+        base = name.split(" [")[0]
+        if base in spaces:
+            dim = spaces[base]["levels"]["coarse"] if "[coarse]" in name else spaces[base]["dim"]
+        elif name.startswith("D2"):
+            dim = 64
+        else:
+            dim = 37
+        print(f"  {name:34s} {dim:4d} {s['nn']:6.3f} {s['ft']:6.3f} {s['st']:6.3f}")
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sets (a few minutes)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes for the fits")
+    ap.add_argument("--seed", type=int, default=2024, help="seed of the synthetic shapes")
+    ap.add_argument("--only", default="", help="comma list of sections to run")
+    args = ap.parse_args(argv)
+    only = set(filter(None, args.only.split(",")))
+    t0 = time.perf_counter()
+    report: dict[str, Any] = {
+        "quick": bool(args.quick), "seed": args.seed, "python": platform.python_version(),
+        "shapelib": shapelib.__version__, "spaces": signature_spaces(),
+    }
+    sections: dict[str, Callable[[], Any]] = {
+        "invariance": lambda: {
+            f"{d}d": bench_invariance(d, 20 if args.quick else 40, 5, args.jobs, args.seed + d)
+            for d in (3, 2)},
+        "determinism": lambda: bench_determinism(args.jobs),
+        "psb": lambda: bench_psb(args.jobs, args.quick),
+        "outlines": lambda: bench_outlines(args.jobs, args.quick),
+    }
+    for name, fn in sections.items():
+        if only and name not in only:
+            continue
+        ts = time.perf_counter()
+        report[name] = fn()
+        report[name + "_s"] = time.perf_counter() - ts
+        print(f"[{name}: {report[name + '_s']:.1f} s]", flush=True)
+    report["total_s"] = time.perf_counter() - t0
+    _report(report)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(report, indent=2, default=float))
+    print(f"\nwrote {RESULTS.relative_to(REPO)} ({report['total_s']:.0f} s)")
+    return report
+
+
+def _report(rep: dict[str, Any]) -> None:
+    if "invariance" in rep:
+        print("\nInvariance (LOO nearest neighbour finds the same shape; target >= 0.99)")
+        for k, v in rep["invariance"].items():
+            print(f"  {k}: {v['space']:22s} LOO-NN {v['loo_nn']:.3f} over {v['n_clouds']} "
+                  f"clouds; intra median {v['intra_median']:.3f} max {v['intra_max']:.3f}; "
+                  f"inter 1% {v['inter_p01']:.3f} min {v['inter_min']:.3f}; "
+                  f"{len(v['failures'])} failures")
+            for f in v["failures"]:
+                print(f"      cloud {f['cloud']} shape {f['shape']} ({f['kind']}) -> shape "
+                      f"{f['matched']} ({f['kind_matched']})")
+    if "determinism" in rep:
+        print(f"\nDeterminism (bit-identical signature for same cloud + seed): "
+              f"{rep['determinism']}")
+    if "psb" in rep:
+        p = rep["psb"]
+        if "skipped" in p:
+            print(f"\nPSB: skipped ({p['skipped']})")
+        else:
+            _print_scores(f"PSB train ({p['n']} models, {p['n_classes']} classes)", p["scores"])
+    if "outlines" in rep:
+        o = rep["outlines"]
+        if "skipped" in o:
+            print(f"\nOutlines: skipped ({o['skipped']})")
+        else:
+            for k, v in o.items():
+                _print_scores(f"Outlines {k} ({v['n']}, {v['n_classes']} classes)", v["scores"])
+
+
+if __name__ == "__main__":
+    main()

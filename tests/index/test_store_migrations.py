@@ -1,0 +1,60 @@
+"""Migrations: upgrade to head, autogenerate finds no difference, downgrade to base."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from sqlalchemy import inspect
+
+from index.db import make_engine
+from index.errors import SchemaOutdated
+from index.migrate import (
+    alembic_config,
+    current_revision,
+    downgrade,
+    ensure_schema,
+    head_revision,
+    schema_diff,
+)
+
+
+def test_upgrade_autogenerate_downgrade(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'm.db'}")
+    assert current_revision(engine) is None
+    assert ensure_schema(engine) == head_revision()
+    assert current_revision(engine) == head_revision()
+    assert schema_diff(engine) == []
+    tables = set(inspect(engine).get_table_names())
+    assert {"specimens", "scans", "experiments", "index_state", "alembic_version"} <= tables
+    downgrade(engine, "base")
+    assert set(inspect(engine).get_table_names()) <= {"alembic_version"}
+    assert current_revision(engine) is None
+    ensure_schema(engine)  # a database at base is empty again: migrated automatically
+    assert schema_diff(engine) == []
+    engine.dispose()
+
+
+def test_outdated_database_is_refused_until_upgrade(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'o.db'}")
+    ensure_schema(engine)
+    with engine.begin() as c:  # pretend an older revision created these tables
+        c.exec_driver_sql("UPDATE alembic_version SET version_num = 'older'")
+    with pytest.raises(SchemaOutdated, match="db upgrade"):
+        ensure_schema(engine)
+    engine.dispose()
+
+
+def test_script_location_is_the_package() -> None:
+    loc = Path(alembic_config().get_main_option("script_location") or "")
+    assert (loc / "env.py").is_file() and (loc / "versions").is_dir()
+    assert not (loc / "alembic.ini").exists()
+
+
+def test_sqlite_pragmas(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'p.db'}", busy_timeout_s=7)
+    with engine.connect() as c:
+        assert c.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        assert c.exec_driver_sql("PRAGMA busy_timeout").scalar() == 7000
+    engine.dispose()
