@@ -46,8 +46,10 @@ Canonical rules (applied in this order; each leaves the surface unchanged)
 2. Free turns (S4).  The free axis of a rotationally symmetric pair is set from the world frame:
    the first in-plane axis is the projection of the world axis least aligned with the symmetry
    axis.  A sphere (circle) gets ``R = I``.
-3. Signs.  3D: pairs of axes are flipped so that columns 0 and 1 of ``R`` have their entry of
-   largest magnitude positive (the first such entry on ties); column 2 is ``col0 x col1``.
+3. Signs and ties.  3D: among ``R P`` for every remaining discrete symmetry ``P`` (proper
+   signed permutations that keep the sizes, and keep z unless ``e1 == e2``: sign flips,
+   the swap of equal axes, the quarter turns of a square section) the rotation maximising a
+   fixed generic linear score ``sum(W * R)`` is kept.
    2D: the angle is reduced modulo pi (modulo pi/2 when ``a1 == a2``) into ``(-pi/2, pi/2]``
    (``(-pi/4, pi/4]``).
 4. Exponents and translation are never changed.
@@ -178,14 +180,14 @@ def _canonical_3d(p: SuperquadricParams) -> SuperquadricParams:
     ell_xy = abs(e[1] - 1.0) <= CANON.eps_equal and a[0] == a[1]
     ellipsoid = abs(e[0] - 1.0) <= CANON.eps_equal and abs(e[1] - 1.0) <= CANON.eps_equal
     if ellipsoid and a[0] == a[1] == a[2]:
-        rot = np.eye(3)
-    elif ell_xy:
+        return SuperquadricParams(size=a, eps=e, rotation=np.eye(3), translation=p.translation)
+    if ell_xy:
         rot = _fix_turn(rot, axis=2)
     elif ellipsoid and a[1] == a[2]:
         rot = _fix_turn(rot, axis=0)
     elif ellipsoid and a[0] == a[2]:
         rot = _fix_turn(rot, axis=1)
-    rot = _fix_signs(rot)
+    rot = _fix_signs(rot, a, e)
     return SuperquadricParams(size=a, eps=e, rotation=rot, translation=p.translation)
 
 
@@ -205,16 +207,47 @@ def _fix_turn(rot: np.ndarray, axis: int) -> np.ndarray:
     return out
 
 
-def _fix_signs(rot: np.ndarray) -> np.ndarray:
-    out = rot.copy()
-    for c in (0, 1):
-        col = out[:, c]
-        big = np.abs(col)
-        i = int(np.flatnonzero(big >= big.max() - 1e-12)[0])
-        if col[i] < 0:
-            out[:, c] = -col
-    out[:, 2] = np.cross(out[:, 0], out[:, 1])
+#: The 24 proper signed permutation matrices (the rotation group of the cube).
+def _signed_perms() -> list[np.ndarray]:
+    import itertools
+
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = np.zeros((3, 3))
+            m[list(perm), [0, 1, 2]] = signs
+            if np.linalg.det(m) > 0:
+                out.append(m)
     return out
+
+
+_SIGNED_PERMS = _signed_perms()
+#: A fixed generic weight; the canonical rotation maximises ``sum(_SCORE * R)`` over the
+#: discrete symmetry group (ties have measure zero).
+_SCORE = np.array([[9.0, 8.1, 7.3], [6.2, 5.7, 4.4], [3.9, 2.6, 1.5]])
+
+
+def _fix_signs(rot: np.ndarray, a: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Pick one rotation among ``rot @ P`` for the discrete symmetries P of the shape.
+
+    P (a signed permutation with det +1, object frame) is a symmetry when it maps equal sizes
+    to equal sizes and moves z only if ``e1 == e2``.  Every such choice draws the same
+    surface; the one maximising a fixed generic linear score of the matrix is kept, so the
+    result depends only on the set (the surface), not on the member that came in.
+    """
+    free_z = abs(e[0] - e[1]) <= CANON.eps_equal
+    best, best_score = rot, -np.inf
+    for m in _SIGNED_PERMS:
+        src = np.argmax(np.abs(m), axis=0)  # new axis j takes old axis src[j]
+        if not np.array_equal(a[src], a):
+            continue
+        if not free_z and src[2] != 2:
+            continue
+        cand = rot @ m
+        score = float(np.sum(_SCORE * cand))
+        if score > best_score + 1e-12:
+            best, best_score = cand, score
+    return best
 
 
 def _canonical_extended(p: Any) -> Any:
@@ -233,17 +266,19 @@ def _canonical_extended(p: Any) -> Any:
 def pi4_alternative(params: SuperquadricParams) -> SuperquadricParams | None:
     """The approximately equal model turned by pi/4 (rule S5), or None where it does not apply.
 
-    Applies when the section is square-symmetric (``a1 == a2`` within ``CANON.size_equal`` in 3D,
-    always relative to the x-y section; in 2D ``a1 == a2``): exponent ``e' = 2 - e`` (3D: the
-    longitude exponent ``e2``), semi-axes ``a1, a2`` scaled by ``2^((e' - 1)/2)``, turned by pi/4
-    about z.  The result is a starting point for a polish, not an exact equivalent.
+    Applies when the section is square-symmetric (``a1`` and ``a2`` within 5 %): section
+    exponent ``e' = 2 - e`` (3D: the longitude exponent ``e2``), turned by pi/4 about z, with
+    ``a1, a2`` scaled so that the section's area is unchanged (close to ``2^((e' - 1)/2)``, the
+    factor that matches the two on the original's axes).  A starting point for a polish, not
+    an exact equivalent (see the module docstring for the gap).
     """
     a = params.size
     if not _eq(a[0], a[1], 0.05):
         return None
     k = 1 if params.dim == 3 else 0
     e_new = float(np.clip(2.0 - params.eps[k], 0.1, 1.9))
-    s = 2.0 ** ((e_new - 1.0) / 2.0)
+    e_old = float(params.eps[k])
+    s = float(np.exp(0.5 * (_log_section_area(e_old) - _log_section_area(e_new))))
     eps = params.eps.copy()
     eps[k] = e_new
     size = a.copy()
@@ -255,6 +290,13 @@ def pi4_alternative(params: SuperquadricParams) -> SuperquadricParams | None:
         turn = rot2d(np.pi / 4)
     return SuperquadricParams(size=size, eps=eps, rotation=params.rotation @ turn,
                               translation=params.translation)
+
+
+def _log_section_area(e: float) -> float:
+    """log area of the unit superellipse ``|x|^(2/e) + |y|^(2/e) <= 1``."""
+    from scipy.special import gammaln
+
+    return float(np.log(4.0) + 2 * gammaln(1 + e / 2) - gammaln(1 + e))
 
 
 def select_min_volume(candidates: Sequence[SuperquadricParams], eofs: Sequence[float],

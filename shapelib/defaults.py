@@ -50,6 +50,9 @@ class Tolerances:
         Outer EM iterations of the robust (Gaussian + uniform mixture) fit.
     robust_min_weight : float
         Points whose inlier probability is below this are reported as outliers.
+    centre_margin : float
+        The fitted centre stays inside the data's bounding box grown by this fraction of its
+        span on each side.
     turn_ratio : float
         Two principal variances closer than this ratio leave the axes in their plane
         ill-determined, so multi-start adds a start turned by pi/4 in that plane.
@@ -77,6 +80,7 @@ class Tolerances:
     robust_min_weight: float = 0.5
     percentile: float = 97.5
     turn_ratio: float = 1.5
+    centre_margin: float = 0.1
 
 
 TOL = Tolerances()

@@ -88,11 +88,12 @@ def _safe(p: np.ndarray) -> np.ndarray:
 def _exponent(spline, c: np.ndarray, t: np.ndarray, derivatives: bool
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exponent values (N,), d/dt (N,) and d/dc (N, p) at angles ``t``."""
-    b, db = spline.basis(t, derivative=derivatives)
-    e, de_ds = positive(b @ c, EPS_FLOOR)
     if not derivatives:
-        return e, np.empty(0), np.empty((0, len(c)))
-    return e, de_ds * (db @ c), de_ds[:, None] * b
+        return positive(spline.values(c, t)[0], EPS_FLOOR)[0], np.empty(0), np.empty((0, len(c)))
+    b, db = spline.basis(t, derivative=False)
+    s, ds = spline.values(c, t)
+    e, de_ds = positive(s, EPS_FLOOR)
+    return e, de_ds * ds, de_ds[:, None] * b
 
 
 def log_implicit_ext(p: np.ndarray, size: np.ndarray, controls: list[np.ndarray],

@@ -51,22 +51,28 @@ class ExtendedDefaults:
         A level "improves" when the EOF drops by at least this fraction.  Measured: on 4,000
         points with 0.5% noise the EOF gain of a level that adds no shape is below 0.3%.
     patience : int
-        Consecutive non-improving levels before stopping.
+        Consecutive non-improving levels before stopping.  Levels are not nested (p and p + 1
+        equally spaced knots), so one level can miss and the next one recover.
     level_max_nfev : int
         LM evaluation budget of each level.
     ga_population, ga_generations : int
         GA settings of each level (optimizer "ga" / "hybrid").
     ga_points : int
         Subsample used by the GA objective.
+    level_points : int
+        Points (a seeded subsample) each level is fitted on; the chosen level is then polished
+        on every point.  Measured on 4,000-point clouds: the same final error as fitting every
+        level on all points, at about a third of the time.
     """
 
     control_points: tuple[int, int] = (1, 10)
     rel_tol: float = 0.01
-    patience: int = 1
+    patience: int = 2
     level_max_nfev: int = 60
     ga_population: int = 32
     ga_generations: int = 40
     ga_points: int = 600
+    level_points: int = 1500
 
 
 EXT = ExtendedDefaults()
@@ -425,7 +431,6 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     """
     from .fit import OPTIMIZERS, versions
     from .fit import fit as plain_fit
-    from .fit_lsq import mixture_weights
     from .validate import check_points
 
     t0 = time.perf_counter()
@@ -457,84 +462,64 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     check_points(x, dim=dim, n_params=(9 if dim == 3 else 5) + 2 * pmin)
 
     plain = plain_fit(x, model="superquadric", seed=seed, eof=eof_name, optimizer=opt,
-                        robust=robust, multistart=multistart, max_nfev=max_nfev, **ga_opts)
+                      robust=robust, multistart=multistart, max_nfev=max_nfev, **ga_opts)
     norm = plain.metrics["normalisation"]
     centre, scale = np.asarray(norm["centre"]), float(norm["scale"])
     xn = (x - centre) / scale
+    n = len(x)
+    rng = np.random.default_rng(seed)
     weights = np.asarray(plain.weights, float)
     use_weights = plain.metrics.get("robust_iters", 0) > 0
-    cur = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
+    plain_n = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
     nfev = int(plain.nfev)
-    history: list[dict[str, Any]] = []
-    results: list[tuple[int, float, ExtendedParams, np.ndarray]] = []
+    lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev,
+               "ga_pop": int(population) if population is not None else EXT.ga_population,
+               "ga_gen": int(generations) if generations is not None else EXT.ga_generations,
+               "centre": centre, "scale": scale}
+
+    def world(pn: ExtendedParams) -> ExtendedParams:
+        return _to_world(pn, centre, scale)
 
     def world_eof(pn: ExtendedParams, w: np.ndarray) -> tuple[float, float]:
-        pw = _to_world(pn, centre, scale)
+        pw = world(pn)
         rad = pw.radial_distance(x)
         inl = w >= TOL.robust_min_weight
         rms = float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan")
         return ext_eof_value(pw, x, eof_name, w), rms
 
-    ew, rms = world_eof(cur, weights)
-    prob0 = ExtendedProblem(x=xn, eof=eof_name, counts=(1, 1) if dim == 3 else (1,),
-                            sqrt_w=np.sqrt(weights) if use_weights else None)
-    last_cost = prob0.cost(prob0.pack(cur))
-    history.append(_level_record(_to_world(cur, centre, scale), 1, ew, rms, plain.nfev,
-                                 plain.runtime_s, True))
-    if pmin == 1:
-        results.append((1, last_cost, cur, weights))
-    success, message = bool(plain.success), str(plain.message)
-    stall = 0
-    stopped = "reached the maximum number of control points"
-    ga_pop = int(population) if population is not None else EXT.ga_population
-    ga_gen = int(generations) if generations is not None else EXT.ga_generations
+    ew, rms = world_eof(plain_n, weights)
+    success = bool(plain.success)
+    plain_rec = _level_record(world(plain_n), 1, ew, rms, plain.nfev, plain.runtime_s, True)
+    work = _subset(n, EXT.level_points, rng)
+    frames = _frames(plain_n) if multistart and pmax >= 2 else [plain_n]
+    runs = []
     with single_threaded_blas():
-        for p in range(max(2, pmin), pmax + 1):
+        for fr in frames:  # every frame runs the whole progression; the best one wins
+            runs.append(_progress(fr, plain_n, ew, xn, work, weights, use_weights, eof_name,
+                                  pmin, pmax, rel_tol, patience, target, lm_opts, world_eof))
+        run = min(runs, key=lambda r: r["best"][1])
+        nfev += sum(r["nfev"] for r in runs)
+        history = [plain_rec, *run["history"]]
+        p_best, _, best_n = run["best"]
+        weights = run["weights"]
+        stopped, success, message = run["stopped"], run["success"] and success, run["message"]
+        if p_best > 1 and len(work) < n:  # final polish of the chosen level on every point
             tl = time.perf_counter()
-            start = cur.with_controls(p)
-            counts = (p, p) if dim == 3 else (p,)
-            prob = ExtendedProblem(x=xn, eof=eof_name, counts=counts,
-                                   r0=start.rotation if dim == 3 else np.eye(3),
-                                   sqrt_w=np.sqrt(weights) if use_weights else None)
-            th = prob.pack(start)
-            k = 0
-            if opt in ("ga", "hybrid"):
-                th, k, success, message = _ga_level(prob, th, seed + p, ga_pop, ga_gen,
-                                                    EXT.ga_points)
-            if opt in ("lm", "hybrid"):
-                th, k2, success, message = polish_ext(prob, th, level_nfev)
-                k += k2
+            sw = np.sqrt(weights) if use_weights else None
+            pol, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
+                                         {**lm_opts, "opt": "lm"})
             nfev += k
-            new = prob.unpack(th)
-            cost = prob.cost(th)
-            if use_weights:  # one EM update of the inlier weights per level
-                d = new.radial_distance(xn)
-                sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)
-                pi_in = float(np.clip(weights.mean(), 0.05, 0.999))
-                span = np.ptp(xn, axis=0)
-                surf = float(new.mesh(24).area) if dim == 3 else float(
-                    np.sum(np.linalg.norm(np.diff(new.polyline(256), axis=0), axis=1)))
-                weights = mixture_weights(d, sigma, pi_in, surf, float(np.prod(span)))
-            gain = (last_cost - cost) / max(last_cost, 1e-300)
-            improved = gain >= rel_tol
-            ew, rms = world_eof(new, weights)
-            history.append(_level_record(_to_world(new, centre, scale), p, ew, rms, k,
-                                         time.perf_counter() - tl, improved or p <= pmin))
-            results.append((p, cost, new, weights.copy()))
-            if cost < last_cost:  # warm-start the next level from the best model so far
-                cur, last_cost = new, cost
-            if target is not None and cost <= target:
-                stopped = f"EOF reached the target {target:g}"
-                break
-            stall = 0 if improved else stall + 1
-            if stall >= patience:
-                stopped = (f"EOF improved by less than rel_tol={rel_tol:g} for {patience} "
-                           "level(s)")
-                break
-    p_best, _, best_n, w_best = min(results, key=lambda r: r[1])
-    best = _to_world(best_n, centre, scale)
+            success, message = ok, msg
+            if use_weights:
+                weights = _em_weights(pol, xn, weights)
+            ew, rms = world_eof(pol, weights)
+            i = next(j for j, h in enumerate(history) if h["control_points"] == p_best)
+            history[i] = _level_record(world(pol), p_best, ew, rms, history[i]["nfev"] + k,
+                                       history[i]["time_s"] + time.perf_counter() - tl, True)
+            best_n = pol
+    best = world(best_n)
     rad = best.radial_distance(x)
-    inl = w_best >= TOL.robust_min_weight
+    inl = weights >= TOL.robust_min_weight
     config: dict[str, Any] = {
         "model": "extended", "eof": eof_name, "optimizer": opt, "seed": int(seed),
         "robust": robust, "multistart": bool(multistart), "max_nfev": level_nfev,
@@ -549,17 +534,114 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "n_starts": plain.metrics.get("n_starts", 1),
         "robust_iters": plain.metrics.get("robust_iters", 0),
         "normalisation": {"centre": centre.tolist(), "scale": scale},
-        "stopped": stopped,
+        "stopped": stopped, "n_frames": len(frames),
     }
-    w_ro = np.array(w_best, copy=True)
+    w_ro = np.array(weights, copy=True)
     w_ro.setflags(write=False)
     inl.setflags(write=False)
     return ExtendedFitResult(
-        model="extended", params=best, eof=ext_eof_value(best, x, eof_name, w_best),
+        model="extended", params=best, eof=ext_eof_value(best, x, eof_name, weights),
         eof_name=eof_name, success=success, message=f"{message}; {stopped}", nfev=nfev,
-        runtime_s=time.perf_counter() - t0, inliers=inl, weights=w_ro, n_points=len(x),
+        runtime_s=time.perf_counter() - t0, inliers=inl, weights=w_ro, n_points=n,
         config=config, metrics=metrics, history=tuple(history),
     )
+
+
+def _progress(frame: ExtendedParams, plain: ExtendedParams, plain_eof: float, xn: np.ndarray,
+              work: np.ndarray, weights: np.ndarray, use_weights: bool, eof: str, pmin: int,
+              pmax: int, rel_tol: float, patience: int, target: float | None,
+              o: dict[str, Any], world_eof) -> dict[str, Any]:
+    """Levels ``max(2, pmin)..pmax`` from one starting frame, with the stopping rule."""
+    levels: list[tuple[int, float, ExtendedParams]] = [(1, plain_eof, plain)] if pmin == 1 else []
+    history: list[dict[str, Any]] = []
+    best_eof, cur = plain_eof, frame
+    stopped = "reached the maximum number of control points"
+    nfev, stall, ok, msg = 0, 0, True, ""
+    weights = weights.copy()
+    for p in range(max(2, pmin), pmax + 1):
+        tl = time.perf_counter()
+        sw = np.sqrt(weights[work]) if use_weights else None
+        new, k, ok, msg = _fit_level(cur, xn[work], sw, eof, p, o)
+        nfev += k
+        if use_weights:
+            weights = _em_weights(new, xn, weights)
+        ew, rms = world_eof(new, weights)
+        improved = (best_eof - ew) / max(best_eof, 1e-300) >= rel_tol
+        history.append(_level_record(_scaled(new, o), p, ew, rms, k, time.perf_counter() - tl,
+                                     improved))
+        levels.append((p, ew, new))
+        if ew < best_eof:  # warm-start the next level from the best model so far
+            cur, best_eof = new, ew
+        if target is not None and ew <= target:
+            stopped = f"EOF reached the target {target:g}"
+            break
+        stall = 0 if improved else stall + 1
+        if stall >= patience:
+            stopped = f"EOF improved by less than rel_tol={rel_tol:g} for {patience} level(s)"
+            break
+    return {"best": min(levels, key=lambda r: r[1]), "history": history, "nfev": nfev,
+            "weights": weights, "stopped": stopped, "success": ok, "message": msg}
+
+
+def _scaled(pn: ExtendedParams, o: dict[str, Any]) -> ExtendedParams:
+    return _to_world(pn, o["centre"], o["scale"])
+
+
+def _subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of a seeded subsample of ``k`` of ``n`` points (all when n <= k)."""
+    if n <= k:
+        return np.arange(n)
+    return np.sort(rng.choice(n, k, replace=False))
+
+
+def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, eof: str,
+               p: int, o: dict[str, Any]) -> tuple[ExtendedParams, int, bool, str]:
+    """One level: resample ``start`` to ``p`` controls and refit by LM, GA or both."""
+    start = start.with_controls(p)
+    counts = (p, p) if start.dim == 3 else (p,)
+    prob = ExtendedProblem(x=x, eof=eof, counts=counts,
+                           r0=start.rotation if start.dim == 3 else np.eye(3), sqrt_w=sqrt_w)
+    th = prob.pack(start)
+    k, ok, msg = 0, True, ""
+    if o["opt"] in ("ga", "hybrid"):
+        th, k, ok, msg = _ga_level(prob, th, o["seed"] + p, o["ga_pop"], o["ga_gen"],
+                                   EXT.ga_points)
+    if o["opt"] in ("lm", "hybrid"):
+        th, k2, ok, msg = polish_ext(prob, th, o["max_nfev"])
+        k += k2
+    return prob.unpack(th), k, ok, msg
+
+
+def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """One EM update of the inlier probabilities from the current model's radial residuals."""
+    from .fit_lsq import mixture_weights
+
+    d = model.radial_distance(xn)
+    sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)
+    pi_in = float(np.clip(weights.mean(), 0.05, 0.999))
+    if model.dim == 3:
+        surf = float(model.mesh(24).area)
+    else:
+        line = model.polyline(256)
+        surf = float(np.sum(np.linalg.norm(np.roll(line, -1, axis=0) - line, axis=1)))
+    box = float(np.prod(np.maximum(np.ptp(xn, axis=0), 1e-6)))
+    return mixture_weights(d, sigma, pi_in, surf, box)
+
+
+def _frames(plain: ExtendedParams) -> list[ExtendedParams]:
+    """Starting frames that differ in which object axis carries the latitude (3D: each of the
+    three axes as z, cyclically), or by a quarter turn (2D).  The plain model is symmetric under
+    these; the extended model is not, and the wrong choice is a local minimum."""
+    if plain.dim == 2:
+        r = plain.rotation
+        turn = np.array([[0.0, -1.0], [1.0, 0.0]])
+        return [plain, plain.replace(size=plain.size[::-1], rotation=r @ turn)]
+    out = []
+    for perm in ([0, 1, 2], [1, 2, 0], [2, 0, 1]):
+        out.append(plain.replace(size=plain.size[perm], rotation=plain.rotation[:, perm],
+                                 controls_eta=[1.0], controls_omega=[1.0]) if perm != [0, 1, 2]
+                   else plain)
+    return out
 
 
 __all__ = ["EXT", "ExtendedDefaults", "ExtendedFitResult", "ExtendedProblem", "ext_eof_value",

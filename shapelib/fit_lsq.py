@@ -42,42 +42,60 @@ class LsqOutcome:
     outlier_fraction: float
 
 
-def bounds(dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """Box bounds on ``theta`` in the normalised frame (unit RMS radius)."""
+def bounds(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds on ``theta`` in the normalised frame (unit RMS radius).
+
+    Sizes lie in ``[TOL.size_min_rel, TOL.size_max_rel]``, exponents in
+    ``[TOL.eps_min, TOL.eps_max]``; with data ``x`` (N, d) the centre is kept inside the data's
+    bounding box grown by ``TOL.centre_margin`` of its span on each side (the centre of a
+    closed surface lies inside the hull of its samples; on a partial view, near its edge).
+    """
     n_eps = 2 if dim == 3 else 1
     n_rot = 3 if dim == 3 else 1
+    if x is None:
+        t_lo, t_hi = np.full(dim, -np.inf), np.full(dim, np.inf)
+    else:
+        mn, mx = x.min(axis=0), x.max(axis=0)
+        pad = TOL.centre_margin * (mx - mn)
+        t_lo, t_hi = mn - pad, mx + pad
     lo = np.concatenate([np.full(dim, np.log(TOL.size_min_rel)), np.full(n_eps, TOL.eps_min),
-                         np.full(n_rot, -np.inf), np.full(dim, -np.inf)])
+                         np.full(n_rot, -np.inf), t_lo])
     hi = np.concatenate([np.full(dim, np.log(TOL.size_max_rel)), np.full(n_eps, TOL.eps_max),
-                         np.full(n_rot, np.inf), np.full(dim, np.inf)])
+                         np.full(n_rot, np.inf), t_hi])
     return lo, hi
 
 
-def _probe_lo_hi(dim: int) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = bounds(dim)
+def _probe_lo_hi(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = bounds(dim, x)
     return np.where(np.isfinite(lo), lo, -1e6), np.where(np.isfinite(hi), hi, 1e6)
 
 
 def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, int, bool, str]:
-    """Bounded trust-region LM (scipy ``least_squares``, ``trf``) from ``theta0``."""
-    lo, hi = bounds(prob.dim)
+    """Levenberg-Marquardt from ``theta0`` with :func:`scipy.optimize.least_squares`.
+
+    MINPACK's ``lm`` (analytic Jacobian) is tried first: it is the fastest on these small
+    dense problems.  It knows no bounds, so if it leaves the exponent box (or fails), the
+    bounded trust-region reflective method ``trf`` redoes the polish inside the box.
+    """
+    lo, hi = bounds(prob.dim, prob.x)
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
-    cache: dict[str, np.ndarray] = {}
 
     def fun(t: np.ndarray) -> np.ndarray:
-        r, j = prob.evaluate(t)
-        cache["t"], cache["j"] = t.copy(), j
-        return r
+        return prob.evaluate(t, jacobian=False)[0]
 
     def jac(t: np.ndarray) -> np.ndarray:
-        if "t" in cache and np.array_equal(cache["t"], t):
-            return cache["j"]
-        return prob.jacobian(t)
+        return prob.evaluate(t, jacobian=True)[1]
 
-    sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf",
-                        x_scale="jac", ftol=TOL.lm_ftol, xtol=TOL.lm_xtol, gtol=TOL.lm_gtol,
-                        max_nfev=max_nfev)
-    return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
+    nfev = 0
+    if len(prob.x) > prob.n:
+        sol = least_squares(fun, theta0, jac=jac, method="lm", ftol=TOL.lm_ftol,
+                            xtol=TOL.lm_xtol, gtol=TOL.lm_gtol, max_nfev=max_nfev)
+        nfev += int(sol.nfev)
+        if sol.status > 0 and np.all(sol.x >= lo) and np.all(sol.x <= hi):
+            return sol.x, nfev, True, str(sol.message)
+    sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                        ftol=TOL.lm_ftol, xtol=TOL.lm_xtol, gtol=TOL.lm_gtol, max_nfev=max_nfev)
+    return sol.x, nfev + int(sol.nfev), bool(sol.status > 0), str(sol.message)
 
 
 def _surface_area(params: SuperquadricParams) -> float:
@@ -148,7 +166,7 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
     last round, best first, with their costs on ``x``.
     """
     dim = x.shape[1]
-    lo, hi = _probe_lo_hi(dim)
+    lo, hi = _probe_lo_hi(dim, x)
     nfev = 0
     scored = [(np.inf, s) for s in starts]
     for keep, iters in rounds:
@@ -165,10 +183,11 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
 def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
                   weights: np.ndarray | None, max_nfev: int, rng: np.random.Generator,
                   ) -> tuple[SuperquadricParams, int, bool, str]:
-    """Polish on a seeded subsample of TOL.polish_points, then on all points.
+    """Converge on a seeded subsample of TOL.polish_points, then polish on all points.
 
-    The subsample stage does most of the iterations at a fraction of the cost; the last stage
-    starts next to the optimum of all points and usually converges in two or three steps.
+    The subsample stage (the small Marquardt loop of :mod:`shapelib.lm`) does most of the
+    iterations at a fraction of the cost; the final :func:`polish` on all points starts next
+    to their optimum and usually converges in two or three steps.
     """
     dim = x.shape[1]
     nfev = 0
@@ -177,7 +196,8 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
         idx = rng.choice(len(x), TOL.polish_points, replace=False)
         sw = None if weights is None else np.sqrt(weights[idx])
         prob = Problem(x=x[idx], eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
-        th, k, _, _ = polish(prob, prob.pack(cur), max_nfev)
+        lo, hi = _probe_lo_hi(dim, prob.x)
+        th, _, k = lm_probe(prob.evaluate, prob.pack(cur), lo, hi, iters=40, rtol=1e-9)
         nfev += k
         cur = prob.unpack(th)
     sw = None if weights is None else np.sqrt(weights)
@@ -186,7 +206,7 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
     return prob.unpack(th), nfev + k, ok, msg
 
 
-def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 300) -> float:
+def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 150) -> float:
     """Robust estimate of the surface noise: distances of points to their neighbours' plane.
 
     For ``m`` seeded sample points, the RMS distance of the ``k`` nearest neighbours to their
@@ -290,8 +310,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if multistart and start is None and w0 is None:
         # A fit much worse than the local noise is a wrong basin: search harder.
         rms = float(np.sqrt(np.mean(radial_distance(cur, x) ** 2)))
-        noise = local_noise(x, rng)
-        if rms > TOL.escalate_factor * noise + TOL.escalate_floor:
+        if rms > TOL.escalate_floor and rms > (TOL.escalate_factor * local_noise(x, rng)
+                                               + TOL.escalate_floor):
             escalated = True
             more = moment_starts(x, all_turns=True) + partial_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))

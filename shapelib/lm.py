@@ -13,7 +13,7 @@ import numpy as np
 
 def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0: np.ndarray,
              lower: np.ndarray, upper: np.ndarray, iters: int = 12,
-             lam0: float = 1e-3) -> tuple[np.ndarray, float, int]:
+             lam0: float = 1e-3, rtol: float = 1e-6) -> tuple[np.ndarray, float, int]:
     """Run a few damped Gauss-Newton (Marquardt) steps with box projection.
 
     Parameters
@@ -26,6 +26,8 @@ def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0:
         Box bounds; steps are clipped into the box.
     iters : int
         Maximum number of accepted or rejected steps.
+    rtol : float
+        Stop when an accepted step lowers the cost by less than this fraction.
 
     Returns
     -------
@@ -57,7 +59,7 @@ def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0:
             rel = (cost - c_c) / max(cost, 1e-300)
             theta, r, j, cost = cand, r_c, j_c, c_c
             lam = max(lam / 10.0, 1e-9)
-            if rel < 1e-6:
+            if rel < rtol:
                 break
         else:
             lam *= 10.0

@@ -86,13 +86,12 @@ def moment_starts(x: np.ndarray, weights: np.ndarray | None = None, eps0: float 
                 frames.append(proper(axes @ _turn(d, i, j)))
     out: list[SuperquadricParams] = []
     for fr in frames:
+        ext = _extent(y, fr, TOL.percentile)
         if d == 2:
-            out.append(SuperquadricParams(size=_extent(y, fr, TOL.percentile), eps=[eps0],
-                                          rotation=fr, translation=c))
+            out.append(SuperquadricParams(size=ext, eps=[eps0], rotation=fr, translation=c))
             continue
         for k in (2, 0, 1):
-            others = [i for i in range(3) if i != k]
-            rot = proper(fr[:, [others[0], others[1], k]])
-            out.append(SuperquadricParams(size=_extent(y, rot, TOL.percentile),
-                                          eps=[eps0, eps0], rotation=rot, translation=c))
+            perm = [i for i in range(3) if i != k] + [k]
+            out.append(SuperquadricParams(size=ext[perm], eps=[eps0, eps0],
+                                          rotation=proper(fr[:, perm]), translation=c))
     return out

@@ -15,7 +15,7 @@ from .errors import InvalidParameterError
 
 
 def _ro(a: Any, dtype: type = float) -> np.ndarray:
-    arr = np.array(a, dtype=dtype, copy=True)
+    arr: np.ndarray = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
 

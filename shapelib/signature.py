@@ -131,3 +131,476 @@ def _moments_2d(a: np.ndarray, e: np.ndarray, orders: list[tuple[int, int]]) -> 
         out[k] = 4.0 * np.exp(gammaln((p + 1) / al) + gammaln((q + 1) / al) - 2 * np.log(al)
                               - gammaln(1 + (p + q + 2) / al)) * a[0] ** (p + 1) * a[1] ** (q + 1)
     return out
+
+
+_O3 = [(0, 0, 0), (2, 0, 0), (0, 2, 0), (0, 0, 2), (4, 0, 0), (0, 4, 0), (0, 0, 4),
+       (2, 2, 0), (2, 0, 2), (0, 2, 2)]
+_O2 = [(0, 0), (2, 0), (0, 2), (4, 0), (0, 4), (2, 2)]
+
+
+def _coarse_raw_3d(size: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Rotation invariants (7,) of the solid moments of a superellipsoid.
+
+    With ``L`` the covariance (eigenvalues ``l1 >= l2 >= l3``), ``D = L / tr L - I/3`` its
+    deviator, ``W`` the 4th-moment tensor of the whitened solid (``z = L^(-1/2) x``) and
+    ``N = W_ijkk`` its contraction: ``0.5 log(l2/l1)``, ``0.5 log(l3/l1)``, ``k4 = tr N``
+    (Mardia's kurtosis), the largest and smallest eigenvalue of ``N`` over ``k4``,
+    ``W : D : D`` and ``N : D`` (these two couple squareness to elongation: a rectangular and
+    a rhombic section of equal proportions differ only there).  All are full contractions of
+    frame-covariant tensors, hence continuous across every frame ambiguity.
+    """
+    a = size / np.prod(size) ** (1.0 / 3.0)
+    m = _moments_3d(a, eps, _O3)
+    m = m / m[0]
+    var = m[1:4]
+    sd = np.sqrt(var)
+    w400, w040, w004 = m[4] / var[0] ** 2, m[5] / var[1] ** 2, m[6] / var[2] ** 2
+    w220, w202, w022 = m[7] / (var[0] * var[1]), m[8] / (var[0] * var[2]), m[9] / (var[1] * var[2])
+    del sd
+    w = np.array([[w400, w220, w202], [w220, w040, w022], [w202, w022, w004]])
+    n = w.sum(axis=1)
+    k4 = float(n.sum())
+    lam = np.sort(var)[::-1]
+    dev = var / var.sum() - 1.0 / 3.0
+    return np.array([0.5 * np.log(lam[1] / lam[0]), 0.5 * np.log(lam[2] / lam[0]), k4,
+                     n.max() / k4, n.min() / k4, dev @ w @ dev, n @ dev])
+
+
+def _coarse_raw_2d(size: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Rotation invariants (4,) of the solid moments of a superellipse (complex moments).
+
+    With ``z = x + iy`` and ``c_pq = E[z^p conj(z)^q]`` over the solid: ``|c20| / c11``
+    (elongation), ``c22 / c11^2`` (radial kurtosis), ``|c40| / c11^2`` (four-fold
+    squareness, equal for a square and the same square turned) and ``c40 conj(c20)^2 / c11^4``
+    (the sign of squareness relative to the long axis: rectangle against rhombus; it fades to 0
+    as the section becomes square-symmetric, where the two are one shape).
+    """
+    a = size / np.sqrt(np.prod(size))
+    m = _moments_2d(a, eps, _O2)
+    m = m / m[0]
+    x2, y2, x4, y4, x2y2 = m[1], m[2], m[3], m[4], m[5]
+    c11 = x2 + y2
+    c20 = x2 - y2
+    c22 = x4 + 2 * x2y2 + y4
+    c40 = x4 - 6 * x2y2 + y4
+    return np.array([abs(c20) / c11, c22 / c11**2, abs(c40) / c11**2, c40 * c20**2 / c11**4])
+
+
+# ----------------------------------------------------------------------------- residuals
+#: Cosine of the cap half-angle around each model axis (30 degrees) and the smallest
+#: normalised component below which a direction is on an edge band (3D octant regions).
+_CAP_COS = float(np.cos(np.radians(30.0)))
+_EDGE_MIN = 0.35
+#: Number of equal angular sectors of the folded quadrant (2D).
+_N_SECTORS = 6
+_N_REGIONS_3D = 7
+
+
+def _regions(u: np.ndarray) -> np.ndarray:
+    """Region index (N,) of folded, size-normalised directions ``u`` (N, d), ``u >= 0``.
+
+    3D (7 regions, axes sorted by size, largest first): 0-2 the caps within 30 degrees of axis
+    k; 3-5 the edge bands whose smallest normalised component (axis k - 3) is below 0.35;
+    6 the corner region.  2D: 6 sectors of 15 degrees of ``atan2(u_y, u_x)``.
+    """
+    nrm = np.linalg.norm(u, axis=1, keepdims=True)
+    un = u / np.where(nrm > 0, nrm, 1.0)
+    if u.shape[1] == 2:
+        ang = np.arctan2(un[:, 1], un[:, 0])
+        return np.minimum((ang / (np.pi / 2) * _N_SECTORS).astype(int), _N_SECTORS - 1)
+    srt = np.sort(un, axis=1)
+    reg = np.full(len(u), 6)
+    edge = srt[:, 0] < _EDGE_MIN
+    reg[edge] = 3 + np.argmin(un[edge], axis=1)
+    cap = srt[:, 2] > _CAP_COS
+    reg[cap] = np.argmax(un[cap], axis=1)
+    return reg
+
+
+def _n_regions(dim: int) -> int:
+    return _N_REGIONS_3D if dim == 3 else _N_SECTORS
+
+
+def _axis_order(size: np.ndarray) -> np.ndarray:
+    return np.argsort(-np.asarray(size), kind="stable")
+
+
+def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
+    """Raw residual profile of data about a fitted plain model (the ``fine`` level, unscaled).
+
+    Parameters
+    ----------
+    params : SuperquadricParams
+        The fitted model (world frame).
+    points : (N, d) array_like
+        The data it was fitted to (world frame).
+
+    Returns
+    -------
+    (len(RESIDUAL_QUANTILES) + 3 * R,) float
+        Quantiles of the log radial ratio ``lr = log(|p| / r_model)`` (``= (e/2) log F``,
+        ``e = e1`` in 3D); then for each of the ``R`` direction regions (7 in 3D, 6 in 2D, see
+        :func:`_regions`) the fraction of points, the mean of ``lr`` and its RMS.
+    """
+    from .superquadric import log_implicit, to_object
+
+    x = np.asarray(points, dtype=float)
+    if x.ndim != 2 or x.shape[1] != params.dim or len(x) < 1:
+        raise InvalidParameterError(
+            f"points must be an (N, {params.dim}) array, got shape {x.shape}")
+    p = to_object(params, x)
+    lr = 0.5 * params.eps[0] * log_implicit(p, params.size, params.eps, derivatives=False).lf
+    order = _axis_order(params.size)
+    u = np.abs(p[:, order]) / params.size[order]
+    reg = _regions(u)
+    nreg = _n_regions(params.dim)
+    out = [float(v) for v in np.quantile(lr, RESIDUAL_QUANTILES)]
+    cnt = np.bincount(reg, minlength=nreg).astype(float)
+    s1 = np.bincount(reg, weights=lr, minlength=nreg)
+    s2 = np.bincount(reg, weights=lr * lr, minlength=nreg)
+    safe = np.maximum(cnt, 1.0)
+    out += [*(cnt / len(x)), *(s1 / safe), *np.sqrt(s2 / safe)]
+    return np.array(out)
+
+
+def _model_profile(params: SuperquadricParams) -> np.ndarray:
+    """Residual profile of the model's own surface: zero residual, area fraction per region."""
+    from .superquadric import mesh, polyline
+
+    canon = SuperquadricParams(size=params.size, eps=params.eps)
+    nreg = _n_regions(params.dim)
+    if params.dim == 3:
+        m = mesh(canon, _MODEL_RESOLUTION)
+        pts, wts = m.triangles_center, m.area_faces
+    else:
+        line = polyline(canon, 8 * _MODEL_RESOLUTION)
+        nxt = np.roll(line, -1, axis=0)
+        pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)
+    order = _axis_order(params.size)
+    reg = _regions(np.abs(pts[:, order]) / params.size[order])
+    frac = np.bincount(reg, weights=wts, minlength=nreg) / wts.sum()
+    return np.concatenate([np.zeros(len(RESIDUAL_QUANTILES)), frac, np.zeros(2 * nreg)])
+
+
+#: Mesh resolution of the model-surface area fractions used for bare parameter sets.
+_MODEL_RESOLUTION = 48
+
+
+def _region_names(dim: int) -> list[str]:
+    if dim == 3:
+        return ["cap1", "cap2", "cap3", "edge1", "edge2", "edge3", "corner"]
+    return [f"sector{k}" for k in range(_N_SECTORS)]
+
+
+def _fine_names(dim: int) -> list[str]:
+    """Names of every entry of :func:`residual_profile`, in order."""
+    q = [f"lr_q{int(round(100 * t)):02d}" for t in RESIDUAL_QUANTILES]
+    regs = _region_names(dim)
+    return q + [f"frac_{r}" for r in regs] + [f"lr_mean_{r}" for r in regs] + [
+        f"lr_rms_{r}" for r in regs]
+
+
+_COARSE_NAMES = {
+    3: ["elong_21", "elong_31", "kurtosis", "kurtosis_axis_max", "kurtosis_axis_min",
+        "squareness_x_elong", "kurtosis_x_elong"],
+    2: ["elong", "radial_kurtosis", "fourfold", "fourfold_x_elong"],
+}
+
+
+# ----------------------------------------------------------------------------- constants v1
+# Coarse block: mean and standard deviation of the raw invariants over 20,000 random shapes
+# (semi-axes log-uniform in [0.25, 1], exponents uniform in [0.1, 1.9]; seed 12345).
+_COARSE_OFFSET = {
+    3: np.array([-0.35615, -0.70934, 10.91934, 0.33526, 0.3314, 0.16445, 0.00004]),
+    2: np.array([0.39513, 1.49796, 0.54044, 0.17941]),
+}
+_COARSE_SPREAD = {
+    3: np.array([0.27292, 0.32114, 0.13143, 0.00169, 0.0017, 0.1331, 0.01059]),
+    2: np.array([0.24272, 0.14864, 0.40127, 0.27411]),
+}
+# Fine block: mean and standard deviation of each raw residual-profile entry over a reference
+# collection of fits (3D: the 904 PSB training models; 2D: the 968 Momocs outlines), rounded.
+# Only the scale of each component is taken from the data; no labels are used.
+_FINE_OFFSET = {
+    3: np.array([-0.21, -0.071, -0.0084, 0.034, 0.098,
+                 0.23, 0.035, 0.045, 0.048, 0.18, 0.21, 0.25,
+                 -0.041, -0.031, -0.013, -0.027, -0.035, -0.045, -0.032,
+                 0.12, 0.070, 0.064, 0.070, 0.10, 0.12, 0.11]),
+    2: np.zeros(5 + 3 * _N_SECTORS),
+}
+_FINE_SPREAD = {
+    3: np.array([0.24, 0.087, 0.025, 0.022, 0.078,
+                 0.15, 0.068, 0.088, 0.077, 0.098, 0.12, 0.11,
+                 0.17, 0.13, 0.085, 0.11, 0.12, 0.15, 0.091,
+                 0.19, 0.16, 0.13, 0.15, 0.16, 0.17, 0.13]),
+    2: np.ones(5 + 3 * _N_SECTORS),
+}
+#: Raw residual-profile entries kept in each plain space (indices into residual_profile).
+_FINE_KEEP = {
+    3: list(range(5)) + list(range(5, 12)) + list(range(12, 19)),
+    2: list(range(5)) + list(range(5, 5 + _N_SECTORS)) + list(range(5 + _N_SECTORS,
+                                                                      5 + 2 * _N_SECTORS)),
+}
+#: Weight of the fine block relative to the coarse one.
+_FINE_WEIGHT = {3: 1.0, 2: 1.0}
+
+#: Fixed angles at which extended exponent functions are resampled (folded, radians).
+_ETA_SAMPLES = np.radians([0.0, 22.5, 45.0, 67.5, 90.0])
+_OMEGA_SAMPLES = np.radians([0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0])
+_THETA_SAMPLES = _OMEGA_SAMPLES
+#: One unit of the extended ``model`` level, in exponent units.
+_EXPONENT_UNIT = 0.1
+
+
+def _build_spaces() -> dict[str, SignatureSpace]:
+    spaces: dict[str, SignatureSpace] = {}
+    for dim, model in ((3, "superquadric"), (2, "superellipse")):
+        cn = _COARSE_NAMES[dim]
+        keep = _FINE_KEEP[dim]
+        fn = [_fine_names(dim)[i] for i in keep]
+        k0 = len(cn)
+        off = np.concatenate([_COARSE_OFFSET[dim], _FINE_OFFSET[dim][keep]])
+        spr = np.concatenate([_COARSE_SPREAD[dim], _FINE_SPREAD[dim][keep]])
+        wt = np.concatenate([np.ones(k0), np.full(len(fn), _FINE_WEIGHT[dim])])
+        plain = SignatureSpace(
+            name=f"{model}-{dim}d-v1", version=1, model=model, spatial_dim=dim,
+            components=tuple(cn + fn),
+            description=(
+                f"Plain {model} ({dim}D). coarse: {k0} rotation invariants of the fitted "
+                "model's solid moments (scale-free); fine: the residual profile of the data "
+                "about the model (log radial ratio quantiles, and fraction of points and mean "
+                "log radial ratio per direction region). Each component standardised; "
+                "Euclidean distance is the shape distance."),
+            levels={"coarse": k0, "fine": k0 + len(fn)}, offset=off, spread=spr, weight=wt)
+        spaces[plain.name] = plain
+        if dim == 3:
+            mn = ([f"f_eta_{int(round(np.degrees(t)))}" for t in _ETA_SAMPLES]
+                  + [f"g_omega_{int(round(np.degrees(t)))}" for t in _OMEGA_SAMPLES])
+        else:
+            mn = [f"g_theta_{int(round(np.degrees(t)))}" for t in _THETA_SAMPLES]
+        km = len(mn)
+        ext = SignatureSpace(
+            name=f"extended-{dim}d-v1", version=1, model="extended", spatial_dim=dim,
+            components=tuple(cn + mn + fn),
+            description=(
+                f"Extended superquadric ({dim}D). coarse: as {plain.name}, computed from the "
+                "representative superquadric (the fit's sizes, exponents the mean of the "
+                "exponent functions); model: the exponent functions minus their mean, "
+                "resampled at fixed folded angles and averaged over the frame's flip group, "
+                f"in units of {_EXPONENT_UNIT}; fine: as {plain.name}, about the "
+                "representative superquadric."),
+            levels={"coarse": k0, "model": k0 + km, "fine": k0 + km + len(fn)},
+            offset=np.concatenate([_COARSE_OFFSET[dim], np.zeros(km), off[k0:]]),
+            spread=np.concatenate([_COARSE_SPREAD[dim], np.full(km, _EXPONENT_UNIT),
+                                   spr[k0:]]),
+            weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
+        spaces[ext.name] = ext
+    for s in spaces.values():
+        for arr in (s.offset, s.spread, s.weight):
+            arr.setflags(write=False)
+    return spaces
+
+
+_SPACES: dict[str, SignatureSpace] | None = None
+
+
+def _spaces() -> dict[str, SignatureSpace]:
+    global _SPACES
+    if _SPACES is None:
+        _SPACES = _build_spaces()
+    return _SPACES
+
+
+def signature_spaces() -> dict[str, dict[str, Any]]:
+    """Every signature space: name -> {"name", "dim", "version", "model", "spatial_dim",
+    "components", "description", "levels"}."""
+    return {name: s.public() for name, s in sorted(_spaces().items())}
+
+
+def get_space(name: str) -> SignatureSpace:
+    """The :class:`SignatureSpace` called ``name``."""
+    try:
+        return _spaces()[name]
+    except KeyError:
+        raise InvalidParameterError(
+            f"space must be one of {', '.join(sorted(_spaces()))}; got {name!r}") from None
+
+
+# ----------------------------------------------------------------------------- dispatch
+def _unpack(obj: Any) -> tuple[Any, Any | None]:
+    """(params, result-or-None) of a FitResult, SuperquadricParams or ExtendedParams."""
+    if hasattr(obj, "params") and hasattr(obj, "model"):
+        return obj.params, obj
+    if isinstance(obj, SuperquadricParams) or _is_extended(obj):
+        return obj, None
+    raise InvalidParameterError(
+        "expected a FitResult, SuperquadricParams or ExtendedParams, got "
+        f"{type(obj).__name__}")
+
+
+def _is_extended(params: Any) -> bool:
+    if isinstance(params, SuperquadricParams):
+        return False
+    return callable(getattr(params, "eps_theta", None)) or callable(
+        getattr(params, "eps_eta", None))
+
+
+def space_for(obj: Any) -> str:
+    """Name of the default signature space of a fit result or parameter set."""
+    params, res = _unpack(obj)
+    extended = _is_extended(params) or (res is not None and res.model == "extended")
+    dim = int(params.dim)
+    if extended:
+        return f"extended-{dim}d-v1"
+    return "superquadric-3d-v1" if dim == 3 else "superellipse-2d-v1"
+
+
+def representative(params: Any) -> SuperquadricParams:
+    """The plain superquadric standing for an extended model (itself for a plain one).
+
+    Same sizes and pose; exponents the means of the exponent functions over their domains
+    (65 equally spaced samples of ``eta`` in [-pi/2, pi/2], 128 of ``omega`` / ``theta``
+    in [-pi, pi)), clipped to [0.1, 1.9].
+    """
+    if isinstance(params, SuperquadricParams):
+        return params
+    eta = np.linspace(-np.pi / 2, np.pi / 2, 65)
+    om = np.linspace(-np.pi, np.pi, 128, endpoint=False)
+    if params.dim == 3:
+        eps = [float(np.mean(params.eps_eta(eta))), float(np.mean(params.eps_omega(om)))]
+    else:
+        eps = [float(np.mean(params.eps_theta(om)))]
+    return SuperquadricParams(size=params.size, eps=np.clip(eps, 0.1, 1.9),
+                              rotation=params.rotation, translation=params.translation)
+
+
+def _model_level(params: Any) -> np.ndarray:
+    """Exponent functions minus their mean at fixed folded angles, flip-group averaged.
+
+    The canonical frame leaves the flips ``eta -> -eta``, ``omega -> -omega``,
+    ``omega -> pi - omega`` (and their products) free, so each sample is the mean over that
+    orbit; when ``a1 == a2`` the swap ``omega -> pi/2 - omega`` is free too and is averaged in.
+    """
+    rep = representative(params)
+    size = np.asarray(params.size, float)
+    swap = abs(size[0] - size[1]) <= 1e-6 * max(size[0], size[1])
+    if params.dim == 3:
+        fe = (params.eps_eta(_ETA_SAMPLES) + params.eps_eta(-_ETA_SAMPLES)) / 2 - rep.eps[0]
+        g, om = params.eps_omega, _OMEGA_SAMPLES
+        base = rep.eps[1]
+    else:
+        fe = np.zeros(0)
+        g, om = params.eps_theta, _THETA_SAMPLES
+        base = rep.eps[0]
+    orbit = [om, -om, np.pi - om, om - np.pi]
+    if swap:
+        orbit += [np.pi / 2 - t for t in list(orbit)]
+    wrapped = [np.mod(t + np.pi, 2 * np.pi) - np.pi for t in orbit]
+    gs = np.mean([np.asarray(g(t), float) for t in wrapped], axis=0) - base
+    return np.concatenate([np.asarray(fe, float), gs])
+
+
+def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None) -> np.ndarray:
+    if points is not None:
+        return residual_profile(params, points)
+    if res is not None:
+        stored = res.metrics.get("residual_profile") if isinstance(res.metrics, dict) else None
+        if stored is not None:
+            return np.asarray(stored, float)
+    return _model_profile(params)
+
+
+def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.ndarray:
+    """The signature vector of a fit (or of a parameter set) in a signature space.
+
+    Parameters
+    ----------
+    obj : FitResult, SuperquadricParams or ExtendedParams
+    space : str, optional
+        Default :func:`space_for` ``(obj)``.  A plain space may be asked of an extended model
+        (it then describes the representative superquadric), and an extended space of a
+        plain one (constant exponent functions: the ``model`` level is zero).
+    points : (N, d) array_like, optional
+        The data the model was fitted to; the ``fine`` level (residual profile) is computed
+        from them.  Without them a FitResult's stored ``metrics["residual_profile"]`` (see
+        :func:`attach_residuals`) is used, and failing that the model's own surface (zero
+        residual).
+
+    Returns
+    -------
+    (space dim,) float32
+    """
+    params, res = _unpack(obj)
+    name = space if space is not None else space_for(obj)
+    spec = get_space(name)
+    if spec.spatial_dim != params.dim:
+        raise InvalidParameterError(
+            f"space {name!r} is {spec.spatial_dim}D but the model is {params.dim}D")
+    rep = representative(params)
+    dim = rep.dim
+    coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
+    fine = _fine_raw(rep, res, points)[_FINE_KEEP[dim]]
+    parts = [coarse]
+    if spec.model == "extended":
+        if _is_extended(params):
+            parts.append(_model_level(params) + 0.0)
+        else:
+            parts.append(np.zeros(spec.levels["model"] - spec.levels["coarse"]))
+    parts.append(fine)
+    raw = np.concatenate(parts)
+    vec = spec.weight * (raw - spec.offset) / spec.spread
+    if not np.all(np.isfinite(vec)):
+        raise InvalidParameterError(f"signature of {type(obj).__name__} is not finite")
+    return vec.astype(np.float32)
+
+
+def attach_residuals(result: Any, points: Any) -> Any:
+    """A copy of a FitResult whose ``metrics["residual_profile"]`` holds the raw profile.
+
+    ``result.signature`` then includes the data's residual level without the points.
+    """
+    from dataclasses import replace
+
+    params, res = _unpack(result)
+    if res is None:
+        raise InvalidParameterError("attach_residuals needs a FitResult")
+    prof = residual_profile(representative(params), points)
+    return replace(res, metrics={**res.metrics, "residual_profile": prof.tolist(),
+                                 "residual_profile_version": 1})
+
+
+def scale_features(obj: Any) -> dict[str, Any]:
+    """Size information left out of the scale-invariant signature.
+
+    Returns
+    -------
+    dict
+        ``log_size``: (d,) float, log semi-axes sorted in decreasing order (world units);
+        ``log_volume_root``: ``log(V^(1/d))`` of the (representative) model, world units.
+    """
+    from .superquadric import volume
+
+    params, _ = _unpack(obj)
+    rep = representative(params)
+    return {"log_size": np.sort(np.log(rep.size))[::-1].tolist(),
+            "log_volume_root": float(np.log(volume(rep)) / rep.dim)}
+
+
+def coarse(sig: np.ndarray, space: str) -> np.ndarray:
+    """The coarse (plain superquadric shape) leading part of a signature of ``space``."""
+    return np.asarray(sig)[: get_space(space).levels["coarse"]]
+
+
+__all__ = [
+    "RESIDUAL_QUANTILES",
+    "SignatureSpace",
+    "attach_residuals",
+    "coarse",
+    "get_space",
+    "representative",
+    "residual_profile",
+    "scale_features",
+    "signature",
+    "signature_spaces",
+    "space_for",
+]

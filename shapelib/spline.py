@@ -133,7 +133,30 @@ class AngleSpline:
         n, p = t.size, self.p
         if p == 1:
             return np.ones((n, 1)), (np.zeros((n, 1)) if derivative else np.empty((0, 1)))
+        i0, i1, tau, om = self._locate(t)
         h = self.h
+        # s = om c0 + tau c1 + h^2/6 [(om^3 - om) M0 + (tau^3 - tau) M1],  M = S c
+        s_map = _second_derivative_map(p, self.periodic, h)
+        rows = np.arange(n)
+        z = np.zeros((n, p))  # sparse weights of M; i0 != i1 on every row
+        z[rows, i0] = (h * h / 6.0) * (om**3 - om)
+        z[rows, i1] = (h * h / 6.0) * (tau**3 - tau)
+        b = z @ s_map
+        b[rows, i0] += om
+        b[rows, i1] += tau
+        if not derivative:
+            return b, np.empty((0, p))
+        # d/dt = (1/h) d/dtau;  d(om)/dtau = -1
+        z[rows, i0] = (h / 6.0) * (1.0 - 3.0 * om**2)
+        z[rows, i1] = (h / 6.0) * (3.0 * tau**2 - 1.0)
+        db = z @ s_map
+        db[rows, i0] -= 1.0 / h
+        db[rows, i1] += 1.0 / h
+        return b, db
+
+    def _locate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Interval indices ``i0, i1`` and local coordinates ``tau, 1 - tau`` of angles."""
+        p, h = self.p, self.h
         if self.periodic:
             u = np.mod(t - self.lo, self.hi - self.lo) / h
             i0 = np.minimum(np.floor(u).astype(int), p - 1)
@@ -143,32 +166,38 @@ class AngleSpline:
             i0 = np.minimum(np.floor(u).astype(int), p - 2)
             i1 = i0 + 1
         tau = u - i0
-        om = 1.0 - tau
-        # s = om c0 + tau c1 + h^2/6 [(om^3 - om) M0 + (tau^3 - tau) M1],  M = S c
-        s_map = _second_derivative_map(p, self.periodic, h)
-        rows = np.arange(n)
-        b = (h * h / 6.0) * ((om**3 - om)[:, None] * s_map[i0]
-                             + (tau**3 - tau)[:, None] * s_map[i1])
-        b[rows, i0] += om  # i0 != i1 on every row, so plain fancy indexing is safe
-        b[rows, i1] += tau
-        if not derivative:
-            return b, np.empty((0, p))
-        # d/dt = (1/h) d/dtau;  d(om)/dtau = -1
-        db = (h / 6.0) * ((1.0 - 3.0 * om**2)[:, None] * s_map[i0]
-                          + (3.0 * tau**2 - 1.0)[:, None] * s_map[i1])
-        db[rows, i0] -= 1.0 / h
-        db[rows, i1] += 1.0 / h
-        return b, db
+        return i0, i1, tau, 1.0 - tau
+
+    def values(self, c: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spline values and slopes (N,) at angles ``t`` without forming the basis."""
+        c = np.asarray(c, float)
+        t = np.asarray(t, dtype=float).ravel()
+        if self.p == 1:
+            return np.full(t.size, c[0]), np.zeros(t.size)
+        h = self.h
+        m = _second_derivative_map(self.p, self.periodic, h) @ c
+        i0, i1, tau, om = self._locate(t)
+        c0, c1, m0, m1 = c[i0], c[i1], m[i0], m[i1]
+        s = om * c0 + tau * c1 + (h * h / 6.0) * ((om**3 - om) * m0 + (tau**3 - tau) * m1)
+        ds = (c1 - c0) / h + (h / 6.0) * ((1.0 - 3.0 * om**2) * m0 + (3.0 * tau**2 - 1.0) * m1)
+        return s, ds
 
     def __call__(self, c: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Spline values (N,) with control values ``c`` (p,) at angles ``t`` (N,)."""
-        return self.basis(t, derivative=False)[0] @ np.asarray(c, float)
+        return self.values(c, t)[0]
 
-    def resample(self, c: np.ndarray, p_new: int) -> np.ndarray:
-        """Control values (p_new,) of the spline with ``p_new`` knots through this one's curve
-        at its knots (a warm start for the next level of a progressive fit)."""
+    def resample(self, c: np.ndarray, p_new: int, samples: int = 720) -> np.ndarray:
+        """Control values (p_new,) of the ``p_new``-knot spline closest (least squares over
+        ``samples`` equally spaced angles) to this one's curve.
+
+        Equally spaced knot sets are not nested, so no ``p_new`` spline reproduces the curve
+        exactly; the least-squares projection is a closer warm start for the next level of a
+        progressive fit than interpolating the curve at the new knots.
+        """
         new = AngleSpline(p_new, self.kind, self.lo, self.hi)
-        return self(c, new.knots)
+        t = np.linspace(self.lo, self.hi, samples, endpoint=not self.periodic)
+        b, _ = new.basis(t, derivative=False)
+        return np.linalg.lstsq(b, self(c, t), rcond=None)[0]
 
 
 def positive(s: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
@@ -190,11 +219,13 @@ def positive(s: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
     return np.where(below, ex, s), np.where(below, ex / floor, 1.0)
 
 
+@lru_cache(maxsize=64)
 def latitude_spline(p: int) -> AngleSpline:
     """Clamped spline over latitude ``eta`` in ``[-pi/2, pi/2]``."""
     return AngleSpline(p, "clamped", -np.pi / 2, np.pi / 2)
 
 
+@lru_cache(maxsize=64)
 def longitude_spline(p: int) -> AngleSpline:
     """Periodic spline over longitude ``omega`` (or 2D ``theta``) in ``[-pi, pi)``."""
     return AngleSpline(p, "periodic", -np.pi, np.pi)

@@ -51,11 +51,6 @@ class LogImplicit:
     d_eps: np.ndarray
 
 
-def _safe(p: np.ndarray) -> np.ndarray:
-    """``p`` with magnitudes floored at TOL.tiny (keeping sign; 0 -> +tiny)."""
-    return np.where(np.abs(p) < TOL.tiny, np.where(p < 0, -TOL.tiny, TOL.tiny), p)
-
-
 def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
                  derivatives: bool = True) -> LogImplicit:
     """``log F`` of a superquadric at object-frame points, with analytic derivatives.
@@ -72,8 +67,8 @@ def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
         Skip the derivatives (then ``d_*`` are empty arrays) when False.
     """
     d = p.shape[1]
-    ps = _safe(p)
-    la = np.log(np.abs(ps)) - np.log(size)  # log|p_i / a_i|, (N, d)
+    ap = np.maximum(np.abs(p), TOL.tiny)  # |p| floored so points on a symmetry plane are finite
+    la = np.log(ap) - np.log(size)  # log|p_i / a_i|, (N, d)
     if d == 3:
         e1, e2 = float(eps[0]), float(eps[1])
         lx = 2.0 * la[:, 0] / e2
@@ -110,7 +105,7 @@ def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
         pd[:, 0] = k * sx
         pd[:, 1] = k * sy
         d_eps = (-(sx * lx + sy * ly) / e)[:, None]
-    return LogImplicit(lf=lf, d_p=pd / ps, d_lnsize=-pd, d_eps=d_eps)
+    return LogImplicit(lf=lf, d_p=pd / np.copysign(ap, p), d_lnsize=-pd, d_eps=d_eps)
 
 
 def to_object(params: SuperquadricParams, x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,186 @@
+"""CLI commands of the numerical core: ``fit``, ``generate``, ``demo``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+import shapelib
+from shapelib.errors import InvalidParameterError
+
+from .common import clean_errors, cli, emit_json
+
+MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_sensitive=False)
+
+
+@cli.command("fit")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--model", type=MODEL_CHOICES, default="superquadric", show_default=True,
+              help="Model to fit (2-column files give the 2D superellipse).")
+@click.option("--eof", type=click.Choice(["eof1", "eof2", "eof3", "radial"]), default=None,
+              help="Error of fit (default eof3 in 3D, eof2 in 2D).")
+@click.option("--optimizer", type=click.Choice(["lm", "ga", "hybrid"]), default="lm",
+              show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random choice.")
+@click.option("--samples", "n_samples", type=int, default=4096, show_default=True,
+              help="Points sampled from a mesh file.")
+@click.option("--robust", type=click.Choice(["auto", "on", "off"]), default="auto",
+              show_default=True, help="EM inlier weighting against stray points.")
+@click.option("--control-points", nargs=2, type=int, default=None,
+              help="Extended model: MIN MAX control points per exponent.")
+@click.option("--segment", is_flag=True, help="Split at concavities and fit the parts.")
+@click.option("--slices", type=float, default=None, metavar="THICKNESS",
+              help="Fit stacked 2D contours of this thickness.")
+@click.option("--outline", is_flag=True, help="FILE is an image: fit its outline (2D).")
+@click.option("--json", "as_json", is_flag=True, help="Print exactly the to_dict() JSON.")
+@clean_errors
+def fit_cmd(file: Path, model: str, eof: str | None, optimizer: str, seed: int, n_samples: int,
+            robust: str, control_points: tuple[int, int] | None, segment: bool,
+            slices: float | None, outline: bool, as_json: bool) -> None:
+    """Fit a model to the points or mesh in FILE and print the result."""
+    if outline:
+        points = shapelib.outline_from_image(file)
+    else:
+        points = shapelib.load_points(file, n_samples=n_samples, seed=seed)
+    rob: str | bool = "auto" if robust == "auto" else robust == "on"
+    kwargs: dict = {"seed": seed, "eof": eof, "optimizer": optimizer, "robust": rob}
+    if control_points is not None:
+        if model != "extended":
+            raise InvalidParameterError("--control-points needs --model extended")
+        kwargs["control_points"] = tuple(control_points)
+    if segment:
+        res = shapelib.segment_fit(points, model=model, **kwargs)
+    elif slices is not None:
+        res = shapelib.slice_fit(points, thickness=slices, seed=seed)
+    else:
+        res = shapelib.fit(points, model=model, **kwargs)
+    d = res.to_dict()
+    if as_json:
+        emit_json(d)
+        return
+    _print_summary(file.name, d)
+
+
+def _print_summary(name: str, d: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    p = d.get("params", {})
+    t = Table(title=f"{d.get('model')} fit of {name}", show_header=False)
+    for key in ("size", "eps", "translation"):
+        if key in p:
+            t.add_row(key, "  ".join(f"{v:.4g}" for v in p[key]))
+    for key in ("eof", "volume", "n_points", "nfev", "runtime_s", "success", "message"):
+        if key in d:
+            v = d[key]
+            t.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
+    Console().print(t)
+
+
+@cli.command("generate")
+@click.option("--model", type=click.Choice(["superquadric", "superellipse", "extended"]),
+              default="superquadric", show_default=True)
+@click.option("--size", type=float, multiple=True, required=False,
+              help="Semi-axes (3 values in 3D, 2 in 2D); repeat or give after --size.")
+@click.option("--eps", type=float, multiple=True, help="Exponents (2 in 3D, 1 in 2D).")
+@click.option("--controls-eta", type=str, default=None,
+              help="Extended: comma-separated latitude exponent control values.")
+@click.option("--controls-omega", type=str, default=None,
+              help="Extended: comma-separated longitude exponent control values.")
+@click.option("-n", "--n", "n", type=int, default=2000, show_default=True)
+@click.option("--noise", type=float, default=0.0, show_default=True,
+              help="Gaussian noise, fraction of the largest semi-axis.")
+@click.option("--outliers", type=float, default=0.0, show_default=True,
+              help="Fraction of points replaced by uniform strays.")
+@click.option("--partial", is_flag=True, help="Keep a half-cut partial view.")
+@click.option("--pose", type=click.Choice(["random", "identity"]), default="random",
+              show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the true parameters as JSON.")
+@clean_errors
+def generate_cmd(model: str, size: tuple[float, ...], eps: tuple[float, ...],
+                 controls_eta: str | None, controls_omega: str | None, n: int, noise: float,
+                 outliers: float, partial: bool, pose: str, seed: int, output: Path,
+                 as_json: bool) -> None:
+    """Write a synthetic cloud (the method's random curve generator) to OUTPUT."""
+    truth: Any
+    if model == "extended":
+        from shapelib.extended import generate_extended
+
+        pts, truth = generate_extended(
+            size=list(size) or [1.0, 0.7, 0.5], controls_eta=_floats(controls_eta),
+            controls_omega=_floats(controls_omega), n=n, noise=noise, pose=pose, seed=seed)
+    else:
+        dim = 3 if model == "superquadric" else 2
+        sz = list(size) or ([1.0, 0.7, 0.5] if dim == 3 else [1.0, 0.6])
+        ep = list(eps) or ([1.0, 1.0] if dim == 3 else [1.0])
+        pts, truth = shapelib.generate_with_truth(model, size=sz, eps=ep, n=n, noise=noise,
+                                                  outliers=outliers, partial=partial, pose=pose,
+                                                  seed=seed)
+    shapelib.save_points(output, pts)
+    info = {"output": str(output), "n_points": int(len(pts)), "model": model,
+            "truth": truth.to_dict(), "seed": seed}
+    if as_json:
+        emit_json(info)
+    else:
+        click.echo(f"wrote {len(pts)} points to {output}")
+
+
+def _floats(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.replace(" ", ",").split(",") if v]
+    except ValueError:
+        raise InvalidParameterError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+@cli.command("demo")
+@click.option("-n", "n", type=int, default=6, show_default=True, help="Synthetic specimens.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True)
+@clean_errors
+def demo_cmd(n: int, seed: int, as_json: bool) -> None:
+    """Generate synthetic specimens in random poses, fit them, compare with the truth."""
+    from shapelib.metrics import surface_distance
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        size = rng.uniform(0.3, 1.0, 3)
+        eps = rng.uniform(0.2, 1.8, 2)
+        pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=2000, noise=0.01,
+                                                  seed=seed + i)
+        res = shapelib.fit(pts, seed=seed)
+        err = surface_distance(res.params, truth, n=2000) / float(size.max())
+        rows.append({
+            "specimen": i, "true_size": sorted(truth.size.tolist()),
+            "fit_size": sorted(res.params.size.tolist()), "true_eps": truth.eps.tolist(),
+            "fit_eps": res.params.eps.tolist(), "surface_error_rel": err,
+            "runtime_ms": 1e3 * res.runtime_s,
+        })
+    if as_json:
+        emit_json({"specimens": rows})
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="shapelib demo: recovered vs true (1% noise, random poses)")
+    for col in ("#", "true sizes (sorted)", "fitted sizes", "true eps", "fitted eps",
+                "surface err", "ms"):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(str(r["specimen"]), _fmt(r["true_size"]), _fmt(r["fit_size"]),
+                  _fmt(r["true_eps"]), _fmt(r["fit_eps"]), f"{100 * r['surface_error_rel']:.2f}%",
+                  f"{r['runtime_ms']:.1f}")
+    Console().print(t)
+    click.echo("(sizes sorted: the fitted axis order may differ from the generator's; exponents "
+               "follow the fitted axes)")
+
+
+def _fmt(v: list[float]) -> str:
+    return " ".join(f"{x:.3f}" for x in v)
