@@ -13,6 +13,40 @@ from shapelib.errors import InvalidParameterError
 
 from .common import clean_errors, cli, emit_json
 
+class MultiValueCommand(click.Command):
+    """A command whose ``--size`` / ``--eps`` options take several values after one flag.
+
+    click options have a fixed arity, but ``generate --size A1 A2 A3`` (3D) and
+    ``--size A1 A2`` (2D) differ; the arguments are rewritten to ``--size A1 --size A2 ...``
+    before parsing (numbers only, so the next option ends the list).
+    """
+
+    multi = ("--size", "--eps")
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        out: list[str] = []
+        i = 0
+        while i < len(args):
+            a = args[i]
+            out.append(a)
+            i += 1
+            if a in self.multi and i < len(args):
+                out.append(args[i])
+                i += 1
+                while i < len(args) and _is_number(args[i]):
+                    out += [a, args[i]]
+                    i += 1
+        return super().parse_args(ctx, out)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_sensitive=False)
 
 
@@ -80,12 +114,13 @@ def _print_summary(name: str, d: dict) -> None:
     Console().print(t)
 
 
-@cli.command("generate")
+@cli.command("generate", cls=MultiValueCommand)
 @click.option("--model", type=click.Choice(["superquadric", "superellipse", "extended"]),
               default="superquadric", show_default=True)
 @click.option("--size", type=float, multiple=True, required=False,
-              help="Semi-axes (3 values in 3D, 2 in 2D); repeat or give after --size.")
-@click.option("--eps", type=float, multiple=True, help="Exponents (2 in 3D, 1 in 2D).")
+              help="Semi-axes: --size A1 A2 A3 (3D) or --size A1 A2 (2D).")
+@click.option("--eps", type=float, multiple=True,
+              help="Exponents: --eps E1 E2 (3D) or --eps E (2D).")
 @click.option("--controls-eta", type=str, default=None,
               help="Extended: comma-separated latitude exponent control values.")
 @click.option("--controls-omega", type=str, default=None,
