@@ -40,8 +40,10 @@ def make_engine(url: str, *, busy_timeout_s: float = 60.0) -> Engine:
         cur.execute("PRAGMA foreign_keys = ON")
         if not memory:
             cur.execute("PRAGMA journal_mode = WAL")
-            # FULL: a committed fit survives power loss, not just kill -9 (cost: one fsync).
-            cur.execute("PRAGMA synchronous = FULL")
+            # NORMAL in WAL mode: a commit survives the process being killed (the WAL is in
+            # the OS cache) but not a power cut; FULL fsyncs every commit and halved the
+            # ingest rate here.
+            cur.execute("PRAGMA synchronous = NORMAL")
         cur.close()
 
     @event.listens_for(engine, "begin")

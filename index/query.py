@@ -101,8 +101,8 @@ def describe(db: ShapeDB, ids: list[int]) -> dict[int, dict[str, Any]]:
             .join(Scan, Experiment.scan_id == Scan.id)
             .join(Specimen, Scan.specimen_id == Specimen.id)
             .where(Experiment.id.in_(ids)))
-    with read_session(db.engine) as s:
-        rows = s.execute(stmt).all()
+    with db.engine.connect() as c:
+        rows = c.execute(stmt).all()
     return {r[0]: {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9],
                    "scan_id": r[5], "source": r[6], "model": r[1], "signature_space": r[2],
                    "eof": r[3], "rerun_of": r[4]} for r in rows}

@@ -291,7 +291,7 @@ class ShapeDB:
                         source_name=_source_name(info.get("source") or prep.task.path),
                         source_format=info.get("format"), sampling=prep.sampling,
                         info=info, points_codec=POINTS_CODEC,
-                        points=compress_points(pts))
+                        points=prep.blob or compress_points(pts))
             s.add(scan)
             s.flush()
         existing = dict(s.execute(select(Experiment.dedup_key, Experiment.id).where(

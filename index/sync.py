@@ -92,6 +92,13 @@ class IndexManager:
             return self._loaded[space]
 
     def _sync(self, space: str) -> list[str]:
+        vi = self._loaded.get(space)
+        if vi is not None:  # fast path of every query: one small Core select
+            with self.engine.connect() as c:
+                row = c.execute(select(IndexState.uid, IndexState.seq, IndexState.delete_seq)
+                                .where(IndexState.space == space)).first()
+            if row is not None and (vi.state_uid, vi.seq, vi.delete_seq) == tuple(row):
+                return []
         with read_session(self.engine) as s:
             st = s.get(IndexState, space)
             if st is None:

@@ -47,6 +47,22 @@ DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "ivf": {"nlist": None, "nprobe": 16},
 }
 SIDECAR_FORMAT = "shapelib-faiss-sidecar-v1"
+#: Searches of at most this many queries run on one OpenMP thread: measured on 2 busy cores,
+#: one query over 100k flat vectors took 52 ms with 2 threads (spinning) and 0.6 ms with 1.
+_SMALL_BATCH = 8
+
+
+@contextlib.contextmanager
+def _single_thread(active: bool) -> Iterator[None]:
+    if not active:
+        yield
+        return
+    before = faiss.omp_get_max_threads()
+    faiss.omp_set_num_threads(1)
+    try:
+        yield
+    finally:
+        faiss.omp_set_num_threads(before)
 
 
 def index_options(index_type: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -116,7 +132,8 @@ class VectorIndex:
             inner = faiss.IndexIVFFlat(quantizer, dim, int(nlist), faiss.METRIC_L2)
             inner.train(vecs if n >= nlist else np.zeros((max(int(nlist), 1), dim), np.float32))
             inner.nprobe = min(int(opts["nprobe"]), int(nlist))
-            quantizer.this.disown()  # ownership passes to the C++ index (no double free)
+            # ownership passes to the C++ index (no double free when Python lets go)
+            quantizer.this.disown()  # type: ignore[attr-defined]
             inner.own_fields = True
         idmap = faiss.IndexIDMap2(inner)
         inner.this.disown()
@@ -197,7 +214,8 @@ class VectorIndex:
             else:
                 params = faiss.SearchParameters(sel=sel)  # type: ignore[call-arg]
             params._sel = sel  # keep alive during the call
-        d2, ids = self.index.search(q, k, params=params)
+        with _single_thread(len(q) <= _SMALL_BATCH):
+            d2, ids = self.index.search(q, k, params=params)
         d2 = np.where(ids < 0, np.inf, d2)
         return d2, ids
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import Engine, select
 
-from .codec import canonical_points, points_sha256
+from .codec import canonical_points, compress_points, points_sha256
 from .db import make_engine, read_session
 from .models import Experiment, Scan
 from .records import FitRecord, dedup_key, default_model, load_core, run_fit
@@ -48,6 +48,7 @@ class Prepared:
     info: dict[str, Any] = field(default_factory=dict)
     sampling: dict[str, Any] = field(default_factory=dict)
     keys: list[str] = field(default_factory=list)
+    blob: bytes = b""
     records: list[FitRecord] = field(default_factory=list)
     error: str | None = None
 
@@ -93,6 +94,7 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
             raise ValueError("points contain NaN or infinite coordinates")
         out.points, out.info = a, dict(info)
         out.sha256 = points_sha256(a)
+        out.blob = compress_points(a)  # in the worker: keeps the single writer lean
         out.sampling = {"n_samples": task.n_samples, "seed": task.seed}
         if engine is None and task.url is not None:
             engine = _reader(task.url)

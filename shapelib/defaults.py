@@ -46,8 +46,18 @@ class Tolerances:
         A fit whose RMS radial residual exceeds ``escalate_factor * local noise +
         escalate_floor`` (normalised units) is taken to sit in a wrong basin, and a wider set
         of starts (partial-view centres included) is searched.
+    em_steps : int
+        Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
+    em_tol : float
+        EM stops when no inlier probability moved by more than this.
+    density_points : int
+        Seeded subsample on which stray points are detected (k-NN density) and the EM
+        iterations run.
+    sparse_fraction : float
+        ``robust="auto"`` turns the robust stage on when more than this fraction of the density
+        subsample lies in sparse neighbourhoods.
     robust_iters : int
-        Outer EM iterations of the robust (Gaussian + uniform mixture) fit.
+        Maximum outer EM iterations of the robust (Gaussian + uniform mixture) fit.
     robust_min_weight : float
         Points whose inlier probability is below this are reported as outliers.
     centre_margin : float
@@ -72,11 +82,15 @@ class Tolerances:
     lm_gtol: float = 1e-10
     lm_max_nfev: int = 200
     start_max_nfev: int = 30
-    start_points: int = 256
+    start_points: int = 160
     polish_points: int = 800
     escalate_factor: float = 2.5
     escalate_floor: float = 2e-3
     robust_iters: int = 12
+    em_steps: int = 8
+    em_tol: float = 0.02
+    density_points: int = 500
+    sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5
     percentile: float = 97.5
     turn_ratio: float = 1.5

@@ -212,3 +212,86 @@ def eof_value(params: SuperquadricParams, x: np.ndarray, eof: str,
                    r0=params.rotation if params.dim == 3 else np.eye(3),
                    sqrt_w=None if weights is None else np.sqrt(weights))
     return prob.cost(prob.pack(params))
+
+
+def evaluate_batch(x: np.ndarray, eof: str, thetas: np.ndarray, r0s: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals and Jacobians of K parameter vectors on the same points at once.
+
+    The multi-start probes rank several starts on one subsample; evaluating them together
+    amortises numpy's per-call overhead, which dominates at a few hundred points.
+
+    Parameters
+    ----------
+    x : (N, d) float
+    eof : str
+    thetas : (K, n) float
+        Parameter vectors, laid out as for :class:`Problem`.
+    r0s : (K, 3, 3) float, optional
+        Reference rotations (3D).
+
+    Returns
+    -------
+    r : (K, N) float
+    jac : (K, N, n) float
+        Identical, row by row, to :meth:`Problem.evaluate` with the matching ``r0``.
+    """
+    thetas = np.atleast_2d(np.asarray(thetas, float))
+    kk = len(thetas)
+    d = x.shape[1]
+    n = n_params(d)
+    size = np.exp(thetas[:, :d])
+    ne = 2 if d == 3 else 1
+    eps = thetas[:, d:d + ne]
+    t = thetas[:, -d:]
+    if d == 3:
+        r0s = np.broadcast_to(np.eye(3), (kk, 3, 3)) if r0s is None else r0s
+        rot = np.stack([r0s[i] @ exp_so3(thetas[i, 5:8]) for i in range(kk)])
+        jr = np.stack([right_jacobian_so3(thetas[i, 5:8]) for i in range(kk)])
+    else:
+        rot = np.stack([rot2d(th[3]) for th in thetas])
+        drot = np.stack([d_rot2d(th[3]) for th in thetas])
+    y = x[None, :, :] - t[:, None, :]
+    p = y @ rot
+    li = log_implicit(p, size, eps)
+    lf = li.lf
+    e = eps[:, 0:1]
+
+    def pose(g: np.ndarray) -> np.ndarray:
+        if d == 3:
+            c = np.empty_like(g)
+            c[..., 0] = g[..., 1] * p[..., 2] - g[..., 2] * p[..., 1]
+            c[..., 1] = g[..., 2] * p[..., 0] - g[..., 0] * p[..., 2]
+            c[..., 2] = g[..., 0] * p[..., 1] - g[..., 1] * p[..., 0]
+            d_rot = c @ jr
+        else:
+            d_rot = np.einsum("knj,kjl,knl->kn", y, drot, g)[..., None]
+        return np.concatenate([d_rot, -(g @ rot.transpose(0, 2, 1))], axis=-1)
+
+    dlf = np.concatenate([li.d_lnsize, li.d_eps, pose(li.d_p)], axis=-1)
+    ie = d
+    if eof == "eof1":
+        f = np.exp(np.minimum(lf, 700.0))
+        return 1.0 - f, -f[..., None] * dlf
+    if eof in ("eof2", "eof3"):
+        g = np.exp(np.minimum(e * lf, 700.0))
+        r = 1.0 - g
+        dge = e[..., None] * dlf
+        dge[..., ie] += lf
+        jac = -g[..., None] * dge
+        if eof == "eof3":
+            s = np.exp(np.sum(thetas[:, :d], axis=1) / 4.0)[:, None]
+            jac = s[..., None] * jac
+            jac[..., :d] += (0.25 * s * r)[..., None]
+            r = s * r
+        return r, jac
+    rho = np.linalg.norm(p, axis=-1)
+    h = np.exp(-0.5 * e * lf)
+    r = rho * (1.0 - h)
+    dhe = e[..., None] * dlf
+    dhe[..., ie] += lf
+    jac = (0.5 * rho * h)[..., None] * dhe
+    phat = p / np.maximum(rho, 1e-300)[..., None]
+    jac[..., d + ne:] += (1.0 - h)[..., None] * pose(phat)
+    assert jac.shape == (kk, len(x), n)
+    return r, jac

@@ -408,7 +408,8 @@ class ExtendedParams:
         return m, m
 
     def mesh(self, resolution: int = 64):
-        """Closed, watertight ``trimesh.Trimesh`` (3D), world coordinates.
+        """Closed, watertight ``trimesh.Trimesh`` (3D), world coordinates; in 2D the closed
+        polyline ``polyline(4 * resolution)`` (as :meth:`shapelib.FitResult.mesh`).
 
         Vertices lie on the surface.  The grid is the classical superellipsoid parameter grid
         with the mean exponents, mapped to rays, so vertices crowd where a blunt or pinched
@@ -417,7 +418,8 @@ class ExtendedParams:
         """
         import trimesh
 
-        self._need(3, "mesh")
+        if self.dim == 2:
+            return self.polyline(4 * int(resolution))
         from .superquadric import _spow
 
         n_eta = max(int(resolution), 4)

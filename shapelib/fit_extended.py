@@ -59,6 +59,11 @@ class ExtendedDefaults:
         GA settings of each level (optimizer "ga" / "hybrid").
     ga_points : int
         Subsample used by the GA objective.
+    size_max : float
+        Largest semi-axis in the normalised frame (unit RMS radius).  Exponents stay below 2,
+        so the surface passes through ``(+-a1, 0, 0)`` etc. and a good fit has every semi-axis
+        within the cloud's reach; without the bound a poorly fitting cloud (several parts) can
+        drift to slabs hundreds of times its size.
     level_points : int
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
@@ -72,7 +77,8 @@ class ExtendedDefaults:
     ga_population: int = 32
     ga_generations: int = 40
     ga_points: int = 600
-    level_points: int = 1500
+    level_points: int = 1000
+    size_max: float = 4.0
 
 
 EXT = ExtendedDefaults()
@@ -168,7 +174,7 @@ class ExtendedProblem:
         nr = 3 if d == 3 else 1
         lo = np.concatenate([np.full(d, np.log(TOL.size_min_rel)), np.full(nc, TOL.eps_min),
                              np.full(nr + d, -np.inf)])
-        hi = np.concatenate([np.full(d, np.log(1e3)), np.full(nc, TOL.eps_max),
+        hi = np.concatenate([np.full(d, np.log(EXT.size_max)), np.full(nc, TOL.eps_max),
                              np.full(nr + d, np.inf)])
         return lo, hi
 
@@ -315,9 +321,7 @@ class ExtendedFitResult(FitResult):
         return self.params.sample_surface(int(n), seed=seed)
 
     def mesh(self, resolution: int = 64):
-        if self.dim == 3:
-            return self.params.mesh(resolution)
-        return self.params.polyline(4 * resolution)
+        return self.params.mesh(resolution)
 
     def inside_outside(self, x: np.ndarray) -> np.ndarray:
         return self.params.inside_outside(x)

@@ -15,14 +15,15 @@ The pipeline, on points already normalised to zero mean and unit RMS radius:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
 from .defaults import TOL
-from .eof import Problem
-from .lm import lm_probe
+from .eof import Problem, evaluate_batch
+from .lm import lm_probe, lm_probe_batch
 from .moments import moment_starts
 from .params import SuperquadricParams
 from .superquadric import radial_distance
@@ -159,7 +160,7 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
 def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
            rounds: tuple[tuple[int, int], ...] = ((99, 4), (2, 10))
            ) -> tuple[list[tuple[float, SuperquadricParams]], int]:
-    """Successive halving of starts with a few Marquardt steps per round.
+    """Successive halving of starts with a few Marquardt steps per round, all starts batched.
 
     ``rounds`` is a sequence of ``(keep, iterations)``: keep the best ``keep`` candidates of
     the previous round and give each ``iterations`` more steps.  Returns the survivors of the
@@ -168,16 +169,20 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
     dim = x.shape[1]
     lo, hi = _probe_lo_hi(dim, x)
     nfev = 0
-    scored = [(np.inf, s) for s in starts]
+    cands = list(starts)
+    ranked: list[tuple[float, SuperquadricParams]] = []
     for keep, iters in rounds:
-        nxt = []
-        for _, s in scored[:keep]:
-            pr = Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3))
-            th, c, k = lm_probe(pr.evaluate, pr.pack(s), lo, hi, iters=iters)
-            nfev += k
-            nxt.append((c, pr.unpack(th)))
-        scored = sorted(nxt, key=lambda t: t[0])
-    return scored, nfev
+        cands = cands[:keep]
+        probs = [Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3)) for s in cands]
+        th0 = np.stack([pr.pack(s) for pr, s in zip(probs, cands, strict=True)])
+        r0s = np.stack([pr.r0 for pr in probs]) if dim == 3 else None
+        th, cost, k = lm_probe_batch(partial(evaluate_batch, x, eof, r0s=r0s), th0, lo, hi,
+                                     iters=iters)
+        nfev += k * len(cands)
+        order = np.argsort(cost, kind="stable")
+        ranked = [(float(cost[i]), probs[i].unpack(th[i])) for i in order]
+        cands = [p for _, p in ranked]
+    return ranked, nfev
 
 
 def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
@@ -279,23 +284,22 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     start : SuperquadricParams, optional
         Use this single start instead of the moment starts.
     """
-    dim = x.shape[1]
     rng = np.random.default_rng(seed)
     n = len(x)
     nfev = 0
-    w0 = None
+    w0 = None  # 0/1 density weights of the points in ``dens_i`` when strays are present
+    dens_i = rng.choice(n, min(n, TOL.density_points), replace=False)
     if robust is not False:
-        sub_i = rng.choice(n, min(n, 500), replace=False)
-        trigger = float(np.mean(sparse_points(x[sub_i]))) > 0.03
-        if robust is True or trigger:
-            w0 = np.where(sparse_points(x), 0.0, 1.0)
+        sparse = sparse_points(x[dens_i])
+        if robust is True or float(np.mean(sparse)) > TOL.sparse_fraction:
+            w0 = np.where(sparse, 0.0, 1.0)
     if start is not None:
         starts = [start]
     else:
-        starts = moment_starts(x if w0 is None else x[w0 > 0])
+        starts = moment_starts(x if w0 is None else x[dens_i[w0 > 0]])
         if not multistart:
             starts = starts[:1]
-    pool = np.arange(n) if w0 is None else np.flatnonzero(w0 > 0)
+    pool = np.arange(n) if w0 is None else dens_i[w0 > 0]
     pick = pool if len(pool) <= TOL.start_points else rng.choice(pool, TOL.start_points,
                                                                  replace=False)
     if len(starts) > 1:
@@ -304,9 +308,11 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         cur = ranked[0][1]
     else:
         cur = starts[0]
-    cur, k, ok, msg = staged_polish(x, cur, eof, w0, max_nfev, rng)
-    nfev += k
+    ok, msg = True, "not polished"
     escalated = False
+    if w0 is None:
+        cur, k, ok, msg = staged_polish(x, cur, eof, None, max_nfev, rng)
+        nfev += k
     if multistart and start is None and w0 is None:
         # A fit much worse than the local noise is a wrong basin: search harder.
         rms = float(np.sqrt(np.mean(radial_distance(cur, x) ** 2)))
@@ -321,34 +327,81 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 nfev += k
                 if eof_cost(new, x, eof) < eof_cost(cur, x, eof):
                     cur, ok, msg = new, ok2, msg2
-    weights = np.ones(n) if w0 is None else w0
+    weights = np.ones(n)
     robust_iters = 0
     d = radial_distance(cur, x)
     use_robust = w0 is not None or (robust == "auto" and heavy_tailed(d))
     if use_robust:
-        span = np.ptp(x, axis=0)
-        box = float(np.prod(np.maximum(span, 1e-6)))
-        inl = weights > 0.5 if w0 is not None else np.abs(d) < 3 * 1.4826 * np.median(np.abs(d))
-        sigma = max(float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else 1e-2, 1e-4)
-        pi_in = float(np.clip(inl.mean(), 0.05, 0.99))
-        for it in range(TOL.robust_iters):
-            robust_iters = it + 1
-            w_new = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
-            sigma = max(float(np.sqrt((w_new @ d**2) / max(w_new.sum(), 1e-12))), 1e-4)
-            pi_in = float(np.clip(w_new.mean(), 0.05, 0.999))
-            prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
-                           sqrt_w=np.sqrt(w_new))
-            th, k, ok, msg = polish(prob, prob.pack(cur), max(20, max_nfev // 4))
-            nfev += k
-            new = prob.unpack(th)
-            d = radial_distance(new, x)
-            change = float(np.max(np.abs(w_new - weights)))
-            weights = w_new
-            cur = new
-            if change < 0.02 and it > 0:
-                break
-        weights = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
+        cur, weights, robust_iters, k, ok, msg = _em(x, cur, eof, w0, dens_i, d, rng,
+                                                     max_nfev)
+        nfev += k
+        if multistart and start is None and len(starts) > 1:
+            # The first probe ran on density-filtered points that still hold some strays;
+            # rank the starts again on the EM inliers and redo EM if another basin wins.
+            inl = dens_i[weights[dens_i] >= TOL.robust_min_weight]
+            if len(inl) > 4 * len(starts):
+                ranked, k = _probe(x[inl], moment_starts(x[inl]), eof)
+                nfev += k
+                if ranked[0][0] < 0.9 * eof_cost(cur, x[inl], eof):
+                    d = radial_distance(ranked[0][1], x)
+                    new = _em(x, ranked[0][1], eof, (weights[dens_i] >= 0.5).astype(float),
+                              dens_i, d, rng, max_nfev)
+                    nfev += new[3]
+                    w_in = new[1] >= TOL.robust_min_weight
+                    if eof_cost(new[0], x[w_in], eof) <= eof_cost(cur, x[w_in], eof):
+                        cur, weights, ok, msg = new[0], new[1], new[4], new[5]
+                        robust_iters += new[2]
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,
                       outlier_fraction=float(np.mean(weights < TOL.robust_min_weight)))
+
+
+def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
+        dens_i: np.ndarray, d: np.ndarray, rng: np.random.Generator, max_nfev: int
+        ) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
+    """EM over the Gaussian + uniform mixture: weights <-> weighted LM, until weights settle.
+
+    The iterations run on the density subsample ``dens_i`` (generalised EM: a few Marquardt
+    steps per M-step); the final weights and a scipy polish then use every point.
+    """
+    dim = x.shape[1]
+    span = np.ptp(x, axis=0)
+    box = float(np.prod(np.maximum(span, 1e-6)))
+    xs = x[dens_i]
+    ds = d[dens_i]
+    if w0 is not None:
+        inl = w0 > 0.5
+    else:
+        inl = np.abs(ds) < 3 * 1.4826 * np.median(np.abs(ds))
+    sigma = max(float(np.sqrt(np.mean(ds[inl] ** 2))) if inl.any() else 1e-2, 1e-4)
+    pi_in = float(np.clip(inl.mean(), 0.05, 0.99))
+    w_prev = inl.astype(float)
+    lo, hi = _probe_lo_hi(dim, xs)
+    nfev = 0
+    it = 0
+    for it in range(1, TOL.robust_iters + 1):
+        w = mixture_weights(ds, sigma, pi_in, _surface_area(cur), box)
+        sigma = max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4)
+        pi_in = float(np.clip(w.mean(), 0.05, 0.999))
+        prob = Problem(x=xs, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
+                       sqrt_w=np.sqrt(w))
+        th, _, k = lm_probe(prob.evaluate, prob.pack(cur), lo, hi, iters=TOL.em_steps,
+                            rtol=1e-7)
+        nfev += k
+        cur = prob.unpack(th)
+        ds = radial_distance(cur, xs)
+        change = float(np.max(np.abs(w - w_prev)))
+        w_prev = w
+        if change < TOL.em_tol and it > 1:
+            break
+    d = radial_distance(cur, x)
+    w = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
+    prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=np.sqrt(w))
+    th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
+    nfev += k
+    cur = prob.unpack(th)
+    d = radial_distance(cur, x)
+    sigma = max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4)
+    w = mixture_weights(d, sigma, float(np.clip(w.mean(), 0.05, 0.999)), _surface_area(cur), box)
+    return cur, w, it, nfev, ok, msg

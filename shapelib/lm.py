@@ -66,3 +66,51 @@ def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0:
             if lam > 1e8:
                 break
     return theta, cost, nfev
+
+
+def lm_probe_batch(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                   thetas0: np.ndarray, lower: np.ndarray, upper: np.ndarray, iters: int = 4,
+                   lam0: float = 1e-3) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`lm_probe` for K starts at once (same steps, one damping factor per start).
+
+    Parameters
+    ----------
+    fun : callable
+        ``thetas (K, n) -> (residuals (K, N), jacobians (K, N, n))``.
+    thetas0 : (K, n) float
+
+    Returns
+    -------
+    thetas : (K, n) float
+    costs : (K,) float
+    nfev : int
+        Batched evaluations (each covers all K starts).
+    """
+    th = np.clip(np.asarray(thetas0, float), lower, upper)
+    r, j = fun(th)
+    cost = np.einsum("kn,kn->k", r, r)
+    lam = np.full(len(th), lam0)
+    n = th.shape[1]
+    eye = np.eye(n)
+    nfev = 1
+    for _ in range(iters):
+        jt = j.transpose(0, 2, 1)
+        jtj = jt @ j
+        g = np.einsum("kni,kn->ki", j, r)
+        diag = np.maximum(np.einsum("kii->ki", jtj), 1e-12)
+        a = jtj + lam[:, None, None] * diag[:, :, None] * eye
+        try:
+            step = np.linalg.solve(a, -g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            step = np.stack([np.linalg.lstsq(a[i], -g[i], rcond=None)[0] for i in range(len(a))])
+        cand = np.clip(th + step, lower, upper)
+        r_c, j_c = fun(cand)
+        nfev += 1
+        c_c = np.einsum("kn,kn->k", r_c, r_c)
+        better = np.isfinite(c_c) & (c_c < cost)
+        th = np.where(better[:, None], cand, th)
+        r = np.where(better[:, None], r_c, r)
+        j = np.where(better[:, None, None], j_c, j)
+        cost = np.where(better, c_c, cost)
+        lam = np.where(better, np.maximum(lam / 10.0, 1e-9), np.minimum(lam * 10.0, 1e8))
+    return th, cost, nfev

@@ -55,25 +55,33 @@ def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
                  derivatives: bool = True) -> LogImplicit:
     """``log F`` of a superquadric at object-frame points, with analytic derivatives.
 
+    Leading batch dimensions broadcast: ``p`` (..., N, d) with ``size`` (..., d) and ``eps``
+    (..., k) evaluates several models at once (the multi-start probes use K models).
+
     Parameters
     ----------
-    p : (N, d) float
+    p : (..., N, d) float
         Points in the object frame, d = 2 or 3.
-    size : (d,) float
+    size : (..., d) float
         Semi-axes (> 0).
-    eps : (2,) or (1,) float
+    eps : (..., 2) or (..., 1) float
         Exponents (3D: e1, e2; 2D: e).
     derivatives : bool
         Skip the derivatives (then ``d_*`` are empty arrays) when False.
+
+    Returns
+    -------
+    LogImplicit
+        ``lf`` (..., N); ``d_p``, ``d_lnsize`` (..., N, d); ``d_eps`` (..., N, k).
     """
-    d = p.shape[1]
+    d = p.shape[-1]
     ap = np.maximum(np.abs(p), TOL.tiny)  # |p| floored so points on a symmetry plane are finite
-    la = np.log(ap) - np.log(size)  # log|p_i / a_i|, (N, d)
+    la = np.log(ap) - np.log(size)[..., None, :]  # log|p_i / a_i|
     if d == 3:
-        e1, e2 = float(eps[0]), float(eps[1])
-        lx = 2.0 * la[:, 0] / e2
-        ly = 2.0 * la[:, 1] / e2
-        lz = 2.0 * la[:, 2] / e1
+        e1, e2 = eps[..., 0:1], eps[..., 1:2]
+        lx = (2.0 / e2) * la[..., 0]
+        ly = (2.0 / e2) * la[..., 1]
+        lz = (2.0 / e1) * la[..., 2]
         la_xy = np.logaddexp(lx, ly)
         lt = la_xy * (e2 / e1)
         lf = np.logaddexp(lt, lz)
@@ -85,16 +93,17 @@ def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
         qz = 1.0 - qt
         k = 2.0 / e1
         pd = np.empty_like(p)  # p_i * dlogF/dp_i
-        pd[:, 0] = k * qt * sx
-        pd[:, 1] = k * qt * sy
-        pd[:, 2] = k * qz
-        d_eps = np.empty((p.shape[0], 2))
-        d_eps[:, 0] = -(qt * lt + qz * lz) / e1
-        d_eps[:, 1] = (qt / e1) * (la_xy - (sx * lx + sy * ly))
+        kq = k * qt
+        pd[..., 0] = kq * sx
+        pd[..., 1] = kq * sy
+        pd[..., 2] = k * qz
+        d_eps = np.empty(p.shape[:-1] + (2,))
+        d_eps[..., 0] = -(qt * lt + qz * lz) / e1
+        d_eps[..., 1] = (qt / e1) * (la_xy - (sx * lx + sy * ly))
     else:
-        e = float(eps[0])
-        lx = 2.0 * la[:, 0] / e
-        ly = 2.0 * la[:, 1] / e
+        e = eps[..., 0:1]
+        lx = (2.0 / e) * la[..., 0]
+        ly = (2.0 / e) * la[..., 1]
         lf = np.logaddexp(lx, ly)
         if not derivatives:
             return LogImplicit(lf, np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 1)))
@@ -102,9 +111,9 @@ def log_implicit(p: np.ndarray, size: np.ndarray, eps: np.ndarray,
         sy = 1.0 - sx
         k = 2.0 / e
         pd = np.empty_like(p)
-        pd[:, 0] = k * sx
-        pd[:, 1] = k * sy
-        d_eps = (-(sx * lx + sy * ly) / e)[:, None]
+        pd[..., 0] = k * sx
+        pd[..., 1] = k * sy
+        d_eps = (-(sx * lx + sy * ly) / e)[..., None]
     return LogImplicit(lf=lf, d_p=pd / np.copysign(ap, p), d_lnsize=-pd, d_eps=d_eps)
 
 

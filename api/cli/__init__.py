@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import click
 
-from .common import cli, main
-
 # Topic modules register their commands on ``cli`` when imported.
 from . import fit_cmds  # noqa: E402,F401  (registers fit, generate)
+from .common import cli, main
 
 try:  # the storage commands arrive with the index package
     from . import db_cmds  # noqa: F401

@@ -12,6 +12,8 @@ import shapelib
 from shapelib.errors import InvalidParameterError
 
 from .common import clean_errors, cli, emit_json
+from .db_cmds import _db_options, _open
+
 
 class MultiValueCommand(click.Command):
     """A command whose ``--size`` / ``--eps`` options take several values after one flag.
@@ -175,12 +177,23 @@ def _floats(text: str | None) -> list[float] | None:
 
 
 @cli.command("demo")
-@click.option("-n", "n", type=int, default=6, show_default=True, help="Synthetic specimens.")
+@click.option("-n", "n", type=int, default=6, show_default=True,
+              help="Synthetic specimens in the recovered-vs-true table.")
+@click.option("--per-class", type=click.IntRange(min=6), default=6, show_default=True,
+              help="Library specimens per shape class (>= 6 so precision@5 has 5 others).")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--json", "as_json", is_flag=True)
+@click.option("--no-library", is_flag=True, help="Only the recovered-vs-true table.")
+@_db_options
 @clean_errors
-def demo_cmd(n: int, seed: int, as_json: bool) -> None:
-    """Generate synthetic specimens in random poses, fit them, compare with the truth."""
+def demo_cmd(n: int, per_class: int, seed: int, no_library: bool, db_path: str | None,
+             index_dir: str | None, as_json: bool) -> None:
+    """The main job: fit synthetic specimens, then build, query and rerun a small library.
+
+    Part 1 generates specimens in random poses with 1% noise, fits them and compares the
+    recovered parameters with the truth.  Part 2 builds a labelled library of six shape
+    classes in the database (--db, SHAPELIB_DB, default ./shapelib.db), queries it, reruns an
+    experiment and reports precision@5.
+    """
     from shapelib.metrics import surface_distance
 
     rng = np.random.default_rng(seed)
@@ -198,13 +211,23 @@ def demo_cmd(n: int, seed: int, as_json: bool) -> None:
             "fit_eps": res.params.eps.tolist(), "surface_error_rel": err,
             "runtime_ms": 1e3 * res.runtime_s,
         })
+    library = None
+    if not no_library:
+        from index.demo import build_library
+
+        db = _open(db_path, index_dir)
+        try:
+            library = build_library(db, n_per_class=per_class, seed=seed)
+        finally:
+            db.close()
     if as_json:
-        emit_json({"specimens": rows})
+        emit_json({"specimens": rows, "library": library})
         return
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title="shapelib demo: recovered vs true (1% noise, random poses)")
+    con = Console()
+    t = Table(title="1. recovered vs true (1% noise, random poses)")
     for col in ("#", "true sizes (sorted)", "fitted sizes", "true eps", "fitted eps",
                 "surface err", "ms"):
         t.add_column(col)
@@ -212,9 +235,24 @@ def demo_cmd(n: int, seed: int, as_json: bool) -> None:
         t.add_row(str(r["specimen"]), _fmt(r["true_size"]), _fmt(r["fit_size"]),
                   _fmt(r["true_eps"]), _fmt(r["fit_eps"]), f"{100 * r['surface_error_rel']:.2f}%",
                   f"{r['runtime_ms']:.1f}")
-    Console().print(t)
-    click.echo("(sizes sorted: the fitted axis order may differ from the generator's; exponents "
-               "follow the fitted axes)")
+    con.print(t)
+    con.print("(sizes sorted: the fitted axis order may differ from the generator's)")
+    if library is None:
+        return
+    con.print(f"\n2. library: {library['specimens']} fits in space {library['space']} "
+              f"({library['stored']} stored now, {library['exists']} already stored)")
+    q = library["query"]
+    qt = Table(title=f"query: fit {library['fit_ids'][0]} ({library['classes'][0]}), top 5")
+    for col in ("fit", "name", "label", "distance"):
+        qt.add_column(col)
+    for r in q["results"]:
+        qt.add_row(str(r["fit_id"]), str(r["name"]), str(r["label"]), f"{r['distance']:.4f}")
+    con.print(qt)
+    rr = library["rerun"]
+    con.print(f"rerun of fit {library['fit_ids'][0]}: match={rr.get('match')} "
+              f"(max param diff {rr.get('max_param_diff', float('nan')):.2g}, "
+              f"max signature diff {rr.get('max_signature_diff', float('nan')):.2g})")
+    con.print(f"precision@{library['k']} over the library: {library['precision_at_k']:.3f}")
 
 
 def _fmt(v: list[float]) -> str:

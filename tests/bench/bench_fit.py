@@ -21,8 +21,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import shapelib  # noqa: E402
 from _common import pin_one_core, table, write_json  # noqa: E402
+
+import shapelib  # noqa: E402
 from shapelib.metrics import surface_distance  # noqa: E402
 
 CASES = {
@@ -54,7 +55,8 @@ def run_case(name: str, kw: dict, n_shapes: int, fit_kw: dict) -> dict:
         errs.append(surface_distance(res.params, truth, n=3000) / float(size.max()))
     t_ms = 1e3 * np.asarray(times)
     e = np.asarray(errs)
-    return {"case": name, "recovered": float(np.mean(e < 0.01)), "median_ms": float(np.median(t_ms)),
+    return {"case": name, "recovered": float(np.mean(e < 0.01)),
+            "median_ms": float(np.median(t_ms)),
             "p99_ms": float(np.percentile(t_ms, 99)), "median_err_pct": float(100 * np.median(e)),
             "max_err_pct": float(100 * e.max()), "n": n_shapes}
 
@@ -92,7 +94,8 @@ def main() -> None:
         e2.append(surface_distance(res.params, truth, n=2000) / float(size.max()))
     rows.append({"case": "2D superellipse, 500 pts, 1% noise", "method": "shapelib",
                  "recovered": float(np.mean(np.asarray(e2) < 0.01)),
-                 "median_ms": 1e3 * float(np.median(t2)), "p99_ms": 1e3 * float(np.percentile(t2, 99)),
+                 "median_ms": 1e3 * float(np.median(t2)),
+                 "p99_ms": 1e3 * float(np.percentile(t2, 99)),
                  "target_median_ms": 3, "n": n})
     # GA, 2,000 points
     tg, eg = [], []

@@ -102,9 +102,8 @@ def cli_runner() -> Any:
     from click.testing import CliRunner
 
     _import_cli()
-    from api.cli.common import cli
-
     import api.cli.db_cmds  # noqa: F401
+    from api.cli.common import cli
 
     runner = CliRunner()
 

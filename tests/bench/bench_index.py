@@ -1,0 +1,211 @@
+"""Benchmark of the store (issue 5): ingest rate, query latency, retrieval quality.
+
+Run from the repository root::
+
+    python tests/bench/bench_index.py [--quick]
+
+Prints a table and writes ``tests/bench/results/index.json``.  Targets: ingest >= 20 scans/s
+on 2 cores (4,000-point clouds, plain superquadric); query p50 <= 2 ms in process at 100,000
+stored fits; precision@5 >= 0.9 on the synthetic 6-class library; every real scan in
+``../shared/data/scans`` finds itself first from a rotated, resampled copy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from sqlalchemy import insert  # noqa: E402
+
+import shapelib  # noqa: E402
+from index import ShapeDB  # noqa: E402
+from index.codec import signature_bytes  # noqa: E402
+from index.db import write_session  # noqa: E402
+from index.demo import build_library  # noqa: E402
+from index.models import Experiment, Scan, Specimen, utcnow  # noqa: E402
+from index.sync import bump_state  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "index.json"
+DATA = REPO.parent / "shared" / "data"
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
+    q = q @ np.diag(np.sign(np.diag(r)))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
+    rng = np.random.default_rng(0)
+    d = tmp / "ingest"
+    d.mkdir()
+    for i in range(n_scans):
+        pts = shapelib.generate(model="superquadric", size=tuple(rng.uniform(0.5, 2, 3)),
+                                eps=tuple(rng.uniform(0.3, 1.5, 2)), n=4000, pose="random",
+                                seed=i)
+        np.save(d / f"scan{i:04d}.npy", pts)
+    with ShapeDB(tmp / "ingest.db") as db:
+        t0 = time.perf_counter()
+        rep = db.ingest([d], jobs=jobs)
+        wall = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        again = db.ingest([d], jobs=jobs)
+        wall_again = time.perf_counter() - t1
+    assert rep["stored"] == n_scans, rep["items"][:3]
+    return {"scans": n_scans, "jobs": jobs, "seconds": wall, "scans_per_s": n_scans / wall,
+            "reingest_exists": again["exists"], "reingest_seconds": wall_again}
+
+
+def bench_query(tmp: Path, n_fits: int, n_queries: int) -> dict[str, Any]:
+    try:
+        spaces = shapelib.signature_spaces()
+        space = next(s for s in spaces if s.startswith("superquadric"))
+    except (AttributeError, ImportError, StopIteration):  # core without signatures yet
+        spaces, space = {"bench-v1": {"dim": 32, "version": 1}}, "bench-v1"
+    dim = int(spaces[space]["dim"])
+    version = int(spaces[space].get("version", 1))
+    rng = np.random.default_rng(1)
+    vecs = rng.standard_normal((n_fits, dim)).astype(np.float32)
+    db = ShapeDB(tmp / "query.db")
+    t0 = time.perf_counter()
+    now = utcnow()
+    with write_session(db.engine) as s:
+        spec = Specimen(name="synthetic", label=None, meta={})
+        s.add(spec)
+        s.flush()
+        scan = Scan(specimen_id=spec.id, sha256="0" * 64, n_points=1, dim=3, source_name=None,
+                    source_format=None, sampling={}, info={}, points_codec="zlib-f8le",
+                    points=b"")
+        s.add(scan)
+        s.flush()
+        rows = [{"uid": uuid.uuid4().hex, "scan_id": scan.id, "model": "superquadric",
+                 "dedup_key": f"k{i}", "fit_kwargs": {}, "config": {}, "seed": 0,
+                 "versions": {}, "host": "bench", "started_at": now, "finished_at": now,
+                 "runtime_s": 0.0, "nfev": 0, "status": "ok", "success": True, "message": "",
+                 "params": {}, "eof": 0.0, "metrics": {}, "signature": signature_bytes(v),
+                 "signature_space": space, "signature_version": version,
+                 "signature_dim": dim, "created_at": now} for i, v in enumerate(vecs)]
+        for i in range(0, n_fits, 10_000):
+            s.execute(insert(Experiment), rows[i:i + 10_000])
+        bump_state(s, space=space, dim=dim, version=version, count=n_fits)
+    load_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    db.index.get(space)
+    build_s = time.perf_counter() - t0
+    out: dict[str, Any] = {"fits": n_fits, "dim": dim, "space": space,
+                           "sql_load_s": load_s, "index_build_s": build_s}
+    queries = vecs[rng.choice(n_fits, n_queries, replace=False)] + 0.01
+    for kind in ("flat", "hnsw"):
+        if kind != "flat":
+            rep = db.reindex(space=space, index_type=kind)[0]
+            out[f"{kind}_recall_at_10"] = rep["recall_at_10"]
+            out[f"{kind}_build_s"] = rep["build_s"]
+        for q in queries[:20]:  # warm up
+            db.query_vector(q, space=space, k=5)
+        ts = []
+        for q in queries:
+            t = time.perf_counter()
+            db.query_vector(q, space=space, k=5)
+            ts.append(time.perf_counter() - t)
+        out[f"{kind}_p50_ms"] = float(np.median(ts) * 1e3)
+        out[f"{kind}_p95_ms"] = float(np.percentile(ts, 95) * 1e3)
+    t0 = time.perf_counter()
+    db.close()
+    out["close_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with ShapeDB(tmp / "query.db") as db2:
+        db2.index.get(space)
+    out["reopen_s"] = time.perf_counter() - t0
+    return out
+
+
+def bench_library(tmp: Path, n_per_class: int) -> dict[str, Any]:
+    with ShapeDB(tmp / "lib.db") as db:
+        t0 = time.perf_counter()
+        s = build_library(db, n_per_class=n_per_class, seed=0)
+        wall = time.perf_counter() - t0
+    return {"specimens": s["specimens"], "precision_at_5": s["precision_at_k"],
+            "per_class": s["per_class"], "rerun_match": s["rerun"]["match"], "seconds": wall}
+
+
+def bench_real_scans(tmp: Path) -> dict[str, Any]:
+    scans = sorted((DATA / "scans").glob("*")) if (DATA / "scans").is_dir() else []
+    if not scans:
+        return {"skipped": f"{DATA / 'scans'} absent"}
+    rng = np.random.default_rng(7)
+    with ShapeDB(tmp / "real.db") as db:
+        rep = db.ingest(scans, jobs=2, label="real")
+        ranks = {}
+        for p in scans:
+            pts, _ = shapelib.load_points_info(str(p), n_samples=4096, seed=99)  # resampled
+            moved = pts @ random_rotation(rng).T + rng.uniform(-5, 5, 3)
+            res = db.query(points=moved, k=len(scans))["results"]
+            names = [r["name"] for r in res]
+            ranks[p.stem] = names.index(p.stem) + 1 if p.stem in names else None
+    return {"scans": len(scans), "stored": rep["stored"], "failed": rep["failed"],
+            "ranks": ranks, "all_first": all(r == 1 for r in ranks.values())}
+
+
+def _only_query() -> None:  # python tests/bench/bench_index.py --only-query
+    with tempfile.TemporaryDirectory(prefix="bench-index-") as t:
+        print(json.dumps(bench_query(Path(t), 100_000, 1000), indent=1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes (smoke run)")
+    ap.add_argument("--only-query", action="store_true", help="only the 100k query benchmark")
+    args = ap.parse_args()
+    if args.only_query:
+        _only_query()
+        return
+    n_fits = 10_000 if args.quick else 100_000
+    with tempfile.TemporaryDirectory(prefix="bench-index-") as t:
+        tmp = Path(t)
+        res: dict[str, Any] = {
+            "host": platform.node(), "cpus": os.cpu_count(), "python": platform.python_version(),
+            "shapelib": shapelib.__version__,
+        }
+        res["ingest"] = bench_ingest(tmp, 40 if args.quick else 120, jobs=2)
+        res["query"] = bench_query(tmp, n_fits, 200 if args.quick else 1000)
+        res["library"] = bench_library(tmp, 4 if args.quick else 10)
+        res["real_scans"] = bench_real_scans(tmp)
+    q, ing, lib, real = res["query"], res["ingest"], res["library"], res["real_scans"]
+    rows = [
+        ("ingest (2 jobs, 4,000-pt clouds)", f"{ing['scans_per_s']:.1f} scans/s", ">= 20",
+         ing["scans_per_s"] >= 20),
+        (f"query p50 flat @ {q['fits']:,} fits", f"{q['flat_p50_ms']:.3f} ms", "<= 2 ms",
+         q["flat_p50_ms"] <= 2),
+        (f"query p50 hnsw @ {q['fits']:,} fits", f"{q['hnsw_p50_ms']:.3f} ms "
+         f"(recall@10 {q['hnsw_recall_at_10']:.3f})", "-", True),
+        (f"precision@5, 6-class library ({lib['specimens']})", f"{lib['precision_at_5']:.3f}",
+         ">= 0.9", lib["precision_at_5"] >= 0.9),
+        ("real scans find themselves first",
+         "skipped" if "skipped" in real else f"{sum(r == 1 for r in real['ranks'].values())}"
+         f"/{real['scans']}", "all", real.get("all_first", True)),
+    ]
+    res["table"] = [{"metric": a, "value": b, "target": c, "ok": bool(d)} for a, b, c, d in rows]
+    w = max(len(r[0]) for r in rows)
+    print(f"{'metric':{w}}  {'value':32}  {'target':8}  ok")
+    for a, b, c, d in rows:
+        print(f"{a:{w}}  {b:32}  {c:8}  {'yes' if d else 'NO'}")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(res, indent=2, default=float))
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""End to end with the real shapelib core: retrieval quality, parallel ingest, real scans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO, real_core_ready
+
+from index import ShapeDB
+from index.demo import build_library
+
+pytestmark = pytest.mark.skipif(not real_core_ready(), reason="shapelib core incomplete")
+DATA = REPO.parent / "shared" / "data"
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
+    q = q @ np.diag(np.sign(np.diag(r)))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.slow
+def test_library_precision_and_rerun(tmp_path: Path) -> None:
+    with ShapeDB(tmp_path / "lib.db") as db:
+        s = build_library(db, n_per_class=6, seed=0, n_points=1500)
+        assert s["specimens"] == 36 and s["stored"] == 36
+        assert s["precision_at_k"] >= 0.9, s["per_class"]
+        assert s["rerun"]["match"], s["rerun"]
+        assert s["query"]["results"][0]["label"] == "sphere"
+        again = build_library(db, n_per_class=6, seed=0, n_points=1500)
+        assert again["exists"] == 36 and again["stored"] == 0  # idempotent
+        assert db.check()["ok"]
+
+
+def test_real_fit_provenance(tmp_path: Path) -> None:
+    import shapelib
+
+    pts = shapelib.generate(model="superquadric", size=(1, 2, 3), eps=(0.5, 1.0), n=1500,
+                            seed=3)
+    with ShapeDB(tmp_path / "p.db") as db:
+        item = db.ingest_points(pts, name="p", label="x")
+        f = db.get_fit(item["fit_ids"][0])
+        assert f["signature_space"] in shapelib.signature_spaces()
+        assert f["config"]["versions"]["numpy"] == np.__version__
+        assert f["fit_kwargs"]["seed"] == 0 and f["nfev"] > 0
+        # the stored config reproduces the fit exactly
+        res = shapelib.fit(pts, **f["fit_kwargs"])
+        assert np.array_equal(np.asarray(res.signature, np.float32),
+                              np.asarray(f["signature"], np.float32))
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+@pytest.mark.xfail(reason="core: the fit of these open scans changes with resampling (the "
+                   "signature of a resampled copy can be farther than another tooth's); "
+                   "reported to the lead", strict=False)
+def test_real_scans_find_themselves(tmp_path: Path) -> None:
+    scans = sorted((DATA / "scans").glob("*")) if (DATA / "scans").is_dir() else []
+    if not scans:
+        pytest.skip(f"{DATA / 'scans'} absent")
+    import shapelib
+
+    rng = np.random.default_rng(11)
+    with ShapeDB(tmp_path / "real.db") as db:
+        rep = db.ingest(scans, jobs=2, n_samples=2048)
+        assert rep["failed"] == 0, [i["error"] for i in rep["items"] if i["error"]]
+        for p in scans:
+            pts, _ = shapelib.load_points_info(str(p), n_samples=2048, seed=123)
+            moved = pts @ _rotation(rng).T + rng.uniform(-3, 3, 3)
+            top = db.query(points=moved, k=1)["results"][0]
+            assert top["name"] == p.stem, (p.name, top)
