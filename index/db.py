@@ -1,8 +1,14 @@
-"""Engines and sessions: SQLite with WAL, foreign keys and a busy timeout; any other URL as is.
+"""Engines and sessions: SQLite with WAL, foreign keys and a busy timeout; PostgreSQL as is.
 
 SQLite write transactions start with ``BEGIN IMMEDIATE`` (sessions from
 :func:`write_session`), so two writer processes queue on the busy timeout instead of failing
 with "database is locked" when a deferred read transaction tries to upgrade to a write lock.
+
+Read transactions (:func:`read_session`) see one consistent snapshot on both backends: SQLite
+WAL readers do by design; on PostgreSQL they run at ``REPEATABLE READ`` (the default ``READ
+COMMITTED`` takes a new snapshot per statement, so an ``index_state`` row and the vectors read
+after it could disagree).  Writes stay at PostgreSQL's ``READ COMMITTED``: the counters are
+bumped with ``seq = seq + n``, which is atomic under row locks.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ def make_engine(url: str, *, busy_timeout_s: float = 60.0) -> Engine:
     """Create the engine for ``url``; SQLite connections get WAL, foreign keys, busy timeout."""
     u = make_url(url)
     if u.get_backend_name() != "sqlite":
+        # pre-ping: a pooled connection the server closed (restart, idle timeout) is replaced
         return create_engine(url, pool_pre_ping=True)
     memory = not u.database or u.database == ":memory:"
     kwargs: dict[str, Any] = {"connect_args": {"timeout": busy_timeout_s}}
@@ -66,8 +73,15 @@ def write_session(engine: Engine) -> Iterator[Session]:
         yield session
 
 
+def snapshot_reader(engine: Engine) -> Engine:
+    """``engine`` with transactions that read one snapshot (``REPEATABLE READ`` on servers)."""
+    if engine.dialect.name == "sqlite":
+        return engine
+    return engine.execution_options(isolation_level="REPEATABLE READ")
+
+
 @contextmanager
 def read_session(engine: Engine) -> Iterator[Session]:
-    """A session in one read transaction (a consistent snapshot on SQLite WAL)."""
-    with Session(engine, expire_on_commit=False) as session, session.begin():
+    """A session in one read transaction that sees a single consistent snapshot."""
+    with Session(snapshot_reader(engine), expire_on_commit=False) as session, session.begin():
         yield session

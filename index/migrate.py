@@ -13,11 +13,14 @@ from alembic.autogenerate import compare_metadata
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine, inspect
+from sqlalchemy import Connection, Engine, inspect, text
 
 from .db import writer
 from .errors import SchemaOutdated
 from .models import Base
+
+#: Key of the PostgreSQL advisory lock held while the schema is migrated ("shapelib" in hex).
+SCHEMA_LOCK_KEY = 0x7368_6170_656C_6962
 
 
 def alembic_config(url: str | None = None) -> Config:
@@ -27,6 +30,18 @@ def alembic_config(url: str | None = None) -> Config:
     if url is not None:
         cfg.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
     return cfg
+
+
+def lock_schema(conn: Connection) -> None:
+    """Serialise schema changes of concurrent processes until the transaction ends.
+
+    SQLite: the ``BEGIN IMMEDIATE`` of :func:`~index.db.writer` already holds the write lock.
+    PostgreSQL: DDL takes no lock on tables that do not exist yet, so two processes creating
+    the same new database would both run ``CREATE TABLE``; a transaction-scoped advisory lock
+    makes the second wait and then find the schema at head.
+    """
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": SCHEMA_LOCK_KEY})
 
 
 def head_revision() -> str:
@@ -57,6 +72,7 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
         return head
     # Re-check under the write lock: another process may be creating the same database.
     with writer(engine).begin() as conn:
+        lock_schema(conn)
         cur = MigrationContext.configure(conn).get_current_revision()
         if cur == head:
             return head
@@ -75,6 +91,7 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
 def downgrade(engine: Engine, revision: str = "base") -> None:
     """Downgrade the schema to ``revision`` (tests and emergencies)."""
     with writer(engine).begin() as conn:
+        lock_schema(conn)
         cfg = alembic_config()
         cfg.attributes["connection"] = conn
         command.downgrade(cfg, revision)

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import glob
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
-from multiprocessing import get_context
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +17,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import DatabaseError, IntegrityError, OperationalError
 
-from . import catalog, exchange, maintenance, query
+from . import catalog, exchange, executors, maintenance, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
@@ -29,7 +27,7 @@ from .models import Experiment, IndexState, Scan, Specimen
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_state
 from .vectors import IndexFiles
-from .worker import FileTask, Prepared, init_worker, prepare
+from .worker import FileTask, Prepared
 
 #: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
 SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
@@ -122,7 +120,8 @@ class ShapeDB:
         meta: dict[str, Any] | None = None, models: Sequence[str] | None = None, seed: int = 0,
         options: dict[str, Any] | None = None, n_samples: int = DEFAULTS.n_samples,
         jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
-        progress: ProgressFn | None = None,
+        progress: ProgressFn | None = None, executor: str = "local",
+        scheduler: str | None = None,
     ) -> dict[str, Any]:
         """Fit and store files; idempotent; a bad file is reported and the rest goes on.
 
@@ -141,11 +140,17 @@ class ShapeDB:
         n_samples : int
             Surface samples drawn from meshes.
         jobs : int
-            Worker processes (1 = in process).
+            Worker processes (1 = in process); with ``executor="dask"`` and no scheduler, the
+            workers of the LocalCluster started (at least 2).
         save_every : int
             Write the index files after this many stored specimens (and at the end).
         progress : callable, optional
             Called with each item as it completes.
+        executor : {"local", "dask"}
+            Where the fits run (see :mod:`index.executors`); results are always written
+            here, one transaction per specimen.
+        scheduler : str, optional
+            Address of a Dask scheduler (``executor="dask"``); default: a LocalCluster.
 
         Returns
         -------
@@ -155,6 +160,7 @@ class ShapeDB:
             and ``error``.
         """
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
+        executors.check_executor(executor, scheduler)
         files = expand_paths(paths)
         if names is not None and len(names) != len(files):
             raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
@@ -163,7 +169,8 @@ class ShapeDB:
                           url=self.settings.url) for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
         return self._run(tasks, item_names, label=label, meta=meta, jobs=jobs,
-                         save_every=save_every, progress=progress)
+                         save_every=save_every, progress=progress, executor=executor,
+                         scheduler=scheduler)
 
     def ingest_points(
         self, points: Any, *, name: str, label: str | None = None,
@@ -208,10 +215,12 @@ class ShapeDB:
 
     def _run(self, tasks: list[FileTask], names: list[str], *, label: str | None,
              meta: dict[str, Any] | None, jobs: int, save_every: int,
-             progress: ProgressFn | None) -> dict[str, Any]:
+             progress: ProgressFn | None, executor: str = "local",
+             scheduler: str | None = None) -> dict[str, Any]:
         items: list[dict[str, Any]] = []
         since_save = 0
-        for prep, name in self._prepared(tasks, names, jobs):
+        for prep, name in executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
+                                             executor=executor, scheduler=scheduler):
             item = self._store(prep, name=name, label=label, meta=meta)
             items.append(item)
             if item["status"] == "stored":
@@ -225,29 +234,6 @@ class ShapeDB:
         counts = {s: sum(i["status"] == s for i in items) for s in ("stored", "exists", "failed")}
         return {"items": items, **counts,
                 "fit_ids": [f for i in items for f in i["fit_ids"]]}
-
-    def _prepared(self, tasks: list[FileTask], names: list[str],
-                  jobs: int) -> Iterator[tuple[Prepared, str]]:
-        if jobs == 1 or len(tasks) <= 1:
-            for t, n in zip(tasks, names, strict=True):
-                yield prepare(t, self.engine), n
-            return
-        ctx = get_context("forkserver" if os.name == "posix" else "spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                 initializer=init_worker) as pool:
-            window = 4 * jobs  # bound memory: at most this many loaded files in flight
-            pending: list[tuple[Future[Prepared], str]] = []
-            it = iter(zip(tasks, names, strict=True))
-            for t, n in it:
-                pending.append((pool.submit(prepare, t), n))
-                if len(pending) >= window:
-                    break
-            while pending:
-                fut, n = pending.pop(0)
-                yield fut.result(), n
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending.append((pool.submit(prepare, nxt[0]), nxt[1]))
 
     def _store(self, prep: Prepared, *, name: str, label: str | None,
                meta: dict[str, Any] | None) -> dict[str, Any]:

@@ -174,7 +174,9 @@ class IndexManager:
 
         with self._lock:
             with write_session(self.engine) as s:
-                st = s.get(IndexState, space)
+                # FOR UPDATE: on PostgreSQL a concurrent bump_state must not be lost between
+                # this read and the write below (SQLite's BEGIN IMMEDIATE already serialises)
+                st = s.get(IndexState, space, with_for_update=True)
                 if st is None:
                     raise NotFound(f"no fits in signature space {space!r}")
                 if index_type is not None:

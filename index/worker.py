@@ -1,7 +1,8 @@
 """Work done per file, in worker processes or in process: load, hash, fit.
 
 Workers never write to the database (the parent writes one transaction per specimen); they
-only read it to skip fits that are already stored.  BLAS is limited to one thread per worker.
+only read it, when they can reach it, to skip fits that are already stored.  BLAS is limited
+to one thread per worker.
 """
 
 from __future__ import annotations
@@ -13,11 +14,14 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import Engine, select
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import InterfaceError, OperationalError
 
 from .codec import canonical_points, compress_points, points_sha256
 from .db import make_engine, read_session
 from .models import Experiment, Scan
 from .records import FitRecord, dedup_key, default_model, load_core, run_fit
+from .settings import sqlite_file
 
 
 @dataclass(frozen=True)
@@ -63,8 +67,27 @@ def init_worker() -> None:
 
 
 @lru_cache(maxsize=4)
-def _reader(url: str) -> Engine:
+def _reader(url: str) -> Engine | None:
+    """A read engine for ``url`` in a worker, or ``None`` when the database is not reachable
+    from here (a SQLite file on another machine than a Dask worker): never create one."""
+    f = sqlite_file(url)
+    if make_url(url).get_backend_name() == "sqlite" and (f is None or not f.is_file()):
+        return None
     return make_engine(url)
+
+
+def _known_keys(engine: Engine | None, sha: str) -> set[str]:
+    """:func:`stored_keys`, or nothing when the database cannot be read from this worker.
+
+    Skipping is only an optimisation: the writer checks the dedup keys again in its own
+    transaction, so a worker that cannot read the database just fits everything.
+    """
+    if engine is None:
+        return set()
+    try:
+        return stored_keys(engine, sha)
+    except (OperationalError, InterfaceError):
+        return set()
 
 
 def stored_keys(engine: Engine, sha: str) -> set[str]:
@@ -98,7 +121,7 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
         out.sampling = {"n_samples": task.n_samples, "seed": task.seed}
         if engine is None and task.url is not None:
             engine = _reader(task.url)
-        have = stored_keys(engine, out.sha256) if engine is not None else set()
+        have = _known_keys(engine, out.sha256)
         for model in task.models or (default_model(a.shape[1]),):
             key = dedup_key(model=model, seed=task.seed, options=task.options)
             out.keys.append(key)

@@ -60,11 +60,13 @@ member of the family came in.
 
 Extended models (see :mod:`shapelib.extended`) carry exponent *functions*; the flips and swaps
 above act on them as ``eta -> -eta`` (z flip), ``omega -> -omega`` (y flip),
-``omega -> pi - omega`` (x flip) and ``omega -> pi/2 - omega`` (x <-> y).  Canonicalising an
-extended fit therefore needs the extended module's own constructor;
-:func:`canonical` applies rules 1-3 to ``ExtendedParams`` only when it offers
-``transformed(perm, signs)`` and otherwise returns it unchanged (its signature is still
-invariant: :mod:`shapelib.signature` symmetrises the sampled functions over the whole group).
+``omega -> pi - omega`` (x flip) and ``omega -> pi/2 - omega`` (x <-> y): the spline phase
+shifts and mirrors.  :func:`canonical` applies rules 1 and 3 to ``ExtendedParams`` over the
+frame changes whose knots land on knots (so the control values are only re-indexed and the
+surface is exactly the same): the z-flip pairs always, the half turn about z when the number
+of longitude controls is even, the x-y swap when it is a multiple of 4.  Others would need a
+resampled spline (a different surface) and are left alone; the signature is invariant anyway,
+because :mod:`shapelib.signature` averages the sampled functions over the whole flip group.
 """
 
 from __future__ import annotations
@@ -250,17 +252,74 @@ def _fix_signs(rot: np.ndarray, a: np.ndarray, e: np.ndarray) -> np.ndarray:
     return best
 
 
-def _canonical_extended(p: Any) -> Any:
-    fn = getattr(p, "transformed", None)
-    if fn is None:
-        return p
+_PLANE_TURNS = [np.array(m, float) for m in ([[1, 0], [0, 1]], [[0, -1], [1, 0]],
+                                               [[-1, 0], [0, -1]], [[0, 1], [-1, 0]])]
+
+
+def _knot_index(angle: np.ndarray, p: int) -> np.ndarray | None:
+    """Indices of the periodic knots ``-pi + 2 pi k / p`` at ``angle``, or None if off-knot."""
+    step = 2.0 * np.pi / p
+    k = (np.asarray(angle) + np.pi) / step
+    r = np.round(k)
+    if np.any(np.abs(k - r) > 1e-7):
+        return None
+    return np.mod(r.astype(int), p)
+
+
+def _transform_extended(p: Any, m: np.ndarray) -> Any | None:
+    """The same extended surface in the object frame turned by ``m`` (a signed permutation).
+
+    New object coordinates are ``m^T p``; the exponent functions are re-indexed so that each
+    new knot takes the old control value at the same direction.  Returns None when the new
+    knots do not land on old knots (the spline would have to be resampled, which changes the
+    surface).
+    """
+    src = np.argmax(np.abs(m), axis=0)
+    size = np.asarray(p.size)[src]
     if p.dim == 2:
-        if p.size[1] > p.size[0] and not _eq(p.size[0], p.size[1], CANON.size_equal):
-            return fn(perm=(1, 0), signs=(1, -1))
-        return p
-    if p.size[1] > p.size[0] and not _eq(p.size[0], p.size[1], CANON.size_equal):
-        return fn(perm=(1, 0, 2), signs=(1, 1, -1))
-    return p
+        c = np.asarray(p.controls)
+        n = len(c)
+        th = -np.pi + 2.0 * np.pi * np.arange(n) / n
+        u = np.stack([np.cos(th), np.sin(th)], axis=1) @ m.T
+        idx = _knot_index(np.arctan2(u[:, 1], u[:, 0]), n)
+        if idx is None:
+            return None
+        return p.replace(size=size, controls=c[idx], rotation=p.rotation @ m)
+    co, ce = np.asarray(p.controls_omega), np.asarray(p.controls_eta)
+    n = len(co)
+    om = -np.pi + 2.0 * np.pi * np.arange(n) / n
+    u = np.stack([np.cos(om), np.sin(om), np.zeros(n)], axis=1) @ m.T
+    idx = _knot_index(np.arctan2(u[:, 1], u[:, 0]), n)
+    if idx is None:
+        return None
+    ce_new = ce[::-1] if m[2, 2] < 0 else ce  # eta -> -eta: the clamped knots are symmetric
+    return p.replace(size=size, controls_omega=co[idx], controls_eta=ce_new,
+                     rotation=p.rotation @ m)
+
+
+def _canonical_extended(p: Any) -> Any:
+    """Rules 1 and 3 for extended models, over the symmetries their splines represent exactly.
+
+    The candidates are the frame changes that keep z (``f`` and ``g`` play different roles, so
+    the permutations of S3 never apply) and map the longitude knots onto knots: the z-flip
+    pairs always; the x-y swap and the half turn when the number of longitude controls allows
+    it (a multiple of 4, resp. 2).  Among them ``a1 >= a2`` is preferred, then the rotation
+    with the highest fixed score (as in rule 3).
+    """
+    mats = _PLANE_TURNS if p.dim == 2 else [m for m in _SIGNED_PERMS
+                                          if abs(m[2, 2]) == 1.0]
+    score = _SCORE[: p.dim, : p.dim]
+    best, best_key = p, None
+    for m in mats:
+        cand = _transform_extended(p, m)
+        if cand is None:
+            continue
+        a = cand.size
+        bad_order = bool(a[1] > a[0] and not _eq(a[0], a[1], CANON.size_equal))
+        key = (bad_order, -round(float(np.sum(score * cand.rotation)), 12))
+        if best_key is None or key < best_key:
+            best, best_key = cand, key
+    return best
 
 
 def pi4_alternative(params: SuperquadricParams) -> SuperquadricParams | None:

@@ -40,6 +40,9 @@ class Tolerances:
         Evaluation budget of each multi-start probe.
     start_points : int
         Points used by multi-start probes (a seeded subsample), so probes stay cheap.
+    finalists : int
+        Probe survivors that each converge on the polish subsample before the best is
+        polished on all points.
     polish_points : int
         Points of the subsample stage of the LM polish (the last stage uses all points).
     escalate_factor, escalate_floor : float
@@ -84,6 +87,7 @@ class Tolerances:
     start_max_nfev: int = 30
     start_points: int = 160
     polish_points: int = 800
+    finalists: int = 2
     escalate_factor: float = 2.5
     escalate_floor: float = 2e-3
     robust_iters: int = 12

@@ -82,11 +82,8 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     from .validate import check_points
 
     t0 = time.perf_counter()
-    arr = np.asarray(points, dtype=float) if not isinstance(points, np.ndarray) else points
-    dim = arr.shape[1] if arr.ndim == 2 else 0
-    if dim not in (2, 3):
-        x = check_points(arr)  # raises the precise shape error
-        dim = x.shape[1]
+    arr = check_points(points)  # any array-like; raises the precise shape/value error
+    dim = arr.shape[1]
     name = _resolve_model(model, dim)
     if name == "extended":
         from .fit_extended import fit_extended
@@ -165,15 +162,15 @@ def ga_bounds(dim: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: bool,
-            max_nfev: int, population: int = 64, generations: int = 150,
-            crossover: str = "two-point", mutation_rate: float = 0.1, bits: int = 16
+            max_nfev: int, population: int = 96, generations: int = 150,
+            crossover: str = "two-point", mutation_rate: float = 1.0, bits: int = 16
             ) -> LsqOutcome:
     """Genetic-algorithm recovery (optionally followed by the LM/EM pipeline)."""
     from .fit_ga import ga_minimize
 
     dim = xn.shape[1]
     rng = np.random.default_rng(seed)
-    sub = xn if len(xn) <= 1000 else xn[rng.choice(len(xn), 1000, replace=False)]
+    sub = xn if len(xn) <= 500 else xn[rng.choice(len(xn), 500, replace=False)]
     ref = moment_starts(xn)[0]
     r0 = ref.rotation if dim == 3 else np.eye(3)
     prob = Problem(x=sub, eof=eof, r0=r0)
@@ -187,12 +184,14 @@ def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: 
         for i, th in enumerate(pop):
             r = prob.evaluate(th, jacobian=False)[0]
             out[i] = r @ r
-        return out
+        # Selection works on log-cost: raw costs of a random population span many decades,
+        # so fitness-proportionate selection on them would be nearly uniform.
+        return np.log(out + 1e-12)
 
-    x0 = np.clip(prob.pack(ref), lo, hi)
+    # No seeding with the moment start: elitism would let its basin take over the population
+    # (measured: seeded runs ended in the same local minimum as single-start LM).
     res = ga_minimize(objective, lo, hi, population=population, generations=generations,
-                      crossover=crossover, mutation_rate=mutation_rate, bits=bits, seed=seed,
-                      x0=x0)
+                      crossover=crossover, mutation_rate=mutation_rate, bits=bits, seed=seed)
     best = prob.unpack(res.x)
     nfev = int(res.nfev)
     if hybrid:

@@ -159,52 +159,61 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
 
 def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
            rounds: tuple[tuple[int, int], ...] = ((99, 4), (2, 10))
-           ) -> tuple[list[tuple[float, SuperquadricParams]], int]:
+           ) -> tuple[list[tuple[float, SuperquadricParams, SuperquadricParams]], int]:
     """Successive halving of starts with a few Marquardt steps per round, all starts batched.
 
     ``rounds`` is a sequence of ``(keep, iterations)``: keep the best ``keep`` candidates of
     the previous round and give each ``iterations`` more steps.  Returns the survivors of the
-    last round, best first, with their costs on ``x``.
+    last round, best first, as ``(cost on x, probed params, the start it came from)``.
     """
     dim = x.shape[1]
     lo, hi = _probe_lo_hi(dim, x)
     nfev = 0
-    cands = list(starts)
-    ranked: list[tuple[float, SuperquadricParams]] = []
+    cands = [(s, s) for s in starts]
+    ranked: list[tuple[float, SuperquadricParams, SuperquadricParams]] = []
     for keep, iters in rounds:
         cands = cands[:keep]
-        probs = [Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3)) for s in cands]
-        th0 = np.stack([pr.pack(s) for pr, s in zip(probs, cands, strict=True)])
+        probs = [Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3))
+                 for s, _ in cands]
+        th0 = np.stack([pr.pack(s) for pr, (s, _) in zip(probs, cands, strict=True)])
         r0s = np.stack([pr.r0 for pr in probs]) if dim == 3 else None
         th, cost, k = lm_probe_batch(partial(evaluate_batch, x, eof, r0s=r0s), th0, lo, hi,
                                      iters=iters)
         nfev += k * len(cands)
         order = np.argsort(cost, kind="stable")
-        ranked = [(float(cost[i]), probs[i].unpack(th[i])) for i in order]
-        cands = [p for _, p in ranked]
+        ranked = [(float(cost[i]), probs[i].unpack(th[i]), cands[i][1]) for i in order]
+        cands = [(p, origin) for _, p, origin in ranked]
     return ranked, nfev
 
 
-def staged_polish(x: np.ndarray, start: SuperquadricParams, eof: str,
-                  weights: np.ndarray | None, max_nfev: int, rng: np.random.Generator,
-                  ) -> tuple[SuperquadricParams, int, bool, str]:
+def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
+                  eof: str, weights: np.ndarray | None, max_nfev: int,
+                  rng: np.random.Generator) -> tuple[SuperquadricParams, int, bool, str]:
     """Converge on a seeded subsample of TOL.polish_points, then polish on all points.
 
     The subsample stage (the small Marquardt loop of :mod:`shapelib.lm`) does most of the
     iterations at a fraction of the cost; the final :func:`polish` on all points starts next
-    to their optimum and usually converges in two or three steps.
+    to their optimum and usually converges in two or three steps.  Given several starts, each
+    converges on the subsample and the best there goes on to the final polish (the probes'
+    short runs rank basins only roughly).
     """
     dim = x.shape[1]
     nfev = 0
-    cur = start
-    if len(x) > 1.5 * TOL.polish_points:
-        idx = rng.choice(len(x), TOL.polish_points, replace=False)
+    cands = start if isinstance(start, list) else [start]
+    cur = cands[0]
+    if len(x) > 1.5 * TOL.polish_points or len(cands) > 1:
+        idx = (rng.choice(len(x), TOL.polish_points, replace=False)
+               if len(x) > TOL.polish_points else np.arange(len(x)))
         sw = None if weights is None else np.sqrt(weights[idx])
-        prob = Problem(x=x[idx], eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
-        lo, hi = _probe_lo_hi(dim, prob.x)
-        th, _, k = lm_probe(prob.evaluate, prob.pack(cur), lo, hi, iters=40, rtol=1e-9)
-        nfev += k
-        cur = prob.unpack(th)
+        best_cost = np.inf
+        for c in cands:
+            prob = Problem(x=x[idx], eof=eof, r0=c.rotation if dim == 3 else np.eye(3),
+                           sqrt_w=sw)
+            lo, hi = _probe_lo_hi(dim, prob.x)
+            th, cost, k = lm_probe(prob.evaluate, prob.pack(c), lo, hi, iters=40, rtol=1e-9)
+            nfev += k
+            if cost < best_cost:
+                best_cost, cur = cost, prob.unpack(th)
     sw = None if weights is None else np.sqrt(weights)
     prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
@@ -305,13 +314,16 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if len(starts) > 1:
         ranked, k = _probe(x[pick], starts, eof)
         nfev += k
-        cur = ranked[0][1]
+        # Each survivor both as probed and from its raw start: a probe on a small subsample
+        # can overshoot into a neighbouring basin that the raw start avoids.
+        finalists = [p for r in ranked[:TOL.finalists] for p in r[1:]]
     else:
-        cur = starts[0]
+        finalists = [starts[0]]
+    cur = finalists[0]
     ok, msg = True, "not polished"
     escalated = False
     if w0 is None:
-        cur, k, ok, msg = staged_polish(x, cur, eof, None, max_nfev, rng)
+        cur, k, ok, msg = staged_polish(x, finalists, eof, None, max_nfev, rng)
         nfev += k
     if multistart and start is None and w0 is None:
         # A fit much worse than the local noise is a wrong basin: search harder.
@@ -322,11 +334,11 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             more = moment_starts(x, all_turns=True) + partial_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
             nfev += k
-            for _, cand in ranked:
-                new, k, ok2, msg2 = staged_polish(x, cand, eof, None, max_nfev, rng)
-                nfev += k
-                if eof_cost(new, x, eof) < eof_cost(cur, x, eof):
-                    cur, ok, msg = new, ok2, msg2
+            new, k, ok2, msg2 = staged_polish(x, [p for r in ranked for p in r[1:]], eof,
+                                              None, max_nfev, rng)
+            nfev += k
+            if eof_cost(new, x, eof) < eof_cost(cur, x, eof):
+                cur, ok, msg = new, ok2, msg2
     weights = np.ones(n)
     robust_iters = 0
     d = radial_distance(cur, x)

@@ -225,6 +225,99 @@ def _axis_order(size: np.ndarray) -> np.ndarray:
     return np.argsort(-np.asarray(size), kind="stable")
 
 
+def _smoothstep(x: float, lo: float, hi: float) -> float:
+    t = min(max((x - lo) / (hi - lo), 0.0), 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+#: Section ratios ``a_small / a_large`` over which the fine level blends a size-sorted axis
+#: pair's two orders (0 below, half-half at equality), and over which -- for section
+#: exponents above 1 -- it blends in the pi/4-turned (square) frame.
+_SWAP_BLEND = (0.85, 1.0)
+_PI4_RATIO = (0.85, 0.95)
+_PI4_EPS = (1.0, 1.2)
+
+
+def _region_sums(p: np.ndarray, lr: np.ndarray, size: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Per-region sums (3, R) of ``w``, ``w lr`` and ``w lr^2`` (object-frame points ``p``)."""
+    order = _axis_order(size)
+    reg = _regions(np.abs(p[:, order]) / size[order])
+    nreg = _n_regions(p.shape[1])
+    return np.stack([np.bincount(reg, weights=w, minlength=nreg),
+                     np.bincount(reg, weights=w * lr, minlength=nreg),
+                     np.bincount(reg, weights=w * lr * lr, minlength=nreg)])
+
+
+def _swap_perm(dim: int, k: int) -> np.ndarray:
+    """Region permutation exchanging size-sorted axes k and k + 1 (2D: mirror of sectors)."""
+    if dim == 2:
+        return np.arange(_N_SECTORS)[::-1].copy()
+    perm = np.arange(_N_REGIONS_3D)
+    perm[[k, k + 1]] = perm[[k + 1, k]]
+    perm[[3 + k, 4 + k]] = perm[[4 + k, 3 + k]]
+    return perm
+
+
+def _blended_sums(params: SuperquadricParams, p: np.ndarray, lr: np.ndarray,
+                  w: np.ndarray) -> np.ndarray:
+    """Region sums made continuous across the model's frame ambiguities.
+
+    Two things would make the region statistics jump between fits that draw nearly the same
+    surface: (1) the size order of two near-equal semi-axes, and (2) the pi/4 pair (a square
+    section with exponent ``e`` and the diamond with ``2 - e`` turned by pi/4, see
+    :mod:`shapelib.canonical`).  (2) is met by blending in the statistics taken in the turned
+    frame (with the square's sizes) as the section becomes square-symmetric and its exponent
+    exceeds 1; (1) by mixing each adjacent size-sorted pair's two orders as the pair's ratio
+    approaches 1 (half-half at equality).  Both weights are smooth in the parameters.
+    """
+    from .canonical import _log_section_area
+
+    dim = params.dim
+    size = params.size
+    sums = _region_sums(p, lr, size, w)
+    ratio = float(min(size[0], size[1]) / max(size[0], size[1]))
+    e_sec = float(params.eps[-1])
+    wt = _smoothstep(ratio, *_PI4_RATIO) * _smoothstep(e_sec, *_PI4_EPS)
+    if wt > 0.0:
+        e_alt = 2.0 - e_sec
+        s = float(np.exp(0.5 * (_log_section_area(e_sec) - _log_section_area(e_alt))))
+        c = np.sqrt(0.5)
+        turn = np.array([[c, -c], [c, c]])
+        p_alt = p.copy()
+        p_alt[:, :2] = p[:, :2] @ turn
+        size_alt = size.copy()
+        size_alt[:2] = np.sqrt(size[0] * size[1]) * s
+        sums = (1.0 - wt) * sums + wt * _region_sums(p_alt, lr, size_alt, w)
+    srt = np.sort(size)[::-1]
+    for k in range(dim - 1):
+        m = 0.5 * _smoothstep(float(srt[k + 1] / srt[k]), *_SWAP_BLEND)
+        if m > 0.0:
+            sums = (1.0 - m) * sums + m * sums[:, _swap_perm(dim, k)]
+    return sums
+
+
+def _profile_from(params: SuperquadricParams, p: np.ndarray, lr: np.ndarray,
+                  w: np.ndarray) -> np.ndarray:
+    """Assemble the raw profile from object-frame points, log radial ratios and weights."""
+    w = w / w.sum()
+    sums = _blended_sums(params, p, lr, w)
+    cnt = sums[0]
+    safe = np.maximum(cnt, 1e-12)
+    mean = np.where(cnt > 0, sums[1] / safe, 0.0)
+    rms = np.where(cnt > 0, np.sqrt(np.maximum(sums[2], 0.0) / safe), 0.0)
+    q = _weighted_quantiles(lr, w, RESIDUAL_QUANTILES)
+    return np.concatenate([q, cnt, mean, rms])
+
+
+def _weighted_quantiles(v: np.ndarray, w: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
+    if np.all(v == 0):
+        return np.zeros(len(qs))
+    order = np.argsort(v, kind="stable")
+    cw = np.cumsum(w[order])
+    cw /= cw[-1]
+    return np.interp(np.asarray(qs), cw - 0.5 * w[order] / w.sum(), v[order])
+
+
 def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
     """Raw residual profile of data about a fitted plain model (the ``fine`` level, unscaled).
 
@@ -240,7 +333,8 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
     (len(RESIDUAL_QUANTILES) + 3 * R,) float
         Quantiles of the log radial ratio ``lr = log(|p| / r_model)`` (``= (e/2) log F``,
         ``e = e1`` in 3D); then for each of the ``R`` direction regions (7 in 3D, 6 in 2D, see
-        :func:`_regions`) the fraction of points, the mean of ``lr`` and its RMS.
+        :func:`_regions`) the fraction of points, the mean of ``lr`` and its RMS (blended
+        across frame ambiguities, see :func:`_blended_sums`).
     """
     from .superquadric import log_implicit, to_object
 
@@ -250,17 +344,7 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
             f"points must be an (N, {params.dim}) array, got shape {x.shape}")
     p = to_object(params, x)
     lr = 0.5 * params.eps[0] * log_implicit(p, params.size, params.eps, derivatives=False).lf
-    order = _axis_order(params.size)
-    u = np.abs(p[:, order]) / params.size[order]
-    reg = _regions(u)
-    nreg = _n_regions(params.dim)
-    out = [float(v) for v in np.quantile(lr, RESIDUAL_QUANTILES)]
-    cnt = np.bincount(reg, minlength=nreg).astype(float)
-    s1 = np.bincount(reg, weights=lr, minlength=nreg)
-    s2 = np.bincount(reg, weights=lr * lr, minlength=nreg)
-    safe = np.maximum(cnt, 1.0)
-    out += [*(cnt / len(x)), *(s1 / safe), *np.sqrt(s2 / safe)]
-    return np.array(out)
+    return _profile_from(params, p, lr, np.ones(len(x)))
 
 
 def _model_profile(params: SuperquadricParams) -> np.ndarray:
@@ -268,7 +352,6 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
     from .superquadric import mesh, polyline
 
     canon = SuperquadricParams(size=params.size, eps=params.eps)
-    nreg = _n_regions(params.dim)
     if params.dim == 3:
         m = mesh(canon, _MODEL_RESOLUTION)
         pts, wts = m.triangles_center, m.area_faces
@@ -276,10 +359,7 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
         line = polyline(canon, 8 * _MODEL_RESOLUTION)
         nxt = np.roll(line, -1, axis=0)
         pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)
-    order = _axis_order(params.size)
-    reg = _regions(np.abs(pts[:, order]) / params.size[order])
-    frac = np.bincount(reg, weights=wts, minlength=nreg) / wts.sum()
-    return np.concatenate([np.zeros(len(RESIDUAL_QUANTILES)), frac, np.zeros(2 * nreg)])
+    return _profile_from(canon, pts, np.zeros(len(pts)), wts)
 
 
 #: Mesh resolution of the model-surface area fractions used for bare parameter sets.
@@ -319,30 +399,37 @@ _COARSE_SPREAD = {
     2: np.array([0.24272, 0.14864, 0.40127, 0.27411]),
 }
 # Fine block: mean and standard deviation of each raw residual-profile entry over a reference
-# collection of fits (3D: the 904 PSB training models; 2D: the 968 Momocs outlines), rounded.
+# collection of fits (3D: the 904 PSB training models; 2D: the 968 Momocs outlines), to 2
+# significant digits.
 # Only the scale of each component is taken from the data; no labels are used.
 _FINE_OFFSET = {
-    3: np.array([-0.21, -0.071, -0.0084, 0.034, 0.098,
-                 0.23, 0.035, 0.045, 0.048, 0.18, 0.21, 0.25,
-                 -0.041, -0.031, -0.013, -0.027, -0.035, -0.045, -0.032,
-                 0.12, 0.070, 0.064, 0.070, 0.10, 0.12, 0.11]),
-    2: np.zeros(5 + 3 * _N_SECTORS),
+    3: np.array([-0.21, -0.071, -0.0084, 0.034, 0.098, 0.23, 0.035, 0.045, 0.048, 0.18, 0.21,
+                 0.25, -0.04, -0.031, -0.013, -0.027, -0.034, -0.045, -0.032, 0.12, 0.074,
+                 0.065, 0.07, 0.1, 0.12, 0.11]),
+    2: np.array([-0.2, -0.077, 0.0021, 0.04, 0.08, 0.13, 0.17, 0.22, 0.2, 0.15, 0.12, -0.02,
+                 -0.023, -0.03, -0.021, -0.014, -0.021, 0.077, 0.086, 0.095, 0.079, 0.06,
+                 0.062]),
 }
 _FINE_SPREAD = {
-    3: np.array([0.24, 0.087, 0.025, 0.022, 0.078,
-                 0.15, 0.068, 0.088, 0.077, 0.098, 0.12, 0.11,
-                 0.17, 0.13, 0.085, 0.11, 0.12, 0.15, 0.091,
-                 0.19, 0.16, 0.13, 0.15, 0.16, 0.17, 0.13]),
-    2: np.ones(5 + 3 * _N_SECTORS),
+    3: np.array([0.24, 0.087, 0.025, 0.022, 0.078, 0.15, 0.059, 0.088, 0.076, 0.095, 0.11, 0.11,
+                 0.17, 0.14, 0.084, 0.11, 0.12, 0.15, 0.091, 0.19, 0.17, 0.13, 0.15, 0.15, 0.17,
+                 0.13]),
+    2: np.array([0.22, 0.062, 0.026, 0.021, 0.043, 0.072, 0.052, 0.088, 0.087, 0.062, 0.083,
+                 0.062, 0.054, 0.04, 0.039, 0.049, 0.064, 0.1, 0.098, 0.091, 0.078, 0.083,
+                 0.11]),
 }
 #: Raw residual-profile entries kept in each plain space (indices into residual_profile).
 _FINE_KEEP = {
-    3: list(range(5)) + list(range(5, 12)) + list(range(12, 19)),
-    2: list(range(5)) + list(range(5, 5 + _N_SECTORS)) + list(range(5 + _N_SECTORS,
-                                                                      5 + 2 * _N_SECTORS)),
+    # 3D: every entry but the median quantile (which a least-squares fit holds near 0)
+    3: [0, 1, 3, 4, *range(5, 5 + 3 * _N_REGIONS_3D)],
+    # 2D: no sector fractions -- they follow the fitted angle, and at 1 % noise their jitter
+    # cost 6 % of the invariance benchmark's nearest-neighbour hits for no retrieval gain
+    2: [0, 1, 3, 4, *range(5 + _N_SECTORS, 5 + 3 * _N_SECTORS)],
 }
-#: Weight of the fine block relative to the coarse one.
-_FINE_WEIGHT = {3: 1.0, 2: 1.0}
+#: Weight of the fine block relative to the coarse one.  2D: 0.5, because the 2D coarse block
+#: has only 4 components (measured: at 1.0 the residual jitter of fits at 1 % noise starts to
+#: compete with the coarse distances between distinct shapes; outline retrieval is unchanged).
+_FINE_WEIGHT = {3: 1.0, 2: 0.5}
 
 #: Fixed angles at which extended exponent functions are resampled (folded, radians).
 _ETA_SAMPLES = np.radians([0.0, 22.5, 45.0, 67.5, 90.0])
@@ -368,9 +455,10 @@ def _build_spaces() -> dict[str, SignatureSpace]:
             description=(
                 f"Plain {model} ({dim}D). coarse: {k0} rotation invariants of the fitted "
                 "model's solid moments (scale-free); fine: the residual profile of the data "
-                "about the model (log radial ratio quantiles, and fraction of points and mean "
-                "log radial ratio per direction region). Each component standardised; "
-                "Euclidean distance is the shape distance."),
+                "about the model (quantiles of the log radial ratio, and "
+                + ("the fraction of points, " if dim == 3 else "")
+                + "the mean and RMS log radial ratio per direction region). Each component "
+                "standardised; Euclidean distance is the shape distance."),
             levels={"coarse": k0, "fine": k0 + len(fn)}, offset=off, spread=spr, weight=wt)
         spaces[plain.name] = plain
         if dim == 3:
@@ -506,7 +594,12 @@ def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None) -
     if res is not None:
         stored = res.metrics.get("residual_profile") if isinstance(res.metrics, dict) else None
         if stored is not None:
-            return np.asarray(stored, float)
+            prof = np.asarray(stored, float)
+            if prof.shape != (len(_fine_names(params.dim)),):
+                raise InvalidParameterError(
+                    f"metrics['residual_profile'] has {prof.size} entries; this shapelib "
+                    f"expects {len(_fine_names(params.dim))} (re-run attach_residuals)")
+            return prof
     return _model_profile(params)
 
 

@@ -71,7 +71,14 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @click.option("--meta", multiple=True, metavar="KEY=VALUE", help="Metadata of new specimens.")
 @click.option("--model", "models", multiple=True, help="Model(s) to fit (default by dimension).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Worker processes.")
+              help="Worker processes (local pool, or the Dask LocalCluster: at least 2).")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True,
+              help="Where fits run: local processes or a Dask cluster (results are written "
+                   "here, one transaction per specimen).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: start a "
+                   "LocalCluster on 127.0.0.1); needs --executor dask.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of sampling and fit.")
 @click.option("--samples", "n_samples", type=click.IntRange(min=1), default=4096,
@@ -81,10 +88,12 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @_db_options
 @clean_errors
 def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
-           models: tuple[str, ...], jobs: int, seed: int, n_samples: int,
-           options: tuple[str, ...], db_path: str | None, index_dir: str | None,
-           as_json: bool) -> None:
+           models: tuple[str, ...], jobs: int, executor: str, scheduler: str | None,
+           seed: int, n_samples: int, options: tuple[str, ...], db_path: str | None,
+           index_dir: str | None, as_json: bool) -> None:
     """Fit and store files, directories or globs (idempotent; bad files are reported)."""
+    if scheduler is not None and executor != "dask":
+        raise click.UsageError("--scheduler needs --executor dask")
     meta_d = _pairs(meta, "--meta")
     opts = _pairs(options, "--option", parse_json=True)
     with _open(db_path, index_dir) as db:
@@ -106,7 +115,7 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
         try:
             rep = db.ingest(list(paths), label=label, meta=meta_d, models=models or None,
                             seed=seed, options=opts, n_samples=n_samples, jobs=jobs,
-                            progress=progress)
+                            progress=progress, executor=executor, scheduler=scheduler)
         finally:
             if bar is not None:
                 bar.stop()

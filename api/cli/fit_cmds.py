@@ -84,13 +84,18 @@ def fit_cmd(file: Path, model: str, eof: str | None, optimizer: str, seed: int, 
     rob: str | bool = "auto" if robust == "auto" else robust == "on"
     kwargs: dict = {"seed": seed, "eof": eof, "optimizer": optimizer, "robust": rob}
     if control_points is not None:
-        if model != "extended":
+        if model != "extended" and not (segment or slices is not None):
             raise InvalidParameterError("--control-points needs --model extended")
         kwargs["control_points"] = tuple(control_points)
+    res: Any
+    if segment and slices is not None:
+        raise InvalidParameterError("--segment and --slices exclude each other")
     if segment:
-        res = shapelib.segment_fit(points, model=model, **kwargs)
+        res = shapelib.segment_fit(points, model="extended" if model == "superellipse"
+                                   else model, **kwargs)
     elif slices is not None:
-        res = shapelib.slice_fit(points, thickness=slices, seed=seed)
+        extra = {"control_points": kwargs["control_points"]} if control_points else {}
+        res = shapelib.slice_fit(points, thickness=slices, seed=seed, **extra)
     else:
         res = shapelib.fit(points, model=model, **kwargs)
     d = res.to_dict()
@@ -106,8 +111,8 @@ def _print_summary(name: str, d: dict) -> None:
 
     p = d.get("params", {})
     t = Table(title=f"{d.get('model')} fit of {name}", show_header=False)
-    for key in ("size", "eps", "translation"):
-        if key in p:
+    for key in ("size", "eps", "controls_eta", "controls_omega", "controls", "translation"):
+        if p.get(key):
             t.add_row(key, "  ".join(f"{v:.4g}" for v in p[key]))
     for key in ("eof", "volume", "n_points", "nfev", "runtime_s", "success", "message"):
         if key in d:
@@ -124,7 +129,8 @@ def _print_summary(name: str, d: dict) -> None:
 @click.option("--eps", type=float, multiple=True,
               help="Exponents: --eps E1 E2 (3D) or --eps E (2D).")
 @click.option("--controls-eta", type=str, default=None,
-              help="Extended: comma-separated latitude exponent control values.")
+              help="Extended: comma-separated latitude exponent control values (2D: the "
+                   "exponent controls over the angle).")
 @click.option("--controls-omega", type=str, default=None,
               help="Extended: comma-separated longitude exponent control values.")
 @click.option("-n", "--n", "n", type=int, default=2000, show_default=True)
@@ -148,9 +154,17 @@ def generate_cmd(model: str, size: tuple[float, ...], eps: tuple[float, ...],
     if model == "extended":
         from shapelib.extended import generate_extended
 
-        pts, truth = generate_extended(
-            size=list(size) or [1.0, 0.7, 0.5], controls_eta=_floats(controls_eta),
-            controls_omega=_floats(controls_omega), n=n, noise=noise, pose=pose, seed=seed)
+        sz = list(size) or [1.0, 0.7, 0.5]
+        ext: dict[str, Any] = {}
+        if len(sz) == 2:
+            ext["controls"] = _floats(controls_eta) or [0.5, 1.2, 0.8, 1.5]
+        else:
+            if controls_eta is not None:
+                ext["controls_eta"] = _floats(controls_eta)
+            if controls_omega is not None:
+                ext["controls_omega"] = _floats(controls_omega)
+        pts, truth = generate_extended(size=sz, n=n, noise=noise, pose=pose, seed=seed,
+                                       outliers=outliers, **ext)
     else:
         dim = 3 if model == "superquadric" else 2
         sz = list(size) or ([1.0, 0.7, 0.5] if dim == 3 else [1.0, 0.6])
@@ -257,3 +271,28 @@ def demo_cmd(n: int, per_class: int, seed: int, no_library: bool, db_path: str |
 
 def _fmt(v: list[float]) -> str:
     return " ".join(f"{x:.3f}" for x in v)
+
+
+@cli.command("plot")
+@click.argument("source", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
+              default=Path("fit.png"), show_default=True, help="PNG to write.")
+@click.option("--points", "points_file", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Point file drawn with a saved RESULT.json.")
+@click.option("--model", type=MODEL_CHOICES, default="superquadric", show_default=True,
+              help="Model fitted when SOURCE is a point/mesh file.")
+@click.option("--json", "as_json", is_flag=True, help="Print {\"output\": PATH} as JSON.")
+@clean_errors
+def plot_cmd(source: Path, output: Path, points_file: Path | None, model: str,
+             as_json: bool) -> None:
+    """Plot SOURCE (a point/mesh file, fitted on the spot, or a saved RESULT.json): data
+    against the fitted model, the exponent splines with their control points, and EOF
+    against iteration and level."""
+    from shapelib.plot import render
+
+    pts = None if points_file is None else shapelib.load_points(points_file)
+    render(source, output, points=pts, model=model)
+    if as_json:
+        emit_json({"output": str(output)})
+    else:
+        click.echo(f"wrote {output}")

@@ -8,10 +8,11 @@ from .common import cli
 
 
 @cli.command()
-@click.option("--host", default=None, show_default="127.0.0.1 (SHAPELIB_HOST)",
-              help="Interface to bind; anything but loopback exposes the server.")
-@click.option("--port", type=click.IntRange(0, 65535), default=None,
-              show_default="8000 (SHAPELIB_PORT)", help="TCP port (0: any free port).")
+@click.option("--host", default=None,
+              help="Interface to bind (default 127.0.0.1, SHAPELIB_HOST); anything but "
+                   "loopback exposes the server.")
+@click.option("--port", type=click.IntRange(1, 65535), default=None,
+              help="TCP port (default 8000, SHAPELIB_PORT).")
 @click.option("--db", "db_path", default=None, metavar="PATH|URL",
               help="SQLite file or SQLAlchemy URL (default SHAPELIB_DB or ./shapelib.db).")
 @click.option("--index-dir", type=click.Path(file_okay=False), default=None,

@@ -55,29 +55,89 @@ RESULTS = Path(__file__).resolve().parent / "results" / "signature.json"
 
 
 # ---------------------------------------------------------------------------- synthetic shapes
-def random_shapes(dim: int, n: int, rng: np.random.Generator
+def _fib_dirs(n: int, dim: int) -> np.ndarray:
+    """Near-uniform unit directions (n, dim): a Fibonacci sphere (3D) or equal angles (2D)."""
+    if dim == 2:
+        t = np.linspace(-np.pi, np.pi, n, endpoint=False)
+        return np.stack([np.cos(t), np.sin(t)], axis=1)
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5**0.5) * k
+    r = np.sqrt(1 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def _log_radius(size: np.ndarray, eps: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """log of the radial function of a model (own frame, unit volume) along directions u."""
+    from shapelib.params import SuperquadricParams
+    from shapelib.superquadric import log_implicit, volume
+
+    p = SuperquadricParams(size=size, eps=eps)
+    a = size / volume(p) ** (1.0 / len(size))
+    e = eps[0]
+    return -0.5 * e * log_implicit(u, a, eps, derivatives=False).lf
+
+
+def _alignments(dim: int) -> list[np.ndarray]:
+    """Axis permutations, each also turned by pi/4 about every axis (2D: about the origin)."""
+    import itertools
+
+    from shapelib.rotation import exp_so3, rot2d
+
+    if dim == 2:
+        return [np.eye(2), np.eye(2)[[1, 0]], rot2d(np.pi / 4)]
+    perms = [np.eye(3)[list(p)] for p in itertools.permutations(range(3))]
+    turns = [np.eye(3)] + [exp_so3(np.pi / 4 * np.eye(3)[k]) for k in range(3)]
+    return [t @ p for p in perms for t in turns]
+
+
+def shape_gap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> float:
+    """RMS log-radius gap between two models scaled to unit volume, best of fixed alignments.
+
+    Independent of :mod:`shapelib.signature`: used only to keep the random shapes distinct.
+    """
+    dim = len(a[0])
+    u = _fib_dirs(800 if dim == 3 else 360, dim)
+    ra = _log_radius(a[0], a[1], u)
+    return min(float(np.sqrt(np.mean((ra - _log_radius(b[0], b[1], u @ r.T)) ** 2)))
+               for r in _alignments(dim))
+
+
+def random_shapes(dim: int, n: int, rng: np.random.Generator, min_gap: float = 0.03
                   ) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """``n`` random (size, eps, kind) with a mix of generic and ambiguous shapes.
 
     Kinds cycle through: generic, square (``a1 == a2``, section exponent 0.1-0.3), diamond
     (``a1 == a2``, section exponent 1.6-1.9), equal exponents (3D) / equal sizes (2D), generic.
-    Semi-axes are log-uniform in [0.3, 1]; exponents uniform in [0.1, 1.9].
+    Semi-axes are log-uniform in [0.3, 1]; exponents uniform in [0.1, 1.9].  A draw closer
+    than ``min_gap`` (RMS log radius, i.e. ~3 % -- three times the noise) to an earlier shape
+    under the best axis-aligned or pi/4-turned alignment (:func:`shape_gap`) is redrawn, so
+    the shapes are distinct as *surfaces* (a square with e2 = 0.15 and a diamond with
+    e2 = 1.85 at the same proportions are one shape and may not both be drawn).  A kind that
+    finds no room in 50 draws falls back to generic (in 2D ``a1 == a2`` is a one-parameter
+    family with room for only a few distinct shapes).
     """
     kinds = ["generic", "square", "diamond", "equal", "generic"]
-    out = []
-    for i in range(n):
-        kind = kinds[i % len(kinds)]
+    out: list[tuple[np.ndarray, np.ndarray, str]] = []
+    tries = 0
+    while len(out) < n:
+        kind = kinds[len(out) % len(kinds)]
+        tries += 1
+        if tries > 50:  # that family is full (2D: a1 == a2 is one-parameter)
+            kind = "generic"
         a = np.exp(rng.uniform(np.log(0.3), 0.0, dim))
         e = rng.uniform(0.1, 1.9, 2 if dim == 3 else 1)
-        if kind in ("square", "diamond"):
-            a[1] = a[0]
+        if kind in ("square", "diamond"):  # 2D: near-equal, the exact family is tiny
+            a[1] = a[0] if dim == 3 else a[0] * rng.uniform(0.85, 1.0)
             e[-1] = rng.uniform(0.1, 0.3) if kind == "square" else rng.uniform(1.6, 1.9)
         elif kind == "equal":
             if dim == 3:
                 e[1] = e[0]
             else:
                 a[1] = a[0]
-        out.append((a, e, kind))
+        if all(shape_gap((a, e), (b, f)) >= min_gap for b, f, _ in out):
+            out.append((a, e, kind))
+            tries = 0
     return out
 
 
@@ -211,14 +271,19 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     np.fill_diagonal(d, np.inf)
     nn = np.argmin(d, axis=1)
     ok = ids[nn] == ids
+    rel_rms = np.array([r.metrics["rms_radial"] / float(np.max(r.params.size)) for r in results])
     fails = [{"cloud": int(i), "shape": int(ids[i]), "kind": kinds[ids[i]],
-              "matched": int(ids[nn[i]]), "kind_matched": kinds[ids[nn[i]]]}
+              "matched": int(ids[nn[i]]), "kind_matched": kinds[ids[nn[i]]],
+              "fit_rms_rel": float(rel_rms[i])}
              for i in np.flatnonzero(~ok)]
     intra = [float(d[i, j]) for i in range(len(ids)) for j in range(len(ids))
              if i < j and ids[i] == ids[j]]
     inter = d[ids[:, None] != ids[None, :]]
+    bad_fit = rel_rms > 1.5 * 0.01  # residual well above the 1 % noise: a wrong basin
     return {"space": name, "dim": dim, "n_clouds": len(ids), "loo_nn": float(ok.mean()),
             "failures": fails, "fit_s_total": t_fit,
+            "n_bad_fits": int(bad_fit.sum()),
+            "loo_nn_good_fits": float(ok[~bad_fit].mean()) if (~bad_fit).any() else None,
             "intra_median": float(np.median(intra)), "intra_max": float(np.max(intra)),
             "inter_p01": float(np.percentile(inter, 1)), "inter_min": float(inter.min())}
 
@@ -341,9 +406,12 @@ def _report(rep: dict[str, Any]) -> None:
                   f"clouds; intra median {v['intra_median']:.3f} max {v['intra_max']:.3f}; "
                   f"inter 1% {v['inter_p01']:.3f} min {v['inter_min']:.3f}; "
                   f"{len(v['failures'])} failures")
+            print(f"      {v['n_bad_fits']} fits with RMS residual > 1.5 % of the size "
+                  f"(wrong basin); LOO-NN over the other clouds {v['loo_nn_good_fits']:.3f}")
             for f in v["failures"]:
                 print(f"      cloud {f['cloud']} shape {f['shape']} ({f['kind']}) -> shape "
-                      f"{f['matched']} ({f['kind_matched']})")
+                      f"{f['matched']} ({f['kind_matched']}); fit RMS "
+                      f"{100 * f['fit_rms_rel']:.1f} % of size")
     if "determinism" in rep:
         print(f"\nDeterminism (bit-identical signature for same cloud + seed): "
               f"{rep['determinism']}")

@@ -1,10 +1,17 @@
-"""Fixtures of the storage tests: a fresh database per test, a fake core, sample files."""
+"""Fixtures of the storage tests: a fresh database per test, a fake core, sample files.
+
+Database backends: every test that takes ``backend`` (or ``db`` / ``env``, built on it) runs
+against SQLite and, when ``SHAPELIB_TEST_PG_URL`` is set (``eval "$(.ci/postgres.sh)"``),
+against PostgreSQL too; each test gets its own new PostgreSQL database, dropped afterwards.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
 import types
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -44,22 +51,116 @@ def real_core_ready() -> bool:
         return False
 
 
+#: URL of a PostgreSQL database whose role may create databases (unset: SQLite only).
+PG_URL = os.environ.get("SHAPELIB_TEST_PG_URL") or None
+BACKENDS = ["sqlite", "postgresql"]
+
+
+class Backend:
+    """Fresh databases of one backend for one test, named like files (``"t"``, ``"o"``).
+
+    ``url(name)`` is the same for the same name within a test; ``index_dir(name)`` is
+    ``<tmp>/<name>.db.faiss`` on both backends (where SQLite puts it by default).
+    """
+
+    def __init__(self, name: str, tmp: Path, admin_url: str | None = None) -> None:
+        self.name = name
+        self.tmp = tmp
+        self.admin_url = admin_url
+        self.prefix = f"shapelib_t_{uuid.uuid4().hex[:10]}"
+        self._urls: dict[str, str] = {}
+        self._admin: Any = None
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.name == "sqlite"
+
+    def _exec(self, sql: str) -> None:
+        from sqlalchemy import create_engine
+        from sqlalchemy.pool import NullPool
+
+        if self._admin is None:
+            self._admin = create_engine(self.admin_url, isolation_level="AUTOCOMMIT",
+                                        poolclass=NullPool)
+        with self._admin.connect() as c:
+            c.exec_driver_sql(sql)
+
+    def _dbname(self, name: str) -> str:
+        return f"{self.prefix}_{name}".lower()
+
+    def url(self, name: str = "t") -> str:
+        """URL of the database ``name`` (created empty on first use)."""
+        if name not in self._urls:
+            if self.is_sqlite:
+                self._urls[name] = f"sqlite:///{self.tmp / (name + '.db')}"
+            else:
+                from sqlalchemy.engine import make_url
+
+                db = self._dbname(name)
+                self._exec(f'CREATE DATABASE "{db}"')
+                assert self.admin_url is not None
+                self._urls[name] = make_url(self.admin_url).set(database=db).render_as_string(
+                    hide_password=False)
+        return self._urls[name]
+
+    def index_dir(self, name: str = "t") -> Path:
+        return self.tmp / f"{name}.db.faiss"
+
+    def open(self, name: str = "t", **kwargs: Any) -> Any:
+        """A :class:`ShapeDB` on database ``name`` with the fake core."""
+        from index import ShapeDB
+
+        kwargs.setdefault("core", FAKE)
+        kwargs.setdefault("index_dir", self.index_dir(name))
+        return ShapeDB(self.url(name), **kwargs)
+
+    def reset(self, name: str = "t") -> None:
+        """Replace database ``name`` by a new empty one at the same URL (index files stay)."""
+        if self.is_sqlite:
+            f = self.tmp / f"{name}.db"
+            for p in (f, Path(str(f) + "-wal"), Path(str(f) + "-shm")):
+                p.unlink(missing_ok=True)
+        else:
+            db = self._dbname(name)
+            self._exec(f'DROP DATABASE IF EXISTS "{db}" WITH (FORCE)')
+            self._exec(f'CREATE DATABASE "{db}"')
+
+    def cleanup(self) -> None:
+        if not self.is_sqlite:
+            for name in self._urls:
+                self._exec(f'DROP DATABASE IF EXISTS "{self._dbname(name)}" WITH (FORCE)')
+            if self._admin is not None:
+                self._admin.dispose()
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest, tmp_path: Path) -> Any:
+    """SQLite, and PostgreSQL when ``SHAPELIB_TEST_PG_URL`` is set (else that one skips)."""
+    if request.param == "postgresql" and PG_URL is None:
+        pytest.skip("SHAPELIB_TEST_PG_URL not set (eval \"$(.ci/postgres.sh)\" to run the "
+                    "PostgreSQL variants)")
+    b = Backend(request.param, tmp_path, PG_URL if request.param == "postgresql" else None)
+    yield b
+    b.cleanup()
+
+
 @pytest.fixture
-def env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
+def env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, backend: Backend) -> Path:
     """Environment pointing the store at the fake core and a temporary database."""
     monkeypatch.setenv("SHAPELIB_CORE", FAKE)
-    monkeypatch.setenv("SHAPELIB_DB", str(tmp_path / "env.db"))
-    monkeypatch.delenv("SHAPELIB_INDEX_DIR", raising=False)
+    monkeypatch.setenv("SHAPELIB_DB", backend.url("env"))
+    if backend.is_sqlite:  # the default placement next to the file
+        monkeypatch.delenv("SHAPELIB_INDEX_DIR", raising=False)
+    else:
+        monkeypatch.setenv("SHAPELIB_INDEX_DIR", str(backend.index_dir("env")))
     pp = [str(HERE), str(REPO)]
     monkeypatch.setenv("PYTHONPATH", ":".join(pp))
     return tmp_path
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Any:
-    from index import ShapeDB
-
-    store = ShapeDB(tmp_path / "t.db", core=FAKE)
+def db(backend: Backend) -> Any:
+    store = backend.open("t")
     yield store
     store.close()
 

@@ -1,11 +1,13 @@
 """A tiny stand-in for the shapelib core contract, so storage tests run fast and alone.
 
 Signature: sorted principal spreads and the mean radius of the centred cloud (rotation and
-translation invariant); ``delay`` (seconds) makes fits slow for the crash tests.
+translation invariant); ``delay`` (seconds) makes fits slow for the crash tests;
+``report_pid=True`` records the fitting process in the config (scale-out tests).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,6 +101,7 @@ def fit(points: Any, model: str = "superquadric", seed: int = 0, **options: Any)
         raise ShapelibError("points contain NaN or inf")
     if options.get("delay"):
         time.sleep(float(options["delay"]))
+    config_extra = {"pid": os.getpid()} if options.get("report_pid") else {}
     c = a.mean(axis=0)
     x = a - c
     spread = np.sqrt(np.sort(np.linalg.eigvalsh(np.cov(x.T)))[::-1])
@@ -112,7 +115,8 @@ def fit(points: Any, model: str = "superquadric", seed: int = 0, **options: Any)
         signature_space=f"fake-{d}d-v1", fit_kwargs=kwargs, n_points=len(a),
         runtime_s=time.perf_counter() - t0, inliers=np.ones(len(a), bool),
         config={"model": model, "seed": seed, "options": options,
-                "versions": {"shapelib": __version__, "numpy": np.__version__}},
+                "versions": {"shapelib": __version__, "numpy": np.__version__},
+                **config_extra},
     )
 
 

@@ -19,7 +19,7 @@ def test_every_command_has_help(cli_runner: Any) -> None:
     assert "upgrade" in cli_runner("db", "--help").output
 
 
-def test_workflow_json(cli_runner: Any, env: Path) -> None:
+def test_workflow_json(cli_runner: Any, env: Path, backend: Any) -> None:
     write_clouds(env / "in", 6)
     (env / "in" / "broken.txt").write_text("nope\n")
     res = cli_runner("ingest", str(env / "in"), "--label", "a", "--meta", "site=X", "--json")
@@ -49,8 +49,8 @@ def test_workflow_json(cli_runner: Any, env: Path) -> None:
     assert d["fits"] == 2
     ex = json.loads(cli_runner("export", str(env / "x.jsonl"), "--json").stdout)
     assert ex["specimens"] == 5
-    im = json.loads(cli_runner("import", str(env / "x.jsonl"), "--db", str(env / "o.db"),
-                               "--json").stdout)
+    im = json.loads(cli_runner("import", str(env / "x.jsonl"), "--db", backend.url("o"),
+                               "--index-dir", str(backend.index_dir("o")), "--json").stdout)
     assert im["fits"] == 10
     up = json.loads(cli_runner("db", "upgrade", "--json").stdout)
     assert up["revision"] == up["head"]
@@ -68,15 +68,15 @@ def test_errors_are_one_line(cli_runner: Any, env: Path) -> None:
         assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
 
 
-def test_check_fails_on_problems(cli_runner: Any, env: Path) -> None:
-    import sqlite3
+def test_check_fails_on_problems(cli_runner: Any, env: Path, backend: Any) -> None:
+    from sqlalchemy import create_engine
 
     write_clouds(env / "in", 2)
     cli_runner("ingest", str(env / "in"))
-    con = sqlite3.connect(env / "env.db")
-    con.execute("UPDATE scans SET sha256 = 'x' WHERE id = 1")
-    con.commit()
-    con.close()
+    engine = create_engine(backend.url("env"))
+    with engine.begin() as c:
+        c.exec_driver_sql("UPDATE scans SET sha256 = 'x' WHERE id = 1")
+    engine.dispose()
     res = cli_runner("check", "--json")
     assert res.exit_code == 1
     assert any("SHA-256" in p for p in json.loads(res.stdout)["problems"])

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import FAKE, cloud, snapshot, write_clouds
+from conftest import cloud, snapshot, write_clouds
 
-from index import BadRequest, Conflict, NotFound, ShapeDB
+from index import BadRequest, Conflict, NotFound
 
 
 def test_ingest_is_idempotent(db: Any, tmp_path: Path) -> None:
@@ -170,12 +170,12 @@ def test_rerun_match_and_provenance(db: Any) -> None:
         db.rerun()
 
 
-def test_export_import_round_trip_exact(db: Any, tmp_path: Path) -> None:
+def test_export_import_round_trip_exact(db: Any, backend: Any, tmp_path: Path) -> None:
     for i in range(4):
         db.ingest_points(cloud(i), name=f"e{i}", label="x", meta={"i": i})
     db.rerun(fit_id=2)
     db.export(tmp_path / "a.jsonl")
-    with ShapeDB(tmp_path / "b.db", core=FAKE) as other:
+    with backend.open("b") as other:
         rep = other.import_(tmp_path / "a.jsonl")
         assert (rep["specimens"], rep["fits"]) == (4, 5)
         assert other.import_(tmp_path / "a.jsonl")["fits"] == 0  # idempotent
@@ -189,7 +189,8 @@ def test_export_import_round_trip_exact(db: Any, tmp_path: Path) -> None:
     assert fit["signature"] == db.get_fit(1)["signature"]
 
 
-def test_import_rejects_tampered_file_atomically(db: Any, tmp_path: Path) -> None:
+def test_import_rejects_tampered_file_atomically(db: Any, backend: Any,
+                                                 tmp_path: Path) -> None:
     for i in range(3):
         db.ingest_points(cloud(i), name=f"t{i}")
     db.export(tmp_path / "a.jsonl")
@@ -197,7 +198,7 @@ def test_import_rejects_tampered_file_atomically(db: Any, tmp_path: Path) -> Non
     d = json.loads(lines[2])
     d["scans"][0]["points"][0][0] += 1e-9  # no longer matches its sha256
     (tmp_path / "bad.jsonl").write_text("\n".join([*lines[:2], json.dumps(d)]) + "\n")
-    with ShapeDB(tmp_path / "c.db", core=FAKE) as other:
+    with backend.open("c") as other:
         before = snapshot(other)
         with pytest.raises(BadRequest, match="line 3"):
             other.import_(tmp_path / "bad.jsonl")

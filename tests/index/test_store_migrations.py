@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import Any
 
 import pytest
+from conftest import REPO
 from sqlalchemy import inspect
 
 from index.db import make_engine
@@ -19,8 +22,8 @@ from index.migrate import (
 )
 
 
-def test_upgrade_autogenerate_downgrade(tmp_path: Path) -> None:
-    engine = make_engine(f"sqlite:///{tmp_path / 'm.db'}")
+def test_upgrade_autogenerate_downgrade(backend: Any) -> None:
+    engine = make_engine(backend.url("m"))
     assert current_revision(engine) is None
     assert ensure_schema(engine) == head_revision()
     assert current_revision(engine) == head_revision()
@@ -35,13 +38,33 @@ def test_upgrade_autogenerate_downgrade(tmp_path: Path) -> None:
     engine.dispose()
 
 
-def test_outdated_database_is_refused_until_upgrade(tmp_path: Path) -> None:
-    engine = make_engine(f"sqlite:///{tmp_path / 'o.db'}")
+def test_outdated_database_is_refused_until_upgrade(backend: Any) -> None:
+    engine = make_engine(backend.url("o"))
     ensure_schema(engine)
     with engine.begin() as c:  # pretend an older revision created these tables
         c.exec_driver_sql("UPDATE alembic_version SET version_num = 'older'")
     with pytest.raises(SchemaOutdated, match="db upgrade"):
         ensure_schema(engine)
+    engine.dispose()
+
+
+def test_concurrent_first_opens_create_the_schema_once(backend: Any) -> None:
+    # Several processes opening a new database at once: one migrates, the others wait.
+    import subprocess
+    import sys
+
+    code = ("import sys; from index.db import make_engine; from index.migrate import "
+            "ensure_schema; e = make_engine(sys.argv[1]); print(ensure_schema(e))")
+    url = backend.url("race")
+    procs = [subprocess.Popen([sys.executable, "-c", code, url], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": str(REPO)}) for _ in range(4)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+        assert out.strip() == head_revision()
+    engine = make_engine(url)
+    assert schema_diff(engine) == []
     engine.dispose()
 
 

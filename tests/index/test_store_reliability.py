@@ -12,9 +12,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import FAKE, HERE, REPO, write_clouds
+from conftest import HERE, REPO, write_clouds
 
-from index import ShapeDB
 from index.db import read_session
 from index.models import Experiment, Scan, Specimen
 
@@ -23,8 +22,8 @@ N_FILES = 40
 INGEST = """
 import sys
 from index import ShapeDB
-db = ShapeDB(sys.argv[1], core="store_fakecore")
-rep = db.ingest(sys.argv[3:], options={{"delay": float(sys.argv[2])}}, save_every=1,
+db = ShapeDB(sys.argv[1], index_dir=sys.argv[2], core="store_fakecore")
+rep = db.ingest(sys.argv[4:], options={{"delay": float(sys.argv[3])}}, save_every=1,
                 jobs={jobs}, progress=lambda item: print(item["status"], flush=True))
 db.close()
 print(rep["stored"], rep["exists"], rep["failed"], flush=True)
@@ -38,16 +37,17 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _start(db: Path, files: list[Path], delay: float, jobs: int = 1) -> subprocess.Popen[str]:
+def _start(backend: Any, files: list[Path], delay: float,
+           jobs: int = 1) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-c", INGEST.format(jobs=jobs), str(db), str(delay),
-         *map(str, files)], env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True)
+        [sys.executable, "-c", INGEST.format(jobs=jobs), backend.url("k"),
+         str(backend.index_dir("k")), str(delay), *map(str, files)], env=_env(),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _consistent(db_path: Path) -> int:
+def _consistent(backend: Any) -> int:
     """Assert the store is consistent; return the number of stored fits."""
-    with ShapeDB(db_path, core=FAKE) as db:
+    with backend.open("k") as db:
         rep = db.check()
         assert rep["ok"], rep
         with read_session(db.engine) as s:
@@ -63,13 +63,12 @@ def _consistent(db_path: Path) -> int:
 
 
 @pytest.mark.slow
-def test_kill9_during_ingest_leaves_consistent_store(tmp_path: Path) -> None:
+def test_kill9_during_ingest_leaves_consistent_store(backend: Any, tmp_path: Path) -> None:
     files = write_clouds(tmp_path / "in", N_FILES)
-    db_path = tmp_path / "k.db"
     rng = np.random.default_rng(1234)
     counts = []
     for _ in range(4):
-        proc = _start(db_path, files, delay=0.03)
+        proc = _start(backend, files, delay=0.03)
         # kill after a random number of stored items plus a random fraction of the next one
         # (counting items, not seconds, so a slow machine does not move the kills)
         assert proc.stdout is not None
@@ -81,37 +80,36 @@ def test_kill9_during_ingest_leaves_consistent_store(tmp_path: Path) -> None:
         time.sleep(float(rng.uniform(0.0, 0.04)))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        counts.append(_consistent(db_path))
+        counts.append(_consistent(backend))
     assert counts == sorted(counts)
     print("fits stored when killed:", counts)
-    proc = _start(db_path, files, delay=0.03)  # same options: same fits
+    proc = _start(backend, files, delay=0.03)  # same options: same fits
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     stored, exists, failed = map(int, out.split()[-3:])
     assert stored + exists == N_FILES and exists == counts[-1]
-    assert _consistent(db_path) == N_FILES
+    assert _consistent(backend) == N_FILES
     # the kills did land mid-ingest: after the first commit, before the last
     assert 0 < counts[0] < N_FILES
 
 
 @pytest.mark.slow
-def test_two_concurrent_ingests(tmp_path: Path) -> None:
+def test_two_concurrent_ingests(backend: Any, tmp_path: Path) -> None:
     files = write_clouds(tmp_path / "in", 30)
-    db_path = tmp_path / "c.db"
-    ShapeDB(db_path, core=FAKE).close()
-    a = _start(db_path, files[:20], delay=0.01)
-    b = _start(db_path, files[10:], delay=0.01)
+    backend.open("k").close()
+    a = _start(backend, files[:20], delay=0.01)
+    b = _start(backend, files[10:], delay=0.01)
     outs = [p.communicate(timeout=180) for p in (a, b)]
     for p, (_out, err) in zip((a, b), outs, strict=True):
         assert p.returncode == 0, err
         assert "locked" not in err
-    assert _consistent(db_path) == 30
+    assert _consistent(backend) == 30
 
 
-def test_parallel_workers(tmp_path: Path, env: Any) -> None:
+def test_parallel_workers(tmp_path: Path, env: Any, backend: Any) -> None:
     files = write_clouds(tmp_path / "in", 8)
     (tmp_path / "in" / "bad.txt").write_text("x y z\n")
-    with ShapeDB(tmp_path / "p.db", core=FAKE) as db:
+    with backend.open("p") as db:
         rep = db.ingest([tmp_path / "in"], jobs=2)
         assert (rep["stored"], rep["failed"]) == (8, 1)
         names = [i["name"] for i in rep["items"] if i["status"] == "stored"]

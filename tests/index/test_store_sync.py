@@ -45,21 +45,20 @@ def _agrees_with_brute_force(db: Any, q: np.ndarray, k: int = 5) -> None:
     assert {r["fit_id"] for r in got} <= set(ids.tolist())
 
 
-def test_restart_reuses_saved_index(tmp_path: Path) -> None:
-    with ShapeDB(tmp_path / "r.db", core=FAKE) as db:
+def test_restart_reuses_saved_index(backend: Any) -> None:
+    with backend.open("r") as db:
         _fill(db, 5)
-    with ShapeDB(tmp_path / "r.db", core=FAKE) as db:
+    with backend.open("r") as db:
         acts: list[str] = []
         db.index.get(SPACE, actions=acts)
         assert acts == []  # loaded from disk, already in step
 
 
 @pytest.mark.parametrize("damage", ["delete_dir", "corrupt", "stale", "other_db"])
-def test_index_recovers(tmp_path: Path, damage: str) -> None:
-    url = tmp_path / "r.db"
-    with ShapeDB(url, core=FAKE) as db:
+def test_index_recovers(backend: Any, tmp_path: Path, damage: str) -> None:
+    with backend.open("r") as db:
         _fill(db, 6)
-    idx = tmp_path / "r.db.faiss"
+    idx = backend.index_dir("r")
     if damage == "delete_dir":
         for p in idx.iterdir():
             p.unlink()
@@ -69,7 +68,7 @@ def test_index_recovers(tmp_path: Path, damage: str) -> None:
     elif damage == "stale":
         # changes the saved files do not know about (as after a crash before saving)
         backup = {p.name: p.read_bytes() for p in idx.iterdir()}
-        with ShapeDB(url, core=FAKE) as db2:
+        with backend.open("r") as db2:
             _fill(db2, 3, start=10)
             db2.delete_specimen(name="c1")
         for p in idx.iterdir():
@@ -77,13 +76,11 @@ def test_index_recovers(tmp_path: Path, damage: str) -> None:
         for name, data in backup.items():
             (idx / name).write_bytes(data)
     elif damage == "other_db":
-        # a new database at the same path finds the old index files (same ids 1..6)
-        url.unlink()
-        for suffix in ("-wal", "-shm"):
-            Path(str(url) + suffix).unlink(missing_ok=True)
-        with ShapeDB(url, index_dir=tmp_path / "elsewhere", core=FAKE) as db:
+        # a new database at the same URL finds the old index files (same ids 1..6)
+        backend.reset("r")
+        with backend.open("r", index_dir=tmp_path / "elsewhere") as db:
             _fill(db, 6, start=100)
-    with ShapeDB(url, core=FAKE) as db:
+    with backend.open("r") as db:
         rep = db.check()
         assert rep["ok"], rep
         if damage != "delete_dir":

@@ -1,0 +1,175 @@
+"""Dependencies of the routes: the services of one app, API-key checks, upload reading, and the
+ASGI middleware that enforces the upload size limit while the body streams in."""
+
+from __future__ import annotations
+
+import hmac
+import threading
+from collections import OrderedDict
+from collections.abc import Awaitable, Callable, MutableMapping
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+from fastapi import Depends, Request, Security, UploadFile
+from fastapi.security import APIKeyHeader
+
+from .errors import Invalid, Unauthorized, UploadTooLarge, error_body
+from .jobs import JobRunner, JobStore
+from .settings import ApiSettings
+from .storage import Library
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+
+class LRU:
+    """A small thread-safe least-recently-used cache (rendered plots and thumbnails)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._d: OrderedDict[Any, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Any) -> Any:
+        with self._lock:
+            if key in self._d:
+                self._d.move_to_end(key)
+                return self._d[key]
+        return None
+
+    def put(self, key: Any, value: Any) -> None:
+        if self.size <= 0:
+            return
+        with self._lock:
+            self._d[key] = value
+            self._d.move_to_end(key)
+            while len(self._d) > self.size:
+                self._d.popitem(last=False)
+
+    def drop(self, pred: Callable[[Any], bool]) -> None:
+        with self._lock:
+            for k in [k for k in self._d if pred(k)]:
+                del self._d[k]
+
+
+@dataclass
+class Services:
+    """What one app instance works with (built by :func:`api.app.create_app`)."""
+
+    settings: ApiSettings
+    library: Library
+    job_store: JobStore
+    jobs: JobRunner
+    cache: LRU = field(default_factory=lambda: LRU(64))
+
+
+def get_services(request: Request) -> Services:
+    return request.app.state.services
+
+
+ServicesDep = Annotated[Services, Depends(get_services)]
+
+api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
+                              description="Needed for writes when SHAPELIB_API_KEY is set "
+                                          "(and for reads with SHAPELIB_API_KEY_READS=1).")
+
+
+def _check(settings: ApiSettings, given: str | None) -> None:
+    expected = settings.key()
+    if expected is None:
+        return
+    if not given or not hmac.compare_digest(given.encode(), expected.encode()):
+        raise Unauthorized("missing or wrong API key: send it in the X-API-Key header")
+
+
+def require_write(request: Request, key: str | None = Security(api_key_header)) -> None:
+    """Writes need the API key whenever one is configured."""
+    _check(get_services(request).settings, key)
+
+
+def require_read(request: Request, key: str | None = Security(api_key_header)) -> None:
+    """Reads of stored data need the key only with ``api_key_reads``."""
+    settings = get_services(request).settings
+    if settings.api_key_reads:
+        _check(settings, key)
+
+
+WriteAuth = [Depends(require_write)]
+ReadAuth = [Depends(require_read)]
+
+
+async def read_upload(file: UploadFile, limit: int) -> bytes:
+    """The content of an uploaded file, refused (413) past ``limit`` bytes."""
+    chunks = []
+    total = 0
+    while True:
+        chunk = await file.read(1 << 20)
+        if not chunk:
+            break
+        total += len(chunk)
+        if total > limit:
+            raise UploadTooLarge(limit)
+        chunks.append(chunk)
+    data = b"".join(chunks)
+    if not data:
+        raise Invalid(f"file {file.filename or '(unnamed)'} is empty")
+    return data
+
+
+class BodyLimitMiddleware:
+    """Refuse request bodies over ``max_bytes`` with 413, counting bytes as they arrive.
+
+    A ``Content-Length`` over the limit is refused before any byte is read; otherwise (chunked
+    uploads, or a lying header) the wrapped ``receive`` raises :class:`UploadTooLarge` as soon
+    as the running total passes the limit, which FastAPI's body parser re-raises unchanged.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") in ("GET", "HEAD", "OPTIONS"):
+            await self.app(scope, receive, send)
+            return
+        limit = self.max_bytes
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = -1
+                if declared > limit:
+                    await _send_json(send, 413, error_body(413, str(UploadTooLarge(limit)
+                                                                     .detail)))
+                    return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise UploadTooLarge(limit)
+            return message
+
+        await self.app(scope, limited, send)
+
+
+async def _send_json(send: Send, status: int, body: dict[str, Any]) -> None:
+    import json
+
+    data = json.dumps(body).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(data)).encode()),
+                            (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": data})
+
+
+__all__ = ["LRU", "BodyLimitMiddleware", "ReadAuth", "Services", "ServicesDep", "WriteAuth",
+           "get_services", "read_upload", "require_read", "require_write"]

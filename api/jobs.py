@@ -1,0 +1,242 @@
+"""Background fits that survive a server restart.
+
+Jobs live in their own small SQLite file (default ``<index dir>/jobs.sqlite``, not the main
+database, so the store's schema and migrations are untouched).  A job row keeps its input
+points (compressed ``float64``), its request, its progress, and its result or error.  On start
+the runner queues again every job left ``queued`` or ``running`` by a previous process; fits
+are seeded, so a restarted job gives the result the interrupted one would have.
+
+Statuses: ``queued`` -> ``running`` -> ``done`` | ``failed``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sqlite3
+import threading
+import time
+import uuid
+import zlib
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from index.errors import StoreError
+from shapelib.errors import ShapelibError
+
+from .errors import NotFound
+
+log = logging.getLogger("shapelib.api.jobs")
+
+STATUSES = ("queued", "running", "done", "failed")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,
+    status TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    updated_at REAL NOT NULL,
+    request TEXT NOT NULL,
+    n_points INTEGER NOT NULL,
+    dim INTEGER NOT NULL,
+    points BLOB NOT NULL,
+    progress TEXT NOT NULL DEFAULT '{}',
+    result TEXT,
+    error TEXT,
+    attempts INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX IF NOT EXISTS ix_jobs_status ON jobs (status, created_at);
+"""
+
+#: ``handler(points, request, report) -> result``; ``report(progress_dict)`` updates progress.
+Handler = Callable[[np.ndarray, dict[str, Any], Callable[[dict[str, Any]], None]],
+                   dict[str, Any]]
+
+
+class JobStore:
+    """The jobs table: one SQLite connection shared by the server's threads (a lock guards it).
+
+    Parameters
+    ----------
+    path : Path or None
+        SQLite file (created with its directory); ``None`` keeps jobs in memory.
+    """
+
+    def __init__(self, path: Path | None) -> None:
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._lock = threading.Lock()
+        self._conn = sqlite3.connect(":memory:" if path is None else str(path),
+                                     check_same_thread=False, isolation_level=None,
+                                     timeout=30.0)
+        with self._lock:
+            if path is not None:
+                self._conn.execute("PRAGMA journal_mode = WAL")
+            self._conn.executescript(_SCHEMA)
+
+    def close(self) -> None:
+        with self._lock:
+            self._conn.close()
+
+    def create(self, kind: str, points: np.ndarray, request: dict[str, Any]) -> str:
+        """Insert a queued job; returns its id (random, unguessable)."""
+        a = np.ascontiguousarray(points, dtype="<f8")
+        job_id = uuid.uuid4().hex
+        now = time.time()
+        with self._lock:
+            self._conn.execute(
+                "INSERT INTO jobs (id, kind, status, created_at, updated_at, request, n_points, "
+                "dim, points, progress) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
+                (job_id, kind, now, now, json.dumps(request), int(a.shape[0]), int(a.shape[1]),
+                 zlib.compress(a.tobytes(), 1), json.dumps({"stage": "queued"})))
+        return job_id
+
+    def get(self, job_id: str) -> dict[str, Any]:
+        """Public view of a job (no points).
+
+        Raises
+        ------
+        NotFound
+        """
+        with self._lock:
+            row = self._conn.execute(
+                "SELECT id, kind, status, created_at, updated_at, request, n_points, dim, "
+                "progress, result, error, attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        if row is None:
+            raise NotFound(f"no job with id {job_id}")
+        return {"job_id": row[0], "kind": row[1], "status": row[2], "created_at": row[3],
+                "updated_at": row[4], "request": json.loads(row[5]), "n_points": row[6],
+                "dim": row[7], "progress": json.loads(row[8] or "{}"),
+                "result": json.loads(row[9]) if row[9] else None,
+                "error": json.loads(row[10]) if row[10] else None, "attempts": row[11]}
+
+    def points(self, job_id: str) -> np.ndarray:
+        with self._lock:
+            row = self._conn.execute("SELECT n_points, dim, points FROM jobs WHERE id = ?",
+                                     (job_id,)).fetchone()
+        if row is None:
+            raise NotFound(f"no job with id {job_id}")
+        return np.frombuffer(zlib.decompress(row[2]), "<f8").reshape(row[0], row[1]).copy()
+
+    def update(self, job_id: str, **fields: Any) -> None:
+        """Set ``status``, ``progress``, ``result`` or ``error`` (JSON-encoded here)."""
+        cols, vals = [], []
+        for k, v in fields.items():
+            if k not in ("status", "progress", "result", "error", "attempts"):
+                raise ValueError(f"unknown job field {k!r}")
+            cols.append(f"{k} = ?")
+            vals.append(v if k in ("status", "attempts") else json.dumps(v))
+        cols.append("updated_at = ?")
+        vals.append(time.time())
+        with self._lock:
+            self._conn.execute(f"UPDATE jobs SET {', '.join(cols)} WHERE id = ?",
+                               (*vals, job_id))
+
+    def unfinished(self) -> list[str]:
+        """Ids of jobs a previous process left queued or running, oldest first."""
+        with self._lock:
+            rows = self._conn.execute("SELECT id FROM jobs WHERE status IN ('queued', 'running')"
+                                      " ORDER BY created_at").fetchall()
+        return [r[0] for r in rows]
+
+
+class JobRunner:
+    """Runs jobs on a small thread pool; every state change is written to the :class:`JobStore`.
+
+    Parameters
+    ----------
+    store : JobStore
+    handlers : dict
+        Job kind -> :data:`Handler`.
+    workers : int
+        Threads (fits are single-threaded BLAS, so one per spare core).
+    """
+
+    def __init__(self, store: JobStore, handlers: dict[str, Handler], workers: int = 1) -> None:
+        self.store = store
+        self.handlers = handlers
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shapelib-job")
+        self._futures: dict[str, Future[None]] = {}
+        self._closed = False
+
+    def start(self) -> int:
+        """Queue again the jobs an earlier process did not finish; returns how many."""
+        ids = self.store.unfinished()
+        for job_id in ids:
+            self.store.update(job_id, status="queued", progress={"stage": "queued",
+                                                                 "resumed": True})
+            self._queue(job_id)
+        return len(ids)
+
+    def submit(self, kind: str, points: np.ndarray, request: dict[str, Any]) -> str:
+        """Create and queue a job; returns its id."""
+        if kind not in self.handlers:
+            raise ValueError(f"unknown job kind {kind!r}")
+        job_id = self.store.create(kind, points, request)
+        self._queue(job_id)
+        return job_id
+
+    def wait(self, job_id: str, timeout: float | None = None) -> dict[str, Any]:
+        """Block until a job this runner queued has finished; returns the job."""
+        fut = self._futures.get(job_id)
+        if fut is not None:
+            fut.result(timeout=timeout)
+        return self.store.get(job_id)
+
+    def shutdown(self, wait: bool = False) -> None:
+        """Stop taking work; running jobs finish (or are resumed by the next start)."""
+        self._closed = True
+        self._pool.shutdown(wait=wait, cancel_futures=True)
+
+    def _queue(self, job_id: str) -> None:
+        fut = self._pool.submit(self._run, job_id)
+        self._futures[job_id] = fut
+        fut.add_done_callback(lambda _f: self._futures.pop(job_id, None))
+
+    def _run(self, job_id: str) -> None:
+        if self._closed:
+            return
+        job = self.store.get(job_id)
+        if job["status"] not in ("queued", "running"):
+            return
+        t0 = time.perf_counter()
+        keep = {"resumed": True} if job["progress"].get("resumed") else {}
+        self.store.update(job_id, status="running", attempts=job["attempts"] + 1,
+                          progress={"stage": "starting", "elapsed_s": 0.0, **keep})
+
+        def report(progress: dict[str, Any]) -> None:
+            self.store.update(job_id, progress={**progress, **keep,
+                                                "elapsed_s": time.perf_counter() - t0})
+
+        try:
+            points = self.store.points(job_id)
+            result = self.handlers[job["kind"]](points, job["request"], report)
+        except (ShapelibError, StoreError) as exc:
+            status = int(getattr(exc, "status", 400))
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            self.store.update(job_id, status="failed",
+                              error={"code": type(exc).__name__, "message": msg,
+                                     "status": status},
+                              progress={"stage": "failed", **keep,
+                                        "elapsed_s": time.perf_counter() - t0})
+            return
+        except Exception as exc:  # noqa: BLE001 - a job must end in a state, never vanish
+            log.exception("job %s failed", job_id)
+            self.store.update(job_id, status="failed",
+                              error={"code": "internal_error", "status": 500,
+                                     "message": f"internal error ({type(exc).__name__})"},
+                              progress={"stage": "failed",
+                                        "elapsed_s": time.perf_counter() - t0})
+            return
+        self.store.update(job_id, status="done", result=result,
+                          progress={**self.store.get(job_id)["progress"], "stage": "done",
+                                    "elapsed_s": time.perf_counter() - t0})
+
+
+__all__ = ["STATUSES", "Handler", "JobRunner", "JobStore"]

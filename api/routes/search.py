@@ -1,0 +1,85 @@
+"""Similarity search: by a stored fit (``GET``) or by an uploaded file (``POST``)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+import shapelib
+from index.errors import BadRequest
+
+from .. import fitting
+from ..deps import ReadAuth, Services, ServicesDep, read_upload
+
+router = APIRouter(prefix="/search", tags=["search"])
+
+
+def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    for r in results:
+        r["thumb_url"] = f"/fits/{r['fit_id']}/thumb.svg"
+    return results
+
+
+@router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit")
+async def search_by_fit(
+    svc: ServicesDep,
+    fit_id: Annotated[int, Query(ge=1, description="Query with this stored fit")],
+    k: Annotated[int, Query(ge=1, le=1000)] = 10,
+    label: Annotated[str | None, Query(max_length=255)] = None,
+) -> JSONResponse:
+    """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
+    "label", "distance", "rank", ...}]}``; the query fit itself is left out."""
+    def work() -> dict[str, Any]:
+        space, sig = svc.library.fit_signature(fit_id)
+        res = svc.library.search(sig, space=space, k=k, label=label, exclude=[fit_id])
+        return {"space": space, "query": {"fit_id": fit_id}, "results": _decorate(res)}
+
+    # the hot path: plain JSON types already, so skip FastAPI's response encoding
+    return JSONResponse(await run_in_threadpool(work))
+
+
+def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,
+                 space: str | None) -> dict[str, Any]:
+    """Fit an uploaded file as the stored fits of the chosen space were, then search."""
+    lib = svc.library
+    limit = svc.settings.max_upload_bytes
+    chosen, ref = lib.query_config(space=space, dim=None)
+    samp = ref["sampling"] or {}
+    load_kw = {"n_samples": int(samp.get("n_samples", svc.settings.mesh_samples)),
+               "seed": int(samp.get("seed", 0))}
+    pts, info = fitting.load_upload(data, filename, max_bytes=limit, **load_kw)
+    if space is None and pts.shape[1] != ref["dim"]:  # e.g. a 2D outline in a 3D library
+        chosen, ref = lib.query_config(space=None, dim=int(pts.shape[1]))
+        samp = ref["sampling"] or {}
+        pts, info = fitting.load_upload(
+            data, filename, max_bytes=limit,
+            n_samples=int(samp.get("n_samples", svc.settings.mesh_samples)),
+            seed=int(samp.get("seed", 0)))
+    res = shapelib.fit(pts, **ref["fit_kwargs"])
+    if str(res.signature_space) != chosen:
+        raise BadRequest(f"the query fit gives signature space {res.signature_space!r}, "
+                         f"not {chosen!r}")
+    results = lib.search(np.asarray(res.signature, np.float32), space=chosen, k=k, label=label)
+    return {"space": chosen,
+            "query": {"source": info.get("source"), "n_points": int(len(pts)),
+                      "fit_kwargs": ref["fit_kwargs"], "eof": float(res.eof),
+                      "params": res.params.to_dict()},
+            "results": _decorate(results)}
+
+
+@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file")
+async def search_by_file(
+    svc: ServicesDep,
+    file: Annotated[UploadFile, File(description="Mesh or point file")],
+    k: Annotated[int, Form(ge=1, le=1000)] = 10,
+    label: Annotated[str | None, Form(max_length=255)] = None,
+    space: Annotated[str | None, Form(max_length=64)] = None,
+) -> dict[str, Any]:
+    """The file is fitted with the configuration of the stored fits (nothing is stored)."""
+    data = await read_upload(file, svc.settings.max_upload_bytes)
+    return await run_in_threadpool(query_upload, svc, data, file.filename or "", k=k,
+                                   label=label or None, space=space or None)

@@ -1,0 +1,101 @@
+"""Specimens: upload (fit and store), keyset-paginated listing, one specimen, delete."""
+
+from __future__ import annotations
+
+from pathlib import PurePath
+from typing import Annotated, Any
+
+from fastapi import APIRouter, File, Form, Path, Query, UploadFile
+from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+from .. import fitting
+from ..deps import ReadAuth, ServicesDep, WriteAuth, read_upload
+from ..errors import Invalid
+
+router = APIRouter(prefix="/specimens", tags=["specimens"])
+
+SpecimenId = Annotated[int, Path(ge=1, description="Specimen id")]
+
+
+def job_accepted(job_id: str) -> JSONResponse:
+    """The 202 answer for work handed to a background job."""
+    url = f"/jobs/{job_id}"
+    return JSONResponse({"job_id": job_id, "status": "queued", "url": url}, status_code=202,
+                        headers={"Location": url})
+
+
+@router.post("", dependencies=WriteAuth, status_code=201,
+             summary="Upload a scan: fit it and store the specimen",
+             responses={200: {"description": "The same scan and fit were already stored"},
+                        202: {"description": "Queued as a background job (large or extended "
+                                             "fits); poll GET /jobs/{job_id}"}})
+async def create_specimen(
+    svc: ServicesDep,
+    file: Annotated[UploadFile, File(description="Mesh (ply, obj, stl, off, glb) or point "
+                                                 "file (xyz, pts, csv, tsv, txt, npy)")],
+    name: Annotated[str | None, Form(max_length=255, description="Default: file stem")] = None,
+    label: Annotated[str | None, Form(max_length=255)] = None,
+    meta: Annotated[str | None, Form(description="JSON object of metadata")] = None,
+    model: Annotated[str | None, Form(description="superquadric, superellipse or extended "
+                                                  "(default: plain model by dimension)")] = None,
+    control_points: Annotated[str | None, Form(description="extended: 'max' or 'min,max'")]
+    = None,
+    seed: Annotated[int, Form(ge=0)] = 0,
+    options: Annotated[str | None, Form(description="JSON object of extra fit options")] = None,
+    background: Annotated[bool, Form(description="Always fit in a background job")] = False,
+) -> Any:
+    """Fit the uploaded file and store it: 201 with ``specimen_id`` and ``fit_id``, or 202 with
+    a ``job_id`` for large or extended fits.  A rejected upload stores nothing."""
+    meta_d = fitting.parse_json_object(meta, "meta")
+    req = fitting.fit_request(model=model, control_points=control_points, seed=seed,
+                              options=options)
+    s = svc.settings
+    data = await read_upload(file, s.max_upload_bytes)
+    filename = file.filename or ""
+    points, info = await run_in_threadpool(fitting.load_upload, data, filename,
+                                           n_samples=s.mesh_samples, seed=seed,
+                                           max_bytes=s.max_upload_bytes)
+    stem = PurePath(filename.replace("\\", "/")).stem
+    spec_name = (name or "").strip() or stem
+    if not spec_name:
+        raise Invalid("name: give a specimen name (the file name has none)")
+    req.update(name=spec_name, label=label or None, meta=meta_d, filename=filename,
+               info=info)
+    await run_in_threadpool(fitting.check_points_for_fit, points, req)
+    if background or req["model"] == "extended" or len(points) > s.sync_max_points:
+        return job_accepted(svc.jobs.submit("ingest", points, req))
+    out = await run_in_threadpool(fitting.ingest, svc.library, points, req)
+    return JSONResponse(out, status_code=201 if out["status"] == "stored" else 200)
+
+
+@router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)")
+async def list_specimens(
+    svc: ServicesDep,
+    after: Annotated[int | None, Query(ge=0, description="Return specimens with id > after "
+                                                         "(the previous page's next_after)")]
+    = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 50,
+    label: Annotated[str | None, Query(max_length=255)] = None,
+) -> dict[str, Any]:
+    """``{"specimens": [...], "next_after": id or null}``; pass ``next_after`` as ``after``."""
+    page = await run_in_threadpool(svc.library.list_specimens, label=label, after=after,
+                                   limit=limit)
+    nxt = page["next_after"]
+    return {**page, "limit": limit,
+            "next": None if nxt is None else f"/specimens?after={nxt}&limit={limit}"
+            + (f"&label={label}" if label else "")}
+
+
+@router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits")
+async def get_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
+    return await run_in_threadpool(svc.library.get_specimen, specimen_id)
+
+
+@router.delete("/{specimen_id}", dependencies=WriteAuth,
+               summary="Delete a specimen with its scans, fits and index vectors")
+async def delete_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
+    out = await run_in_threadpool(svc.library.delete_specimen, specimen_id)
+    ids = set(out.get("fit_ids", []))
+    svc.cache.drop(lambda key: key[1] in ids)
+    return {"deleted": True, **out}

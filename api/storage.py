@@ -1,0 +1,333 @@
+"""The store as the server uses it: :class:`index.ShapeDB` made safe for concurrent requests.
+
+Why an adapter: a FAISS index is mutated in place when it catches up with SQL (on the first use
+after a write), and a search running at the same moment in another thread could read freed
+memory.  So the server keeps two :class:`~index.ShapeDB` instances on the same database:
+
+* the *reader* answers searches; its indexes are synced under an exclusive lock and searched
+  under a shared one (many searches at once, never during a sync);
+* the *writer* ingests, deletes and reruns, one at a time (SQLite has one writer anyway); its
+  own index copies are never searched, so a slow fit never blocks a search.
+
+An in-memory database (``sqlite://``) cannot be opened twice, so there one instance serves
+both and writes take the exclusive lock.
+
+Also here: the few reads the HTTP API needs that :class:`~index.ShapeDB` does not offer
+(a specimen by id, the stored points of a scan, the signature of a fit).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+from sqlalchemy import func, select
+
+from index import Conflict, NotFound, ShapeDB, load_settings
+from index.codec import decompress_points, signature_array
+from index.db import read_session
+from index.defaults import DEFAULTS
+from index.errors import BadRequest
+from index.models import Experiment, Scan, Specimen
+from index.query import choose_space, describe, reference_config
+
+from .settings import ApiSettings
+
+
+class RWLock:
+    """Many readers or one writer (writers are preferred, so syncs are not starved)."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._readers = 0
+        self._writer = False
+        self._waiting = 0
+
+    @contextmanager
+    def shared(self) -> Iterator[None]:
+        with self._cond:
+            while self._writer or self._waiting:
+                self._cond.wait()
+            self._readers += 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._readers -= 1
+                if not self._readers:
+                    self._cond.notify_all()
+
+    @contextmanager
+    def exclusive(self) -> Iterator[None]:
+        with self._cond:
+            self._waiting += 1
+            while self._writer or self._readers:
+                self._cond.wait()
+            self._waiting -= 1
+            self._writer = True
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._writer = False
+                self._cond.notify_all()
+
+
+class FastReads:
+    """Hot-path reads straight on SQLite: one read-only ``sqlite3`` connection per thread and
+    fixed SQL (no ORM, no statement compilation).
+
+    Measured: building and compiling the SQLAlchemy statements of one search (signature,
+    index state, result rows) cost about 3 ms of the 3.7 ms a search took at 10,000 fits.
+    Only used for SQLite files; other databases take the SQLAlchemy path.
+    """
+
+    DESCRIBE = ("SELECT e.id, e.model, e.signature_space, e.eof, e.rerun_of, s.id, "
+                "s.source_name, sp.id, sp.name, sp.label FROM experiments e "
+                "JOIN scans s ON e.scan_id = s.id JOIN specimens sp ON s.specimen_id = sp.id "
+                "WHERE e.id IN ({})")
+
+    def __init__(self, path: Any) -> None:
+        self.uri = f"file:{path}?mode=ro"
+        self._local = threading.local()
+
+    def _conn(self) -> Any:
+        import sqlite3
+
+        c = getattr(self._local, "conn", None)
+        if c is None:
+            c = sqlite3.connect(self.uri, uri=True, check_same_thread=True, timeout=30.0)
+            c.execute("PRAGMA query_only = ON")
+            self._local.conn = c
+        return c
+
+    def one(self, sql: str, args: Sequence[Any]) -> Any:
+        return self._conn().execute(sql, tuple(args)).fetchone()
+
+    def all(self, sql: str, args: Sequence[Any]) -> list[Any]:
+        return self._conn().execute(sql, tuple(args)).fetchall()
+
+
+class Library:
+    """Thread-safe facade over the store for the HTTP API.
+
+    Parameters
+    ----------
+    settings : ApiSettings
+        ``db`` and ``index_dir`` say where the store lives.
+    """
+
+    def __init__(self, settings: ApiSettings) -> None:
+        store = load_settings(settings.db, index_dir=settings.index_dir)
+        self.reader = ShapeDB(settings=store)
+        self.shared_instance = store.sqlite_path is None and store.url.startswith("sqlite")
+        self.writer = self.reader if self.shared_instance else ShapeDB(settings=store)
+        self.index_dir = store.index_dir
+        self.url = store.url
+        self._rw = RWLock()
+        self._write = threading.Lock()
+        path = store.sqlite_path
+        self.fast = FastReads(path) if path is not None else None
+        self._synced: dict[str, tuple[Any, ...]] = {}  # space -> index state last synced
+        self._subsets: dict[tuple[Any, ...], np.ndarray] = {}
+
+    def close(self) -> None:
+        """Save the indexes and release both connections."""
+        with self._write, self._rw.exclusive():
+            try:
+                if self.writer is not self.reader:
+                    self.writer.close()
+            finally:
+                self.reader.close()
+
+    @property
+    def core(self) -> str:
+        """Module used for fits (``shapelib``, or a test fake)."""
+        return self.reader.core
+
+    # -- writes ----------------------------------------------------------------------------
+    @contextmanager
+    def writing(self) -> Iterator[ShapeDB]:
+        """The writer instance, one writer at a time."""
+        with self._write:
+            if self.shared_instance:
+                with self._rw.exclusive():
+                    yield self.writer
+            else:
+                yield self.writer
+
+    def ingest_points(self, points: np.ndarray, **kwargs: Any) -> dict[str, Any]:
+        """:meth:`index.ShapeDB.ingest_points` (nothing is stored when it raises).
+
+        A name stored with another label is refused as :class:`index.Conflict` (409) here:
+        ``ingest_points`` reports every failure as ``BadRequest``.
+        """
+        with self.writing() as db:
+            self._check_label(kwargs.get("name"), kwargs.get("label"))
+            return db.ingest_points(points, **kwargs)
+
+    def _check_label(self, name: str | None, label: str | None) -> None:
+        if name is None or label is None:
+            return
+        with self.writer.engine.connect() as c:
+            row = c.execute(select(Specimen.label).where(Specimen.name == name)).first()
+        if row is not None and row[0] != label:
+            raise Conflict(f"specimen {name!r} exists with label {row[0]!r}, not {label!r}")
+
+    def delete_specimen(self, specimen_id: int) -> dict[str, Any]:
+        with self.writing() as db:
+            return db.delete_specimen(specimen_id=specimen_id)
+
+    def rerun(self, fit_id: int) -> list[dict[str, Any]]:
+        with self.writing() as db:
+            return db.rerun(fit_id=fit_id)
+
+    # -- reads ------------------------------------------------------------------------------
+    def get_fit(self, fit_id: int) -> dict[str, Any]:
+        return self.reader.get_fit(fit_id)
+
+    def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
+        return self.reader.list_fits(**kwargs)
+
+    def list_specimens(self, **kwargs: Any) -> dict[str, Any]:
+        return self.reader.list_specimens(**kwargs)
+
+    def spaces(self) -> list[dict[str, Any]]:
+        return self.reader.spaces()
+
+    def get_specimen(self, specimen_id: int) -> dict[str, Any]:
+        """One specimen with its scans and fits.
+
+        Raises
+        ------
+        index.NotFound
+        """
+        from index.catalog import iso
+
+        with read_session(self.reader.engine) as s:
+            sp = s.get(Specimen, int(specimen_id))
+            if sp is None:
+                raise NotFound(f"no specimen with id {specimen_id}")
+            scans = [{"id": sc.id, "sha256": sc.sha256, "n_points": sc.n_points, "dim": sc.dim,
+                      "source_name": sc.source_name, "source_format": sc.source_format,
+                      "sampling": sc.sampling, "created_at": iso(sc.created_at)}
+                     for sc in s.scalars(select(Scan).where(Scan.specimen_id == sp.id)
+                                         .order_by(Scan.id))]
+            out = {"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
+                   "created_at": iso(sp.created_at), "scans": scans}
+        out["fits"] = self.reader.list_fits(specimen_id=int(specimen_id))
+        return out
+
+    def scan_points(self, scan_id: int) -> np.ndarray:
+        """The stored points ``(n, d)`` of a scan, exactly as fitted."""
+        with read_session(self.reader.engine) as s:
+            sc = s.get(Scan, int(scan_id))
+            if sc is None:
+                raise NotFound(f"no scan with id {scan_id}")
+            return decompress_points(sc.points, sc.n_points, sc.dim, sc.points_codec)
+
+    def fit_signature(self, fit_id: int) -> tuple[str, np.ndarray]:
+        """Signature space and vector of a stored fit."""
+        if self.fast is not None:
+            row = self.fast.one("SELECT signature_space, signature FROM experiments "
+                                "WHERE id = ?", (int(fit_id),))
+        else:
+            with self.reader.engine.connect() as c:
+                row = c.execute(select(Experiment.signature_space, Experiment.signature)
+                                .where(Experiment.id == int(fit_id))).first()
+        if row is None:
+            raise NotFound(f"no fit with id {fit_id}")
+        return str(row[0]), signature_array(row[1])
+
+    def count_fits(self) -> int:
+        with self.reader.engine.connect() as c:
+            return int(c.execute(select(func.count()).select_from(Experiment)).scalar() or 0)
+
+    # -- search -----------------------------------------------------------------------------
+    def query_config(self, *, space: str | None, dim: int | None) -> tuple[str, dict[str, Any]]:
+        """Signature space for a query of ``dim``-D points and the reference fit config
+        (``fit_kwargs``, ``sampling``, ``dim``) its stored fits were made with."""
+        chosen = choose_space(self.reader, space=space, point_dim=dim)
+        return chosen, reference_config(self.reader, chosen)
+
+    def search(self, signature: np.ndarray, *, space: str, k: int = 10,
+               label: str | None = None, exclude: Sequence[int] = ()) -> list[dict[str, Any]]:
+        """Ranked stored fits nearest to ``signature`` (dim,) in ``space`` (Euclidean).
+
+        Same contract as :meth:`index.ShapeDB.query_vector`, safe under concurrency.
+        """
+        if not 1 <= int(k) <= DEFAULTS.max_k:
+            raise BadRequest(f"k must be between 1 and {DEFAULTS.max_k}, got {k}")
+        vi, state = self._index(space)
+        sig = np.asarray(signature, np.float32).ravel()
+        if sig.size != vi.dim or not np.all(np.isfinite(sig)):
+            raise BadRequest(f"signature must be {vi.dim} finite numbers for space {space!r}")
+        subset = self._candidates(space, label, state)
+        excl = {int(e) for e in exclude}
+        if subset is not None:
+            subset = subset[~np.isin(subset, list(excl))] if excl else subset
+            if subset.size == 0:
+                return []
+        with self._rw.shared():
+            d2, ids = vi.search(sig[None, :], int(k) + len(excl), subset=subset)
+        hits = [(int(i), float(d)) for i, d in zip(ids[0], d2[0], strict=True)
+                if i >= 0 and int(i) not in excl][: int(k)]
+        info = self._describe([i for i, _ in hits])
+        out = []
+        for rank, (i, d) in enumerate(hits, start=1):
+            if i in info:  # deleted since the index was synced
+                out.append({**info[i], "rank": rank, "distance": float(np.sqrt(max(d, 0.0)))})
+        return out
+
+    def _state(self, space: str) -> tuple[Any, ...] | None:
+        if self.fast is None:
+            return None
+        return self.fast.one("SELECT uid, seq, delete_seq FROM index_state WHERE space = ?",
+                             (space,))
+
+    def _index(self, space: str) -> tuple[Any, tuple[Any, ...] | None]:
+        """The reader's index of ``space``, synced with SQL; and the state it reflects."""
+        state = self._state(space)
+        if state is not None and self._synced.get(space) == tuple(state):
+            vi = self.reader.index._loaded.get(space)
+            if vi is not None and (vi.state_uid, vi.seq, vi.delete_seq) == tuple(state):
+                return vi, tuple(state)
+        with self._rw.exclusive():
+            vi = self.reader.index.get(space)  # catch up with SQL (mutates the index)
+            st = (vi.state_uid, vi.seq, vi.delete_seq)
+            self._synced[space] = st
+        return vi, st
+
+    def _describe(self, ids: list[int]) -> dict[int, dict[str, Any]]:
+        if self.fast is None or not ids:
+            return describe(self.reader, ids)
+        rows = self.fast.all(FastReads.DESCRIBE.format(",".join("?" * len(ids))), ids)
+        return {r[0]: {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9],
+                       "scan_id": r[5], "source": r[6], "model": r[1], "signature_space": r[2],
+                       "eof": r[3], "rerun_of": r[4]} for r in rows}
+
+    def _candidates(self, space: str, label: str | None,
+                    state: tuple[Any, ...] | None = None) -> np.ndarray | None:
+        if label is None:
+            return None
+        # Labels never change in place and every new or deleted fit bumps the space's state,
+        # so the id set of (space, label) is valid for as long as the state is.
+        key = (space, label, state)
+        if state is not None and key in self._subsets:
+            return self._subsets[key]
+        stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
+                .join(Specimen, Scan.specimen_id == Specimen.id)
+                .where(Experiment.signature_space == space, Specimen.label == label))
+        with self.reader.engine.connect() as c:
+            ids = np.fromiter(c.execute(stmt).scalars(), np.int64)
+        if state is not None:
+            if len(self._subsets) >= 16:
+                self._subsets.pop(next(iter(self._subsets)))
+            self._subsets[key] = ids
+        return ids
+
+
+__all__ = ["Library", "RWLock"]

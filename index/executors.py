@@ -1,0 +1,135 @@
+"""Where ingest fits run: in process, in a local process pool, or on a Dask cluster.
+
+Every executor only *prepares* inputs (load, hash, fit: :func:`index.worker.prepare`) and
+hands the picklable :class:`~index.worker.Prepared` results back in input order; the
+coordinating process writes them (one transaction per specimen), so workers never need write
+access to the database.  At most ``4 x workers`` inputs are in flight, which bounds the memory
+of loaded point clouds waiting to be written.
+
+Executors
+---------
+``local`` (default)
+    ``jobs == 1``: in process.  ``jobs > 1``: a ``ProcessPoolExecutor`` of ``jobs`` workers
+    (``forkserver`` start method on POSIX).
+``dask``
+    A ``distributed`` cluster: the scheduler at ``scheduler`` (``tcp://host:8786``), or, when
+    no address is given, a ``LocalCluster`` of ``max(jobs, 2)`` single-threaded worker
+    processes bound to 127.0.0.1 with no dashboard (nothing listens beyond loopback), closed
+    when the ingest ends.  Remote
+    workers must be able to import ``index`` and the core module; they read the database
+    (when they can reach it) only to skip fits already stored.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
+from multiprocessing import get_context
+from typing import Any
+
+from sqlalchemy import Engine
+
+from .errors import BadRequest
+from .worker import FileTask, Prepared, init_worker, prepare
+
+EXECUTORS = ("local", "dask")
+#: Workers of the LocalCluster started by ``executor="dask"`` without a scheduler address.
+DASK_LOCAL_WORKERS = 2
+#: Seconds to wait for a Dask scheduler to answer.
+DASK_CONNECT_TIMEOUT_S = 20
+
+#: No dashboard; the scheduler's small HTTP server (health, metrics) on a free loopback port
+#: instead of 8787 (``dashboard_address=None`` alone still binds 127.0.0.1:8787).
+SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+
+Stream = Iterator[tuple[Prepared, str]]
+
+
+def check_executor(executor: str, scheduler: str | None) -> None:
+    """Validate the executor arguments before any work."""
+    if executor not in EXECUTORS:
+        raise BadRequest(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if scheduler is not None and executor != "dask":
+        raise BadRequest("scheduler is only used with executor='dask'")
+
+
+def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: int,
+             executor: str = "local", scheduler: str | None = None) -> Stream:
+    """Prepared inputs with their names, in input order."""
+    check_executor(executor, scheduler)
+    if executor == "dask":
+        yield from _dask(tasks, names, jobs=jobs, scheduler=scheduler)
+    elif jobs == 1 or len(tasks) <= 1:
+        for t, n in zip(tasks, names, strict=True):
+            yield prepare(t, engine), n
+    else:
+        yield from _pool(tasks, names, jobs=jobs)
+
+
+def _pool(tasks: list[FileTask], names: list[str], *, jobs: int) -> Stream:
+    ctx = get_context("forkserver" if os.name == "posix" else "spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                             initializer=init_worker) as pool:
+        yield from _windowed(lambda t: pool.submit(prepare, t), lambda f, _t: f.result(),
+                             tasks, names, window=4 * jobs)
+
+
+def _windowed(submit: Callable[[FileTask], Any], result: Callable[[Any, FileTask], Prepared],
+              tasks: list[FileTask], names: list[str], *, window: int) -> Stream:
+    """Keep ``window`` tasks in flight; yield ``result(future, task)`` in input order."""
+    pending: list[tuple[Any, str, FileTask]] = []
+    it = iter(zip(tasks, names, strict=True))
+    for t, n in it:
+        pending.append((submit(t), n, t))
+        if len(pending) >= window:
+            break
+    while pending:
+        fut, n, t = pending.pop(0)
+        yield result(fut, t), n
+        nxt = next(it, None)
+        if nxt is not None:
+            pending.append((submit(nxt[0]), nxt[1], nxt[0]))
+
+
+def _dask(tasks: list[FileTask], names: list[str], *, jobs: int,
+          scheduler: str | None) -> Stream:
+    try:
+        from distributed import Client, LocalCluster
+        from distributed.client import FutureCancelledError
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        raise BadRequest("executor 'dask' needs dask[distributed]: "
+                         "pip install 'shapelib[dask]'") from None
+    if not tasks:
+        return
+    with ExitStack() as stack:
+        if scheduler:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S))
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise BadRequest(f"cannot connect to the Dask scheduler at {scheduler}: "
+                                 f"{exc}") from None
+        else:
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=max(jobs, DASK_LOCAL_WORKERS), threads_per_worker=1, processes=True,
+                host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR,
+                scheduler_kwargs=SCHEDULER_KWARGS))
+            client = stack.enter_context(Client(cluster))
+        client.run(init_worker)
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+
+        def submit(t: FileTask) -> Any:
+            return client.submit(prepare, t, pure=False)
+
+        def result(fut: Any, t: FileTask) -> Prepared:
+            try:
+                return fut.result()
+            except (KilledWorker, FutureCancelledError, OSError) as exc:
+                # a worker died on this input (or the cluster went away): report, go on
+                return Prepared(task=t, error=f"dask worker failed: {type(exc).__name__}: "
+                                              f"{str(exc).splitlines()[0] if str(exc) else ''}")
+
+        yield from _windowed(submit, result, tasks, names, window=4 * n_workers)

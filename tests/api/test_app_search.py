@@ -1,0 +1,74 @@
+"""GET /search (by stored fit) and POST /search (by file)."""
+
+from __future__ import annotations
+
+import pytest
+
+SHAPES = {"ball": ((1, 1, 1), (1, 1)), "ball2": ((1.05, 1, 0.98), (1, 1)),
+          "box": ((1, 1, 1), (0.2, 0.2)), "cigar": ((0.4, 0.4, 2.0), (1, 1)),
+          "disc": ((1.5, 1.5, 0.3), (1, 1))}
+
+
+@pytest.fixture
+def library(client, h):
+    out = {}
+    for i, (name, (size, eps)) in enumerate(SHAPES.items()):
+        label = "round" if name.startswith("ball") else "other"
+        out[name] = h.upload(client, name, h.cloud(100 + i, size=size, eps=eps), label=label)
+    return out
+
+
+def test_search_by_fit(client, library):
+    r = client.get("/search", params={"fit_id": library["ball"]["fit_id"], "k": 3})
+    assert r.status_code == 200
+    body = r.json()
+    res = body["results"]
+    assert len(res) == 3 and res[0]["name"] == "ball2"
+    assert all(r["fit_id"] != library["ball"]["fit_id"] for r in res)
+    for key in ("fit_id", "specimen_id", "name", "label", "distance", "rank", "thumb_url"):
+        assert key in res[0]
+    assert [r["rank"] for r in res] == [1, 2, 3]
+    d = [r["distance"] for r in res]
+    assert d == sorted(d)
+
+
+def test_search_label_filter(client, library):
+    res = client.get("/search", params={"fit_id": library["box"]["fit_id"],
+                                        "label": "round"}).json()["results"]
+    assert {r["name"] for r in res} == {"ball", "ball2"}
+    res = client.get("/search", params={"fit_id": library["box"]["fit_id"],
+                                        "label": "none"}).json()["results"]
+    assert res == []
+
+
+def test_search_by_file_finds_the_same_shape_first(client, h, library):
+    import shapelib
+
+    pts = shapelib.generate("superquadric", size=(0.4, 0.4, 2.0), eps=(1, 1), n=700, seed=55)
+    r = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(pts))}, data={"k": 2})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["results"][0]["name"] == "cigar"
+    assert body["query"]["n_points"] == 700 and body["space"] == "superquadric-3d-v1"
+    # nothing was stored by the query
+    assert len(client.get("/fits").json()["fits"]) == len(SHAPES)
+
+
+def test_search_errors(client, h, library):
+    h.assert_error(client.get("/search"), 422, "fit_id")
+    h.assert_error(client.get("/search", params={"fit_id": 1, "k": 0}), 422, "k")
+    h.assert_error(client.get("/search", params={"fit_id": 4242}), 404, "4242")
+    r = client.post("/search", files={"file": ("q.bin", b"xx")})
+    h.assert_error(r, 415, "extension")
+
+
+def test_search_on_an_empty_library_is_404(client, h):
+    r = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(h.cloud(1)))})
+    h.assert_error(r, 404, "no fits")
+
+
+def test_2d_query_in_a_3d_library_uses_2d_fits(client, h, library):
+    h.upload(client, "ell", h.cloud(7, dim=2, size=(1, 0.5), eps=(1,)))
+    q = h.cloud(8, dim=2, size=(1, 0.5), eps=(1,))
+    res = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(q))}).json()
+    assert res["space"].startswith("superellipse") and res["results"][0]["name"] == "ell"

@@ -1,0 +1,79 @@
+"""Tests of the robust (EM inlier-weighting) stage of :func:`shapelib.fit`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import shapelib
+from shapelib.metrics import surface_distance
+
+SHAPES = [
+    ((0.9, 0.6, 0.4), (0.5, 1.2), 1),
+    ((1.0, 0.8, 0.5), (1.0, 1.0), 2),
+    ((0.7, 0.5, 0.9), (0.3, 0.6), 3),
+    ((0.8, 0.4, 0.35), (1.5, 0.4), 4),
+]
+
+
+def _with_outliers(size, eps, seed: int, fraction: float = 0.2, noise: float = 0.01):
+    """1% noise, then ``fraction`` of the points replaced by strays uniform in a box 1.5x the
+    clean cloud's bounding box.  Written here (not via ``generate``) to know which are strays."""
+    pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=2000, noise=noise, seed=seed)
+    rng = np.random.default_rng(1000 + seed)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, 0.75 * (hi - lo)
+    k = int(fraction * len(pts))
+    idx = rng.choice(len(pts), k, replace=False)
+    pts = pts.copy()
+    pts[idx] = rng.uniform(mid - half, mid + half, (k, 3))
+    stray = np.zeros(len(pts), bool)
+    stray[idx] = True
+    return pts, truth, stray
+
+
+@pytest.mark.parametrize(("size", "eps", "seed"), SHAPES)
+def test_recovers_shape_among_twenty_percent_outliers(size, eps, seed) -> None:
+    pts, truth, stray = _with_outliers(size, eps, seed)
+    res = shapelib.fit(pts, seed=0)
+    err = surface_distance(res.params, truth, n=2000) / max(size)
+    assert err < 0.01
+    # strays that happen to fall on the surface cannot be told apart; most are far from it
+    recall = np.mean(~res.inliers[stray])
+    kept = np.mean(res.inliers[~stray])
+    assert recall > 0.8, recall
+    assert kept > 0.9, kept
+    assert res.metrics["robust_iters"] > 0
+    assert res.metrics["inlier_fraction"] == pytest.approx(res.inliers.mean())
+    assert np.all((res.weights >= 0) & (res.weights <= 1))
+
+
+def test_robust_beats_the_plain_fit_on_outliers() -> None:
+    size, eps, seed = SHAPES[0]
+    pts, truth, _ = _with_outliers(size, eps, seed)
+    robust = shapelib.fit(pts, seed=0, robust=True)
+    plain = shapelib.fit(pts, seed=0, robust=False)
+    e_r = surface_distance(robust.params, truth, n=2000) / max(size)
+    e_p = surface_distance(plain.params, truth, n=2000) / max(size)
+    assert e_r < 0.01
+    assert e_p > 2 * e_r  # the strays pull the unweighted fit off the surface
+    assert plain.inliers.all() and plain.metrics["robust_iters"] == 0
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.01])
+def test_auto_leaves_clean_data_alone(noise) -> None:
+    pts, truth = shapelib.generate_with_truth(size=(0.9, 0.6, 0.4), eps=(0.7, 1.1), n=1500,
+                                              noise=noise, seed=9)
+    res = shapelib.fit(pts, seed=0, robust="auto")
+    assert res.inliers.all()
+    np.testing.assert_array_equal(res.weights, 1.0)
+    assert res.metrics["robust_iters"] == 0
+    assert surface_distance(res.params, truth, n=2000) / 0.9 < 0.01
+
+
+def test_robust_fit_is_deterministic() -> None:
+    pts, _, _ = _with_outliers(*SHAPES[1])
+    a = shapelib.fit(pts, seed=2)
+    b = shapelib.fit(pts, seed=2)
+    np.testing.assert_array_equal(a.params.size, b.params.size)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
