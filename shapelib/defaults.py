@@ -40,9 +40,9 @@ class Tolerances:
         Evaluation budget of each multi-start probe.
     start_points : int
         Points used by multi-start probes (a seeded subsample), so probes stay cheap.
-    finalists : int
-        Probe survivors that each converge on the polish subsample before the best is
-        polished on all points.
+    finalists, final_points : int
+        Probe survivors that each converge on a ``final_points`` subsample; the best there
+        goes on to the polish.
     polish_points : int
         Points of the subsample stage of the LM polish (the last stage uses all points).
     escalate_factor, escalate_floor : float
@@ -88,6 +88,7 @@ class Tolerances:
     start_points: int = 160
     polish_points: int = 800
     finalists: int = 2
+    final_points: int = 400
     escalate_factor: float = 2.5
     escalate_floor: float = 2e-3
     robust_iters: int = 12

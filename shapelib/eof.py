@@ -36,7 +36,15 @@ import numpy as np
 
 from .errors import InvalidParameterError
 from .params import SuperquadricParams
-from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
+from .rotation import (
+    angle2d,
+    d_rot2d,
+    exp_so3,
+    exp_so3_batch,
+    log_so3,
+    right_jacobian_so3,
+    rot2d,
+)
 from .superquadric import log_implicit
 
 EOF_NAMES = ("eof1", "eof2", "eof3", "radial")
@@ -245,9 +253,8 @@ def evaluate_batch(x: np.ndarray, eof: str, thetas: np.ndarray, r0s: np.ndarray 
     eps = thetas[:, d:d + ne]
     t = thetas[:, -d:]
     if d == 3:
-        r0s = np.broadcast_to(np.eye(3), (kk, 3, 3)) if r0s is None else r0s
-        rot = np.stack([r0s[i] @ exp_so3(thetas[i, 5:8]) for i in range(kk)])
-        jr = np.stack([right_jacobian_so3(thetas[i, 5:8]) for i in range(kk)])
+        ex, jr = exp_so3_batch(thetas[:, 5:8])
+        rot = ex if r0s is None else r0s @ ex
     else:
         rot = np.stack([rot2d(th[3]) for th in thetas])
         drot = np.stack([d_rot2d(th[3]) for th in thetas])

@@ -1,7 +1,7 @@
 """Exceptions of the numerical core.
 
-Every error the core raises on bad input is a :class:`ShapelibError`; the CLI and the HTTP API
-turn it into one clean line (and a 4xx status), never a traceback.  Each class's docstring says
+Every error the core raises on bad input is a :class:`ShapelibError`; the CLI and the HTTP
+API turn it into one clean line (and a 4xx status), never a traceback.  Each class's docstring says
 what it means; ``status`` is the HTTP status the API layer should use.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 
 class ShapelibError(Exception):
-    """Base class of every error raised by :mod:`shapelib` for bad input or an impossible request."""
+    """Base class of every error :mod:`shapelib` raises for bad input or an impossible request."""
 
     status: int = 400
 

@@ -138,6 +138,11 @@ def eof_cost(params: SuperquadricParams, x: np.ndarray, eof: str) -> float:
     return pr.cost(pr.pack(params))
 
 
+def _consensus(params: SuperquadricParams, x: np.ndarray, tol: float) -> int:
+    """Number of points within ``tol`` (radial distance) of the surface."""
+    return int(np.count_nonzero(np.abs(radial_distance(params, x)) < tol))
+
+
 def heavy_tailed(d: np.ndarray) -> bool:
     """True when residuals have more far points than Gaussian noise would explain."""
     mad = 1.4826 * np.median(np.abs(d - np.median(d)))
@@ -189,31 +194,33 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
 def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
                   eof: str, weights: np.ndarray | None, max_nfev: int,
                   rng: np.random.Generator) -> tuple[SuperquadricParams, int, bool, str]:
-    """Converge on a seeded subsample of TOL.polish_points, then polish on all points.
+    """Converge on seeded subsamples, then polish on all points.
 
-    The subsample stage (the small Marquardt loop of :mod:`shapelib.lm`) does most of the
-    iterations at a fraction of the cost; the final :func:`polish` on all points starts next
-    to their optimum and usually converges in two or three steps.  Given several starts, each
-    converges on the subsample and the best there goes on to the final polish (the probes'
-    short runs rank basins only roughly).
+    Given several starts, each first converges on a small subsample (TOL.final_points) and
+    only the best there goes on; the survivor converges on TOL.polish_points with the small
+    Marquardt loop of :mod:`shapelib.lm`, and the final :func:`polish` on all points starts
+    next to their optimum, usually converging in two or three steps.
     """
     dim = x.shape[1]
     nfev = 0
     cands = start if isinstance(start, list) else [start]
-    cur = cands[0]
-    if len(x) > 1.5 * TOL.polish_points or len(cands) > 1:
-        idx = (rng.choice(len(x), TOL.polish_points, replace=False)
-               if len(x) > TOL.polish_points else np.arange(len(x)))
+    n = len(x)
+
+    def converge(c: SuperquadricParams, m: int, iters: int) -> tuple[float, SuperquadricParams]:
+        nonlocal nfev
+        idx = rng.choice(n, m, replace=False) if n > m else np.arange(n)
         sw = None if weights is None else np.sqrt(weights[idx])
-        best_cost = np.inf
-        for c in cands:
-            prob = Problem(x=x[idx], eof=eof, r0=c.rotation if dim == 3 else np.eye(3),
-                           sqrt_w=sw)
-            lo, hi = _probe_lo_hi(dim, prob.x)
-            th, cost, k = lm_probe(prob.evaluate, prob.pack(c), lo, hi, iters=40, rtol=1e-9)
-            nfev += k
-            if cost < best_cost:
-                best_cost, cur = cost, prob.unpack(th)
+        prob = Problem(x=x[idx], eof=eof, r0=c.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
+        lo, hi = _probe_lo_hi(dim, prob.x)
+        th, cost, k = lm_probe(prob.evaluate, prob.pack(c), lo, hi, iters=iters, rtol=1e-9)
+        nfev += k
+        return cost, prob.unpack(th)
+
+    cur = cands[0]
+    if len(cands) > 1:
+        cur = min((converge(c, TOL.final_points, 15) for c in cands), key=lambda t: t[0])[1]
+    if n > 1.5 * TOL.polish_points:
+        cur = converge(cur, TOL.polish_points, 40)[1]
     sw = None if weights is None else np.sqrt(weights)
     prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
@@ -314,9 +321,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if len(starts) > 1:
         ranked, k = _probe(x[pick], starts, eof)
         nfev += k
-        # Each survivor both as probed and from its raw start: a probe on a small subsample
-        # can overshoot into a neighbouring basin that the raw start avoids.
-        finalists = [p for r in ranked[:TOL.finalists] for p in r[1:]]
+        finalists = [r[1] for r in ranked[:TOL.finalists]]
     else:
         finalists = [starts[0]]
     cur = finalists[0]
@@ -334,8 +339,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             more = moment_starts(x, all_turns=True) + partial_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
             nfev += k
-            new, k, ok2, msg2 = staged_polish(x, [p for r in ranked for p in r[1:]], eof,
-                                              None, max_nfev, rng)
+            new, k, ok2, msg2 = staged_polish(x, [r[1] for r in ranked], eof, None,
+                                              max_nfev, rng)
             nfev += k
             if eof_cost(new, x, eof) < eof_cost(cur, x, eof):
                 cur, ok, msg = new, ok2, msg2
@@ -356,13 +361,36 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 nfev += k
                 if ranked[0][0] < 0.9 * eof_cost(cur, x[inl], eof):
                     d = radial_distance(ranked[0][1], x)
-                    new = _em(x, ranked[0][1], eof, (weights[dens_i] >= 0.5).astype(float),
+                    em_out = _em(x, ranked[0][1], eof, (weights[dens_i] >= 0.5).astype(float),
                               dens_i, d, rng, max_nfev)
-                    nfev += new[3]
-                    w_in = new[1] >= TOL.robust_min_weight
-                    if eof_cost(new[0], x[w_in], eof) <= eof_cost(cur, x[w_in], eof):
-                        cur, weights, ok, msg = new[0], new[1], new[4], new[5]
-                        robust_iters += new[2]
+                    nfev += em_out[3]
+                    w_in = em_out[1] >= TOL.robust_min_weight
+                    if eof_cost(em_out[0], x[w_in], eof) <= eof_cost(cur, x[w_in], eof):
+                        cur, weights, ok, msg = em_out[0], em_out[1], em_out[4], em_out[5]
+                        robust_iters += em_out[2]
+            # Escalation as in the plain path, judged on the inliers.  Candidates are compared
+            # by consensus (points within 3 noise of the surface), not by their weighted EOF:
+            # a wrong basin's weights adapt to it and can make its own weighted EOF look best.
+            inl_all = weights >= TOL.robust_min_weight
+            noise = local_noise(x[inl_all], rng)
+            rms = float(np.sqrt(np.mean(radial_distance(cur, x[inl_all]) ** 2)))
+            if rms > TOL.escalate_factor * noise + TOL.escalate_floor:
+                escalated = True
+                tol = 3.0 * noise
+                best = (_consensus(cur, x, tol), cur, weights, ok, msg)
+                pool = dens_i[weights[dens_i] >= TOL.robust_min_weight]
+                more = moment_starts(x[pool], all_turns=True) + partial_starts(x[pool])
+                ranked, k = _probe(x[pool], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
+                nfev += k
+                w_sub = (weights[dens_i] >= TOL.robust_min_weight).astype(float)
+                for _, cand, _ in ranked:
+                    em_out = _em(x, cand, eof, w_sub, dens_i, radial_distance(cand, x), rng,
+                              max_nfev)
+                    nfev += em_out[3]
+                    score = _consensus(em_out[0], x, tol)
+                    if score > best[0]:
+                        best = (score, em_out[0], em_out[1], em_out[4], em_out[5])
+                _, cur, weights, ok, msg = best
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,

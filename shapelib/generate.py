@@ -73,7 +73,8 @@ def generate_with_truth(model: str = "superquadric", *, size: Any = (1.0, 0.7, 0
     truth : SuperquadricParams
     """
     if model not in ("superquadric", "superellipse"):
-        raise InvalidParameterError(f"model must be 'superquadric' or 'superellipse', got {model!r}")
+        raise InvalidParameterError(
+            f"model must be 'superquadric' or 'superellipse', got {model!r}")
     dim = 3 if model == "superquadric" else 2
     size = np.asarray(size, float).ravel()
     eps = np.atleast_1d(np.asarray(eps, float)).ravel()

@@ -101,3 +101,36 @@ def proper(r: np.ndarray) -> np.ndarray:
     d = np.sign(np.linalg.det(u @ vt))
     u[:, -1] *= d
     return u @ vt
+
+
+def exp_so3_batch(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations and right Jacobians of K rotation vectors at once.
+
+    Parameters
+    ----------
+    v : (K, 3) float
+
+    Returns
+    -------
+    rot : (K, 3, 3) float
+        ``exp_so3(v[k])``.
+    jr : (K, 3, 3) float
+        ``right_jacobian_so3(v[k])``.
+    """
+    v = np.asarray(v, dtype=float)
+    kk = len(v)
+    k = np.zeros((kk, 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 0] = -v[:, 2], v[:, 1], v[:, 2]
+    k[:, 1, 2], k[:, 2, 0], k[:, 2, 1] = -v[:, 0], -v[:, 1], v[:, 0]
+    k2 = k @ k
+    th2 = np.einsum("ki,ki->k", v, v)
+    th = np.sqrt(th2)
+    small = th2 < 1e-12
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    eye = np.eye(3)
+    rot = eye + a[:, None, None] * k + b[:, None, None] * k2
+    jr = eye - b[:, None, None] * k + c[:, None, None] * k2
+    return rot, jr

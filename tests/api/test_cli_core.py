@@ -181,11 +181,21 @@ def test_fit_superellipse_on_3d_file_fails_cleanly(cloud_file: Path, runner: Cli
 def test_demo_json(runner: CliRunner, tmp_path) -> None:
     res = runner.invoke(cli, ["demo", "-n", "2", "--json", "--db", str(tmp_path / "demo.db")])
     assert res.exit_code == 0, res.output
-    rows = json.loads(res.stdout)["specimens"]
+    out = json.loads(res.stdout)
+    rows = out["specimens"]
     assert [r["specimen"] for r in rows] == [0, 1]
     for r in rows:
         assert r["surface_error_rel"] < 0.01
         assert len(r["fit_size"]) == 3 and len(r["true_eps"]) == 2
+    lib = out["library"]
+    assert lib["specimens"] == 36 and lib["stored"] == 36
+    assert lib["rerun"]["match"] is True
+    assert lib["precision_at_k"] >= 0.9  # issue #5 target on the six-class library
+    assert len(lib["query"]["results"]) == 5
+    # the main job is idempotent: a second run stores nothing new
+    again = runner.invoke(cli, ["demo", "-n", "1", "--json", "--db", str(tmp_path / "demo.db")])
+    assert again.exit_code == 0, again.output
+    assert json.loads(again.stdout)["library"]["exists"] == 36
 
 
 # ------------------------------------------------------------------------------------------
