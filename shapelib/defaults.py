@@ -80,8 +80,8 @@ class Tolerances:
     tiny: float = 1e-12
     min_points_factor: int = 2
     degenerate_rel: float = 1e-3
-    lm_ftol: float = 1e-10
-    lm_xtol: float = 1e-10
+    lm_ftol: float = 1e-8
+    lm_xtol: float = 1e-8
     lm_gtol: float = 1e-10
     lm_max_nfev: int = 200
     start_max_nfev: int = 30

@@ -163,7 +163,7 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
 
 
 def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
-           rounds: tuple[tuple[int, int], ...] = ((99, 4), (2, 10))
+           rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
            ) -> tuple[list[tuple[float, SuperquadricParams, SuperquadricParams]], int]:
     """Successive halving of starts with a few Marquardt steps per round, all starts batched.
 

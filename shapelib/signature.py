@@ -24,17 +24,23 @@ Each space's vector is a sequence of levels, each a leading part of the next
     The exponent functions resampled at fixed angles in the canonical frame and symmetrised
     over the frame's flip group, so fits with different numbers of control points compare.
 ``fine``
-    The residual profile: how the data deviate from the fitted model -- quantiles of the log
-    radial ratio ``log(|p| / r_model(p/|p|))`` and its mean and RMS per axis region (points are
-    assigned to the model axis, ordered by size, that dominates ``|p_i| / a_i``).  It needs the
-    data: :func:`attach_residuals` (or ``signature(..., points=...)``) computes it and stores it
-    in ``result.metrics["residual_profile"]``; a bare parameter set has residual zero (the
-    model *is* the surface).
+    The residual profile: how the data deviate from the fitted model.  With
+    ``lr = log(|p| / r_model(p/|p|))`` the log radial ratio of each point (``(e1/2) log F``):
+    4 quantiles of ``lr`` (5, 25, 75, 95 %), then per direction region the fraction of points
+    (3D only), the mean and the RMS of ``lr``.  Regions are taken in the model frame, folded
+    by the axis sign flips (the model's own symmetry): 3D has 7 (caps within 30 degrees of
+    each size-sorted axis, three edge bands, the corner), 2D 6 sectors of 15 degrees.  Region
+    statistics are blended smoothly across frame ambiguities (near-equal sizes, the pi/4
+    square/diamond pair) so they stay continuous.  It needs the data:
+    :func:`attach_residuals` (or ``signature(..., points=...)``) computes it and stores it in
+    ``result.metrics["residual_profile"]``; a bare parameter set has residual zero (the model
+    *is* the surface) and the model's own area fractions.
 
 Standardisation: every component is ``weight * (raw - offset) / spread`` with constants of the
-space version (offsets and spreads of the coarse block are the mean and standard deviation over
-random shapes -- semi-axes log-uniform over a 4:1 range, exponents uniform in [0.1, 1.9]; the
-residual block is in units of ``RESIDUAL_UNIT`` of log radial ratio).
+space version: coarse offsets and spreads are the mean and standard deviation over random
+shapes (semi-axes log-uniform over a 4:1 range, exponents uniform in [0.1, 1.9]); fine ones
+over reference collections of fits (3D: the PSB training split; 2D: the Momocs outlines; no
+labels used).  The fine block has weight 1 in 3D and 0.5 in 2D.
 """
 
 from __future__ import annotations
@@ -53,8 +59,6 @@ from .params import SuperquadricParams
 #: Quantile levels of the log radial ratio in the residual block.
 RESIDUAL_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
-#: Length of one signature unit in the residual block (log radial ratio): 5 % of the radius.
-RESIDUAL_UNIT = 0.05
 
 
 @dataclass(frozen=True)

@@ -62,15 +62,17 @@ def test_recovers_noisy_shapes(size, e1, e2, n, seed) -> None:
     assert rel_error(res.params, truth) < 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation (issue #2 note): the probe ranking "
-                   "picks a neighbouring basin (1.02% error, EOF 0.84 vs the truth's 0.47) for "
-                   "a near-axisymmetric diamond section whose true z is the longest axis")
-def test_recovers_found_hard_case() -> None:
-    # found by the hypothesis search above: true z (e1) along the longest axis, the other two
-    # nearly equal, diamond-ish section (e2 = 1.5)
-    pts, truth = shapelib.generate_with_truth(
-        size=(0.4923785090201781, 0.4862047349986482, 0.6),
-        eps=(0.3448246101854351, 1.4955945842064797), n=1883, noise=0.01, seed=1873)
+@pytest.mark.parametrize("size, eps, n, seed", [
+    # found by the hypothesis search above; both once landed in a neighbouring basin.
+    # true z (e1) along the longest axis, the other two nearly equal, diamond-ish section
+    ((0.4923785090201781, 0.4862047349986482, 0.6), (0.3448246101854351, 1.4955945842064797),
+     1883, 1873),
+    # three nearly equal sizes: every pi/4 turn is a start, and short probes misrank them
+    ((0.3224833919238893, 0.3, 0.3224833919238893), (1.648121353353765, 0.832339287383137),
+     1157, 1157),
+])
+def test_recovers_found_hard_cases(size, eps, n, seed) -> None:
+    pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=n, noise=0.01, seed=seed)
     res = shapelib.fit(pts, seed=0)
     assert rel_error(res.params, truth) < 0.01
 
