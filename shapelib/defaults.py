@@ -48,7 +48,11 @@ class Tolerances:
     escalate_factor, escalate_floor : float
         A fit whose RMS radial residual exceeds ``escalate_factor * local noise +
         escalate_floor`` (normalised units) is taken to sit in a wrong basin, and a wider set
-        of starts (partial-view centres included) is searched.
+        of starts (partial-view centres included) is searched.  1.5: correct fits measured
+        1.1-1.4x the local noise (radial distance overstates the normal one on pinched
+        shapes), wrong basins 1.6x and more.
+    escalate_eps : tuple of float
+        Exponent levels of the escalation's starts.
     em_steps : int
         Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
     em_tol : float
@@ -89,8 +93,9 @@ class Tolerances:
     polish_points: int = 800
     finalists: int = 2
     final_points: int = 400
-    escalate_factor: float = 2.5
+    escalate_factor: float = 1.5
     escalate_floor: float = 2e-3
+    escalate_eps: tuple[float, ...] = (0.4, 1.0, 1.6)
     robust_iters: int = 12
     em_steps: int = 8
     em_tol: float = 0.02

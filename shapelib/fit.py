@@ -129,6 +129,8 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     w = out.weights
     rad = radial_distance(world, x)
     inl = w >= TOL.robust_min_weight
+    from .signature import residual_profile
+
     metrics = {
         "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
         "eof_unweighted": eof_value(world, x, eof_name),
@@ -136,6 +138,10 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "n_starts": out.n_starts,
         "robust_iters": out.robust_iters,
         "normalisation": {"centre": centre.tolist(), "scale": scale},
+        # the data's level of the signature (see shapelib.signature), so res.signature needs
+        # no points later
+        "residual_profile": residual_profile(world, x).tolist(),
+        "residual_profile_version": 1,
     }
     return FitResult(
         model=name, params=world, eof=eof_value(world, x, eof_name, weights=w),

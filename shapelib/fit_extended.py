@@ -530,6 +530,8 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "control_points": [pmin, pmax], "rel_tol": float(rel_tol), "target": target,
         "patience": int(patience), **ga_opts, "versions": versions(),
     }
+    from .signature import representative, residual_profile
+
     metrics = {
         "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
         "eof_unweighted": ext_eof_value(best, x, eof_name),
@@ -539,6 +541,9 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "robust_iters": plain.metrics.get("robust_iters", 0),
         "normalisation": {"centre": centre.tolist(), "scale": scale},
         "stopped": stopped, "n_frames": len(frames),
+        # the data's level of the signature, measured about the representative superquadric
+        "residual_profile": residual_profile(representative(best), x).tolist(),
+        "residual_profile_version": 1,
     }
     w_ro = np.array(weights, copy=True)
     w_ro.setflags(write=False)

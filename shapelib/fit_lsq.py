@@ -218,7 +218,12 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricPa
 
     cur = cands[0]
     if len(cands) > 1:
-        cur = min((converge(c, TOL.final_points, 15) for c in cands), key=lambda t: t[0])[1]
+        # Among finalists that explain the subsample equally well (cost within
+        # CANON.eof_rel of the best), the one of minimum volume goes on (issue #4).
+        from .canonical import select_min_volume
+
+        done = [converge(c, TOL.final_points, 15) for c in cands]
+        cur = done[select_min_volume([p for _, p in done], [c for c, _ in done])][1]
     if n > 1.5 * TOL.polish_points:
         cur = converge(cur, TOL.polish_points, 40)[1]
     sw = None if weights is None else np.sqrt(weights)
@@ -234,13 +239,28 @@ def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 1
     best-fit plane (line in 2D); the median over the samples.  Curvature adds a little, which
     only makes the estimate conservative.
     """
+    if len(x) <= k:  # too few points for a neighbourhood: no evidence of low noise
+        return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1)))) if len(x) else 1.0
     pick = x if len(x) <= m else x[rng.choice(len(x), m, replace=False)]
-    _, nb = cKDTree(x).query(pick, min(k, len(x)))
+    _, nb = cKDTree(x).query(pick, k)
     nbr = x[nb]
     nbr = nbr - nbr.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nbr, nbr) / nbr.shape[1]
     lam = np.linalg.eigvalsh(cov)[:, 0]
     return float(np.sqrt(np.median(np.maximum(lam, 0.0))))
+
+
+def wide_starts(x: np.ndarray) -> list[SuperquadricParams]:
+    """The escalation's start set: every pi/4 turn, three exponent levels, partial-view centres.
+
+    Starting every exponent at 1 (an ellipsoid) leaves some basins out of reach of a short
+    probe: a square section (e2 ~ 0.2) is often only found from a blunt start, a diamond or a
+    pinched profile (~1.7) from a sharp one.
+    """
+    out = []
+    for e0 in TOL.escalate_eps:
+        out += moment_starts(x, all_turns=True, eps0=e0)
+    return out + partial_starts(x)
 
 
 def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
@@ -336,7 +356,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         if rms > TOL.escalate_floor and rms > (TOL.escalate_factor * local_noise(x, rng)
                                                + TOL.escalate_floor):
             escalated = True
-            more = moment_starts(x, all_turns=True) + partial_starts(x)
+            more = wide_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
             nfev += k
             new, k, ok2, msg2 = staged_polish(x, [r[1] for r in ranked], eof, None,
@@ -379,7 +399,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 tol = 3.0 * noise
                 best = (_consensus(cur, x, tol), cur, weights, ok, msg)
                 pool = dens_i[weights[dens_i] >= TOL.robust_min_weight]
-                more = moment_starts(x[pool], all_turns=True) + partial_starts(x[pool])
+                more = wide_starts(x[pool])
                 ranked, k = _probe(x[pool], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
                 nfev += k
                 w_sub = (weights[dens_i] >= TOL.robust_min_weight).astype(float)

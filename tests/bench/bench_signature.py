@@ -24,7 +24,8 @@ outlines
 
 Sections that need ``../shared/data`` are skipped with a message when it is absent.  Results
 are printed as a table and written to ``tests/bench/results/signature.json``.  ``--quick``
-uses fewer shapes and a subset of PSB (finishes in a few minutes on 2 cores).
+uses 20 shapes per dimension, 244 PSB models (4 from each class of >= 6) and three outline
+sets (about 3 minutes on 2 cores); the full run takes about 10 minutes.
 """
 
 from __future__ import annotations
@@ -163,12 +164,28 @@ def synthetic_clouds(dim: int, n_shapes: int, n_poses: int, seed: int, noise: fl
 # ---------------------------------------------------------------------------- fitting
 def _fit_one(args: tuple[np.ndarray, int]) -> Any:
     pts, seed = args
-    res = shapelib.fit(pts, seed=seed)
+    try:
+        res = shapelib.fit(pts, seed=seed)
+    except Exception as exc:  # noqa: BLE001 - a crashing fit is recorded and reported
+        return f"{type(exc).__name__}: {exc}"
     return attach_residuals(res, pts)
 
 
+def _ok(results: Sequence[Any]) -> np.ndarray:
+    """Indices of the results that are fits (not crash messages)."""
+    return np.array([i for i, r in enumerate(results) if not isinstance(r, str)], dtype=int)
+
+
+def _crashes(results: Sequence[Any]) -> list[str]:
+    return [r for r in results if isinstance(r, str)]
+
+
 def fit_all(clouds: Sequence[np.ndarray], jobs: int) -> list[Any]:
-    """Fit every cloud (seed 0), in ``jobs`` processes; results carry their residual profile."""
+    """Fit every cloud (seed 0), in ``jobs`` processes; results carry their residual profile.
+
+    A fit that raises is returned as its error message; the sections leave it out of the
+    scores and report how many crashed.
+    """
     work = [(np.asarray(c, float), 0) for c in clouds]
     if jobs <= 1:
         return [_fit_one(w) for w in work]
@@ -265,6 +282,10 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     t0 = time.perf_counter()
     results = fit_all(clouds, jobs)
     t_fit = time.perf_counter() - t0
+    good = _ok(results)
+    crashes = _crashes(results)
+    results = [results[i] for i in good]
+    ids = ids[good]
     name = _spaces_for(dim)[0]
     sig = np.stack([signature(r) for r in results])
     d = pairwise(sig)
@@ -281,6 +302,7 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     inter = d[ids[:, None] != ids[None, :]]
     bad_fit = rel_rms > 1.5 * 0.01  # residual well above the 1 % noise: a wrong basin
     return {"space": name, "dim": dim, "n_clouds": len(ids), "loo_nn": float(ok.mean()),
+            "fit_crashes": crashes,
             "failures": fails, "fit_s_total": t_fit,
             "n_bad_fits": int(bad_fit.sum()),
             "loo_nn_good_fits": float(ok[~bad_fit].mean()) if (~bad_fit).any() else None,
@@ -307,23 +329,27 @@ def bench_psb(jobs: int, quick: bool) -> dict[str, Any]:
     data = np.load(path)
     pts, labels = data["points"], data["labels"]
     idx = np.arange(len(labels))
-    if quick:  # classes with >= 6 members, first 6 of each: a fixed, balanced subset
+    if quick:  # classes with >= 6 members, first 4 of each: a fixed, balanced subset
         keep: list[int] = []
         for c in sorted(set(labels.tolist())):
             m = np.flatnonzero(labels == c)
             if len(m) >= 6:
-                keep.extend(m[:6].tolist())
+                keep.extend(m[:4].tolist())
         idx = np.array(keep)
     t0 = time.perf_counter()
     results = fit_all([pts[i].astype(float) for i in idx], jobs)
     t_fit = time.perf_counter() - t0
+    good = _ok(results)
+    crashes = _crashes(results)
+    results = [results[i] for i in good]
+    idx = idx[good]
     lab = labels[idx]
     table = levels_table(results, lab, 3)
     d2 = np.stack([d2_descriptor(pts[i].astype(float), seed=0) for i in idx])
     table["D2 (64 bins, L1)"] = retrieval_scores(pairwise(d2, "l1"), lab)
     table["D2 (64 bins, L2)"] = retrieval_scores(pairwise(d2, "l2"), lab)
     return {"n": len(idx), "n_classes": len(set(lab.tolist())), "fit_s_total": t_fit,
-            "scores": table}
+            "fit_crashes": crashes, "scores": table}
 
 
 def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
@@ -339,10 +365,16 @@ def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
         outl = [np.asarray(r["points"], float) for r in rows]
         lab = [r["label"] for r in rows]
         results = fit_all(outl, jobs)
+        good = _ok(results)
+        crashes = _crashes(results)
+        results = [results[i] for i in good]
+        outl = [outl[i] for i in good]
+        lab = [lab[i] for i in good]
         table = levels_table(results, lab, 2)
         efd = np.stack([efd_descriptor(o) for o in outl])
         table["EFD (10 harmonics)"] = retrieval_scores(pairwise(efd), lab)
-        out[f.stem] = {"n": len(rows), "n_classes": len(set(lab)), "scores": table}
+        out[f.stem] = {"n": len(lab), "n_classes": len(set(lab)), "fit_crashes": crashes,
+                       "scores": table}
     return out
 
 
@@ -406,6 +438,9 @@ def _report(rep: dict[str, Any]) -> None:
                   f"clouds; intra median {v['intra_median']:.3f} max {v['intra_max']:.3f}; "
                   f"inter 1% {v['inter_p01']:.3f} min {v['inter_min']:.3f}; "
                   f"{len(v['failures'])} failures")
+            if v["fit_crashes"]:
+                print(f"      {len(v['fit_crashes'])} fits raised (left out): "
+                      f"{v['fit_crashes'][0]}")
             print(f"      {v['n_bad_fits']} fits with RMS residual > 1.5 % of the size "
                   f"(wrong basin); LOO-NN over the other clouds {v['loo_nn_good_fits']:.3f}")
             for f in v["failures"]:
@@ -421,6 +456,9 @@ def _report(rep: dict[str, Any]) -> None:
             print(f"\nPSB: skipped ({p['skipped']})")
         else:
             _print_scores(f"PSB train ({p['n']} models, {p['n_classes']} classes)", p["scores"])
+            if p["fit_crashes"]:
+                print(f"  {len(p['fit_crashes'])} fits raised and are left out "
+                      f"(D2 too): {p['fit_crashes'][0]}")
     if "outlines" in rep:
         o = rep["outlines"]
         if "skipped" in o:

@@ -210,10 +210,11 @@ def test_select_min_volume():
 
 # ---------------------------------------------------------------------------- via a fit
 def test_fit_result_canonical():
-    pts, truth = generate_with_truth(size=(0.5, 1.0, 0.7), eps=(0.6, 0.6), n=1500, seed=3)
+    pts, truth = generate_with_truth(size=(0.5, 1.0, 0.7), eps=(0.4, 1.3), n=1500, seed=3)
     res = fit(pts, seed=0)
     c = res.canonical()
-    assert c.size[0] >= c.size[1] >= c.size[2]
+    assert c.size[0] >= c.size[1]
+    assert c.eps.tolist() == res.params.eps.tolist()  # exponents never change
     assert surface_distance(res.params, c, n=1500) < 1e-3
     pts_c = sample_surface(c, 500, seed=1)
     assert np.allclose(res.inside_outside(pts_c), 1.0, atol=0.02)

@@ -212,13 +212,15 @@ def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
     assert res.signature_space == space_for(res) == "superquadric-3d-v1"
-    bare = res.signature  # no data: model surface, zero residual
+    # fit() stores the data's residual profile, so res.signature needs no points
+    assert res.metrics["residual_profile_version"] == 1
+    np.testing.assert_array_equal(res.signature, signature(res, points=x))
     att = attach_residuals(res, x)
-    assert att.metrics["residual_profile_version"] == 1
-    np.testing.assert_array_equal(att.signature, signature(res, points=x))
-    assert not np.array_equal(att.signature, bare)
+    np.testing.assert_array_equal(att.signature, res.signature)
+    bare = signature(res.params)  # no data: model surface, zero residual
+    assert not np.array_equal(res.signature, bare)
     k = get_space("superquadric-3d-v1").levels["coarse"]
-    np.testing.assert_array_equal(att.signature[:k], bare[:k])
+    np.testing.assert_array_equal(res.signature[:k], bare[:k])
 
 
 def test_scale_features():
