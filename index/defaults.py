@@ -27,6 +27,18 @@ class StoreDefaults:
     recall_k, recall_queries : int
         Recall of an approximate index is measured as recall@k over this many stored vectors
         used as queries, against exact search.
+    auto_flat_max, auto_hnsw_max : int
+        The ``auto`` index type (the default of every space): exact ``flat`` below
+        ``auto_flat_max`` vectors, ``hnsw`` below ``auto_hnsw_max``, ``ivf`` from there on.
+        Measured on 2 cores, 26-D synthetic signatures, one query on one thread
+        (``shapelib bench-index``; tests/bench/results/index_scale.json): flat costs ~0.1 ms
+        per 10k vectors, so at 20k it is still ~0.2 ms and exact, while HNSW (M=32,
+        efSearch=128) answers in well under 1 ms at recall@10 >= 0.95 up to 10^6 and beyond;
+        past ~2M vectors HNSW needs > 700 MB and builds for many minutes, so IVF
+        (nlist ~ 4 sqrt(n)) takes over.
+    auto_hysteresis : float
+        A space switches back to the smaller index type only when it shrinks below this
+        fraction of the threshold, so deletes around a threshold do not rebuild repeatedly.
     """
 
     n_samples: int = 4096
@@ -37,6 +49,9 @@ class StoreDefaults:
     rerun_atol: float = 1e-9
     recall_k: int = 10
     recall_queries: int = 200
+    auto_flat_max: int = 20_000
+    auto_hnsw_max: int = 2_000_000
+    auto_hysteresis: float = 0.8
 
 
 DEFAULTS = StoreDefaults()

@@ -15,11 +15,15 @@ import is idempotent and ``export(import(export(db)))`` equals ``export(db)``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import tempfile
 from collections import Counter
+from collections.abc import Iterator
 from datetime import datetime
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from sqlalchemy import select
@@ -52,9 +56,17 @@ _TIMES = ("started_at", "finished_at", "created_at")
 def export(
     db: ShapeDB, *, path: str | os.PathLike[str], label: str | None = None
 ) -> dict[str, Any]:
-    """Write every specimen (or those with ``label``) to ``path``; return counts."""
+    """Write every specimen (or those with ``label``) to ``path``; return counts.
+
+    The file appears complete or not at all: it is written to a temporary file next to
+    ``path`` (``.<name>.*.tmp``), fsynced and renamed over ``path``; a killed export leaves at
+    most that hidden temporary file and any previous ``path`` untouched.
+    """
     n = Counter[str]()
-    with read_session(db.engine) as s, open(path, "w", encoding="utf-8") as f:
+    target = Path(path)
+    if not target.parent.is_dir():
+        raise BadRequest(f"directory of {os.fspath(path)} does not exist")
+    with _atomic_text(target) as f, read_session(db.engine) as s:
         stmt = select(Specimen).order_by(Specimen.id)
         if label is not None:
             stmt = stmt.where(Specimen.label == label)
@@ -90,6 +102,22 @@ def export(
             n["specimens"] += 1
     return {"path": os.fspath(path), "specimens": n["specimens"], "scans": n["scans"],
             "fits": n["fits"]}
+
+
+@contextlib.contextmanager
+def _atomic_text(path: Path) -> Iterator[TextIO]:
+    """A text file that replaces ``path`` atomically when the block ends without error."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def _time(v: Any, where: str) -> datetime:

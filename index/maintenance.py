@@ -168,12 +168,13 @@ def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = N
             options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Rebuild the index of ``space`` (or all) from SQL; optionally switch its type.
 
-    Returns one report per space with the recall@10 of the new index against exact search.
+    Returns one report per space with the recall@10 of the new index against exact search,
+    the concrete ``index_type`` built and the ``configured`` type (``auto`` or pinned).
     """
     names = [st.space for st in db.index.spaces()]
     if space is not None and space not in names:
         raise NotFound(f"no fits in signature space {space!r}")
-    out = []
+    out: list[dict[str, Any]] = []
     for sp in [space] if space else names:
         t0 = time.perf_counter()
         vi = db.index.rebuild(sp, index_type=index_type, options=options)
@@ -182,8 +183,10 @@ def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = N
             ids, vecs = _space_vectors(s, sp, vi.dim)
         recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
         out.append({"space": sp, "count": vi.count, "index_type": vi.index_type,
-                    "index_options": vi.options, "recall_at_10": recall,
-                    "build_s": build_s})
+                    "index_options": vi.options, "recall_at_10": recall, "build_s": build_s})
+    configured_now = {st.space: st.index_type for st in db.index.spaces()}
+    for row in out:
+        row["configured"] = configured_now.get(str(row["space"]), "auto")
     db.index.save(sync=False)
     if db.index.files is not None and space is None:
         for orphan in set(db.index.files.spaces_on_disk()) - set(names):

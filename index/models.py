@@ -149,7 +149,8 @@ class IndexState(Base):
     ``seq`` is bumped in the same transaction as every insert or delete of an experiment of
     the space, ``delete_seq`` on deletes only.  ``uid`` is random per database and space, so
     index files left over from another database (same ids, other vectors) are never trusted.
-    ``index_type`` / ``index_options`` choose the FAISS index (``flat``, exact, by default).
+    ``index_type`` / ``index_options`` choose the FAISS index: ``auto`` (the default: by
+    size, see :func:`index.vectors.auto_index_type`) or a pinned ``flat``/``hnsw``/``ivf``.
     """
 
     __tablename__ = "index_state"
@@ -160,6 +161,6 @@ class IndexState(Base):
     version: Mapped[int] = mapped_column(Integer)
     seq: Mapped[int] = mapped_column(Integer, default=0)
     delete_seq: Mapped[int] = mapped_column(Integer, default=0)
-    index_type: Mapped[str] = mapped_column(String(16), default="flat")
+    index_type: Mapped[str] = mapped_column(String(16), default="auto")
     index_options: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

@@ -5,10 +5,15 @@ Built by :func:`load_settings` when asked, never at import, so tests pass their 
 Environment
 -----------
 ``SHAPELIB_DB``
-    A bare path to a SQLite file (default ``./shapelib.db``) or any SQLAlchemy URL.
+    A bare path to a SQLite file (default ``./shapelib.db``) or any SQLAlchemy URL, e.g.
+    ``postgresql+psycopg://user:password@host:5432/shapelib`` (needs ``psycopg``:
+    ``pip install 'shapelib[postgres]'``; the role must be allowed to create tables in the
+    database the first time, when the schema is migrated).
 ``SHAPELIB_INDEX_DIR``
     Directory of the FAISS index files (default: ``<sqlite file>.faiss/`` next to the
-    database; ``./shapelib.faiss/`` for server databases; in memory for ``sqlite://``).
+    database; ``./shapelib.faiss/`` for server databases; in memory for ``sqlite://``).  The
+    files are a per-host cache of the database: several hosts or processes may share one
+    PostgreSQL database, each with its own index directory; each catches up from SQL.
 ``SHAPELIB_CORE``
     Module implementing the core contract (default ``shapelib``; tests use a fake).
 """

@@ -155,9 +155,10 @@ class ShapeDB:
         Returns
         -------
         dict
-            ``{"items": [...], "stored": n, "exists": n, "failed": n, "fit_ids": [...]}``;
-            each item has ``path``, ``name``, ``status`` (stored/exists/failed), ``fit_ids``
-            and ``error``.
+            ``{"items": [...], "stored": n, "exists": n, "failed": n, "fit_ids": [...],
+            "warnings": [...]}`` (warnings: index files that could not be written, e.g. disk
+            full; the fits are stored regardless); each item has ``path``, ``name``,
+            ``status`` (stored/exists/failed), ``fit_ids`` and ``error``.
         """
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
@@ -218,6 +219,7 @@ class ShapeDB:
              progress: ProgressFn | None, executor: str = "local",
              scheduler: str | None = None) -> dict[str, Any]:
         items: list[dict[str, Any]] = []
+        n_errors = len(self.index.errors)
         since_save = 0
         for prep, name in executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
                                              executor=executor, scheduler=scheduler):
@@ -233,7 +235,8 @@ class ShapeDB:
         self.index.save()
         counts = {s: sum(i["status"] == s for i in items) for s in ("stored", "exists", "failed")}
         return {"items": items, **counts,
-                "fit_ids": [f for i in items for f in i["fit_ids"]]}
+                "fit_ids": [f for i in items for f in i["fit_ids"]],
+                "warnings": self.index.errors[n_errors:]}
 
     def _store(self, prep: Prepared, *, name: str, label: str | None,
                meta: dict[str, Any] | None) -> dict[str, Any]:

@@ -7,11 +7,14 @@ use compares the index with the space's ``index_state`` row (one small query):
 * only additions since (same ``delete_seq``): add experiments with ``id > last_id``;
 * otherwise, or when the count then differs (a writer committed ids out of order): diff the
   id sets and add/remove the difference;
-* no file, a corrupt file, another index type or another database: rebuild from SQL.
+* no file, a corrupt file, another index type or another database: rebuild from SQL;
+* a space configured ``auto`` is rebuilt as another type when its size crosses a threshold
+  of :func:`~index.vectors.auto_index_type`.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import uuid
 from collections.abc import Iterable
@@ -25,9 +28,10 @@ from .codec import signature_array
 from .db import read_session
 from .errors import IndexCorrupt, NotFound
 from .models import Experiment, IndexState, utcnow
-from .vectors import IndexFiles, VectorIndex, index_options
+from .vectors import AUTO, IndexFiles, VectorIndex, auto_index_type, index_options
 
 _CHUNK = 50_000
+log = logging.getLogger(__name__)
 
 
 def bump_state(session: Session, *, space: str, dim: int, version: int, deleted: bool = False,
@@ -36,7 +40,7 @@ def bump_state(session: Session, *, space: str, dim: int, version: int, deleted:
     st = session.get(IndexState, space)
     if st is None:
         session.add(IndexState(space=space, uid=uuid.uuid4().hex, dim=dim, version=version,
-                               seq=count, delete_seq=count if deleted else 0, index_type="flat",
+                               seq=count, delete_seq=count if deleted else 0, index_type=AUTO,
                                index_options={}, updated_at=utcnow()))
         session.flush()
         return
@@ -61,6 +65,23 @@ def _vectors(session: Session, space: str, dim: int, where: Any) -> tuple[np.nda
     return ids, vecs
 
 
+def concrete_type(st: IndexState, n: int,
+                  current: str | None = None) -> tuple[str, dict[str, Any]]:
+    """Index type and options to build for ``st`` holding ``n`` vectors (``current``: the
+    type in use, for the hysteresis of ``auto``)."""
+    if st.index_type == AUTO:
+        return auto_index_type(n, current), {}
+    return st.index_type, dict(st.index_options or {})
+
+
+def _type_matches(vi: VectorIndex, st: IndexState) -> bool:
+    """Is ``vi`` of the type ``st`` asks for (``auto``: any type with default options)?"""
+    if st.index_type == AUTO:
+        return vi.options == index_options(vi.index_type)
+    return vi.index_type == st.index_type and vi.options == index_options(
+        st.index_type, st.index_options)
+
+
 class IndexManager:
     """The per-space indexes of one database, loaded lazily, saved on :meth:`save`."""
 
@@ -70,6 +91,8 @@ class IndexManager:
         self._loaded: dict[str, VectorIndex] = {}
         self._dirty: set[str] = set()
         self._lock = threading.RLock()
+        #: Messages of index writes that failed (see :meth:`save`), oldest first.
+        self.errors: list[str] = []
 
     # -- state ---------------------------------------------------------------------------
     def spaces(self) -> list[IndexState]:
@@ -103,7 +126,6 @@ class IndexManager:
             st = s.get(IndexState, space)
             if st is None:
                 raise NotFound(f"no fits in signature space {space!r}")
-            opts = index_options(st.index_type, st.index_options)
             vi = self._loaded.get(space)
             if vi is not None and (vi.state_uid, vi.seq, vi.delete_seq) == (
                     st.uid, st.seq, st.delete_seq):
@@ -115,7 +137,7 @@ class IndexManager:
                 except IndexCorrupt as exc:
                     actions.append(f"{space}: {exc}; rebuilt")
             if vi is not None and (vi.state_uid != st.uid or vi.dim != st.dim
-                                   or vi.index_type != st.index_type or vi.options != opts):
+                                   or not _type_matches(vi, st)):
                 actions.append(f"{space}: index file is of another database or type; rebuilt")
                 vi = None
             if vi is None:
@@ -126,17 +148,23 @@ class IndexManager:
                 more, ok = self._catch_up(s, st, vi)
                 actions += more
                 if not ok:
-                    vi = self._rebuild(s, st)
+                    vi = self._rebuild(s, st, current=vi.index_type)
+                elif st.index_type == AUTO and (
+                        want := auto_index_type(vi.count, vi.index_type)) != vi.index_type:
+                    actions.append(f"{space}: {vi.count} vectors, auto index {vi.index_type} "
+                                   f"-> {want}; rebuilt")
+                    vi = self._rebuild(s, st, current=vi.index_type)
             vi.seq, vi.delete_seq = st.seq, st.delete_seq
             self._loaded[space] = vi
             if actions:
                 self._dirty.add(space)
             return actions
 
-    def _rebuild(self, s: Session, st: IndexState) -> VectorIndex:
+    def _rebuild(self, s: Session, st: IndexState, current: str | None = None) -> VectorIndex:
         ids, vecs = _vectors(s, st.space, st.dim, True)
-        vi = VectorIndex.build(space=st.space, dim=st.dim, index_type=st.index_type,
-                               options=st.index_options, ids=ids, vectors=vecs)
+        kind, opts = concrete_type(st, len(ids), current)
+        vi = VectorIndex.build(space=st.space, dim=st.dim, index_type=kind, options=opts,
+                               ids=ids, vectors=vecs)
         vi.state_uid, vi.seq, vi.delete_seq = st.uid, st.seq, st.delete_seq
         self._dirty.add(st.space)
         return vi
@@ -203,11 +231,18 @@ class IndexManager:
                 self._dirty.discard(space)
 
     def save(self, *, sync: bool = True) -> list[str]:
-        """Write every changed index to disk (after syncing it); return the spaces written."""
+        """Write every changed index to disk (after syncing it); return the spaces written.
+
+        A failed write (disk full, permissions) is logged and recorded in :attr:`errors`, not
+        raised: the files are a cache, the database already holds the change, and the
+        previous pair of files stays intact (see :mod:`index.vectors`), so the next open
+        loads it and catches up.  The space stays dirty and is written at the next save.
+        """
         if self.files is None:
             return []
         with self._lock:
             written = []
+            failed: set[str] = set()
             for space in sorted(self._dirty | (set(self._loaded) if sync else set())):
                 if sync:
                     try:
@@ -215,9 +250,17 @@ class IndexManager:
                     except NotFound:
                         continue
                 if space in self._dirty and space in self._loaded:
-                    self.files.save(self._loaded[space])
+                    try:
+                        self.files.save(self._loaded[space])
+                    except OSError as exc:
+                        failed.add(space)
+                        msg = (f"{space}: writing the index file failed ({exc}); the previous "
+                               "file is kept and will be caught up from the database")
+                        self.errors.append(msg)
+                        log.warning(msg)
+                        continue
                     written.append(space)
-            self._dirty.clear()
+            self._dirty = failed
             return written
 
     def touch(self, spaces: Iterable[str]) -> None:

@@ -2,9 +2,14 @@
 
 One index per signature space, always an ``IndexIDMap2`` whose ids are experiment ids, over
 
-* ``flat``: ``IndexFlatL2`` (exact, the default; supports in-place removal),
+* ``flat``: ``IndexFlatL2`` (exact; supports in-place removal),
 * ``hnsw``: ``IndexHNSWFlat`` (approximate, fast at large sizes; rebuilt on removal),
 * ``ivf``: ``IndexIVFFlat`` trained on the vectors at build time (rebuilt on removal).
+
+A space's configured type may also be ``auto`` (the default): :func:`auto_index_type` picks
+one of the three by the number of vectors, with the thresholds of
+:class:`~index.defaults.StoreDefaults` (flat < 20k <= hnsw < 2M <= ivf).  ``shapelib
+bench-index`` uses the same rule.
 
 FAISS reports squared L2; :meth:`VectorIndex.search` returns it and callers take the square
 root.  Files: ``<space>.<sha16>.faiss`` (named by its own checksum, written to a temporary
@@ -30,6 +35,7 @@ from typing import Any
 import faiss
 import numpy as np
 
+from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt
 
 try:  # POSIX advisory locks; elsewhere the checksums still catch a torn pair
@@ -38,6 +44,9 @@ except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
 INDEX_TYPES = ("flat", "hnsw", "ivf")
+#: What a space may be configured with: a concrete type, or ``auto`` (chosen by size).
+INDEX_CHOICES = ("auto", *INDEX_TYPES)
+AUTO = "auto"
 #: Default options per index type (merged under the options the user gives).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "flat": {},
@@ -65,10 +74,44 @@ def _single_thread(active: bool) -> Iterator[None]:
         faiss.omp_set_num_threads(before)
 
 
+def auto_index_type(n: int, current: str | None = None) -> str:
+    """The index type for ``n`` vectors under ``auto`` (the one rule, see the module doc).
+
+    ``current`` (the type now in use) adds hysteresis: a space only moves down to a smaller
+    type when ``n`` falls below ``auto_hysteresis`` times that threshold.
+    """
+    d = DEFAULTS
+    flat_max, hnsw_max = d.auto_flat_max, d.auto_hnsw_max
+    if current == "hnsw":
+        flat_max = int(flat_max * d.auto_hysteresis)
+    elif current == "ivf":
+        flat_max = int(flat_max * d.auto_hysteresis)
+        hnsw_max = int(hnsw_max * d.auto_hysteresis)
+    if n < flat_max:
+        return "flat"
+    return "hnsw" if n < hnsw_max else "ivf"
+
+
+def resolve_index_type(index_type: str, n: int, current: str | None = None) -> str:
+    """``index_type`` itself, or for ``auto`` the concrete type for ``n`` vectors."""
+    if index_type == AUTO:
+        return auto_index_type(n, current)
+    index_options(index_type)  # validates
+    return index_type
+
+
 def index_options(index_type: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Full options of ``index_type``: defaults updated with ``options`` (checked)."""
+    """Full options of ``index_type``: defaults updated with ``options`` (checked).
+
+    ``auto`` takes no options (each chosen type runs with its defaults); it returns ``{}``.
+    """
+    if index_type == AUTO:
+        if options:
+            raise BadRequest("the auto index type takes no options; pin a type to tune it")
+        return {}
     if index_type not in INDEX_TYPES:
-        raise BadRequest(f"index_type must be one of {', '.join(INDEX_TYPES)}, got {index_type!r}")
+        raise BadRequest(f"index_type must be one of {', '.join(INDEX_CHOICES)}, "
+                         f"got {index_type!r}")
     out = dict(DEFAULT_OPTIONS[index_type])
     for k, v in (options or {}).items():
         if k not in out:
@@ -252,14 +295,26 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
+def write_all(fd: int, data: bytes) -> None:
+    """Write ``data`` to the open file ``fd`` and fsync it (closes ``fd``).
+
+    A separate function so that tests can make it fail half way (disk full).
+    """
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a fsynced temporary file in the same directory."""
+    """Write ``data`` to ``path`` via a fsynced temporary file in the same directory.
+
+    On any error (``ENOSPC`` included) the temporary file is removed and ``path`` is left
+    as it was.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        write_all(fd, data)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

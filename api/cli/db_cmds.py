@@ -286,8 +286,10 @@ def check(quick: bool, db_path: str | None, index_dir: str | None, as_json: bool
 
 @cli.command()
 @click.option("--space", default=None, help="Only this signature space.")
-@click.option("--type", "index_type", type=click.Choice(["flat", "hnsw", "ivf"]), default=None,
-              help="Switch the index type (flat = exact).")
+@click.option("--type", "index_type", type=click.Choice(["auto", "flat", "hnsw", "ivf"]),
+              default=None,
+              help="Switch the index type: auto (by size: flat < 20k <= hnsw < 2M <= ivf, the "
+                   "default) or pin one (flat = exact).")
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Index option, e.g. M=32, ef_search=128, nlist=1024, nprobe=16.")
 @_db_options

@@ -8,6 +8,15 @@ Prints a table and writes ``tests/bench/results/index.json``.  Targets: ingest >
 on 2 cores (4,000-point clouds, plain superquadric); query p50 <= 2 ms in process at 100,000
 stored fits; precision@5 >= 0.9 on the synthetic 6-class library; every real scan in
 ``../shared/data/scans`` finds itself first from a rotated, resampled copy.
+
+Index at scale (issue 7)::
+
+    python tests/bench/bench_index.py --scale [--sizes 10000 100000 1000000]
+
+builds the index the store's ``auto`` rule picks for each size from seeded synthetic
+signatures of the default space (``index.scale``; the same as ``shapelib bench-index``), plus
+the other types at the largest size for comparison, and writes
+``tests/bench/results/index_scale.json``.  Target at 10^6: p50 <= 1 ms at recall@10 >= 0.95.
 """
 
 from __future__ import annotations
@@ -159,6 +168,47 @@ def bench_real_scans(tmp: Path) -> dict[str, Any]:
             "ranks": ranks, "all_first": all(r == 1 for r in ranks.values())}
 
 
+def bench_scale(sizes: list[int], compare: bool) -> None:
+    """Auto index per size (plus flat/hnsw/ivf at the largest); writes index_scale.json."""
+    from _common import machine, table, write_json
+
+    from index.scale import bench_index, default_dim
+
+    runs: list[tuple[int, str]] = [(n, "auto") for n in sizes]
+    if compare:
+        big = max(sizes)
+        runs += [(big, t) for t in ("flat", "hnsw", "ivf")]
+    rows = []
+    for n, kind in runs:
+        t0 = time.perf_counter()
+        r = bench_index(n, index_type=kind, n_queries=1000, seed=0)
+        r["configured"] = kind
+        r["wall_s"] = time.perf_counter() - t0
+        rows.append(r)
+        print(json.dumps(r), flush=True)
+        if kind != "auto" and r["index_type"] == next(x["index_type"] for x in rows
+                                                      if x["n"] == n and x["configured"]
+                                                      == "auto"):
+            r["duplicate_of_auto"] = True
+    rows = [r for r in rows if not r.get("duplicate_of_auto")]
+    target = [r for r in rows if r["n"] >= 1_000_000 and r["configured"] == "auto"]
+    ok = bool(target) and all(r["query_p50_ms"] <= 1.0 and r["recall_at_10"] >= 0.95
+                              for r in target)
+    cols = ["n", "configured", "index_type", "build_s", "memory_mb", "query_p50_ms",
+            "query_p99_ms", "recall_at_10"]
+    print(table(rows, cols))
+    print(f"target at 10^6 (auto): p50 <= 1 ms and recall@10 >= 0.95: "
+          f"{'yes' if ok else 'NO' if target else 'not run'}")
+    path = write_json("index_scale", {
+        "dim": default_dim(), "rule": "auto: flat < 20,000 <= hnsw < 2,000,000 <= ivf",
+        "target_1e6": {"query_p50_ms_max": 1.0, "recall_at_10_min": 0.95,
+                       "met": ok if target else None},
+        "command": "python tests/bench/bench_index.py --scale --sizes "
+                   + " ".join(map(str, sizes)),
+        "runs": rows, "host": machine()})
+    print(f"wrote {path}")
+
+
 def _only_query() -> None:  # python tests/bench/bench_index.py --only-query
     with tempfile.TemporaryDirectory(prefix="bench-index-") as t:
         print(json.dumps(bench_query(Path(t), 100_000, 1000), indent=1))
@@ -168,7 +218,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (smoke run)")
     ap.add_argument("--only-query", action="store_true", help="only the 100k query benchmark")
+    ap.add_argument("--scale", action="store_true",
+                    help="index at scale: auto index per size -> results/index_scale.json")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    ap.add_argument("--no-compare", action="store_true",
+                    help="with --scale: skip the other index types at the largest size")
     args = ap.parse_args()
+    if args.scale:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        bench_scale(sorted(args.sizes), compare=not args.no_compare)
+        return
     if args.only_query:
         _only_query()
         return

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import write_clouds
+from store_helpers import write_clouds
 
 from index import BadRequest
 from index.executors import SCHEDULER_KWARGS
@@ -23,7 +23,7 @@ distributed = pytest.importorskip("distributed")
 @pytest.fixture(scope="module")
 def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """Address of a module-wide LocalCluster whose workers can import the fake core."""
-    from conftest import HERE, REPO
+    from store_helpers import HERE, REPO
 
     old = os.environ.get("PYTHONPATH")
     os.environ["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO), old or ""])

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from conftest import write_clouds
+from store_helpers import write_clouds
 
 COMMANDS = ["ingest", "query", "rerun", "list", "specimens", "show", "check", "reindex",
             "delete", "export", "import", "db"]

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import cloud, snapshot, write_clouds
+from store_helpers import cloud, snapshot, write_clouds
 
 from index import BadRequest, Conflict, NotFound
 

@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import REPO
 from sqlalchemy import inspect
+from store_helpers import REPO
 
 from index.db import make_engine
 from index.errors import SchemaOutdated

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, real_core_ready
+from store_helpers import REPO, real_core_ready
 
 from index import ShapeDB
 from index.demo import build_library

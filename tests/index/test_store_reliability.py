@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import HERE, REPO, write_clouds
+from store_helpers import HERE, REPO, write_clouds
 
 from index.db import read_session
 from index.models import Experiment, Scan, Specimen
