@@ -105,7 +105,8 @@ def main() -> None:
         res = shapelib.fit(pts, optimizer="ga")
         tg.append(time.perf_counter() - t)
         eg.append(surface_distance(res.params, truth, n=2000) / float(size.max()))
-    rows.append({"case": "GA, 2,000 pts, 1% noise", "method": "GA alone (pop 96, 150 gen, no polish)",
+    rows.append({"case": "GA, 2,000 pts, 1% noise",
+                 "method": "GA alone (pop 96, 150 gen, no polish)",
                  "recovered": float(np.mean(np.asarray(eg) < 0.01)),
                  "median_ms": 1e3 * float(np.median(tg)), "p99_ms": 1e3 * float(np.max(tg)),
                  "target_median_ms": 2000, "n": len(tg)})
