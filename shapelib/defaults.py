@@ -97,8 +97,8 @@ class Tolerances:
     escalate_floor: float = 2e-3
     escalate_eps: tuple[float, ...] = (0.4, 1.0, 1.6)
     robust_iters: int = 12
-    em_steps: int = 8
-    em_tol: float = 0.02
+    em_steps: int = 5
+    em_tol: float = 0.05
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5
