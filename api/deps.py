@@ -8,6 +8,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, MutableMapping
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Annotated, Any
 
 from fastapi import Depends, Request, Security, UploadFile
@@ -53,6 +54,20 @@ class LRU:
         with self._lock:
             for k in [k for k in self._d if pred(k)]:
                 del self._d[k]
+
+
+#: Largest integer the stores take (SQL BIGINT): ids, cursors and seeds above it get a 422.
+MAX_INT = 2**63 - 1
+
+
+def clean_filename(filename: str | None) -> str:
+    """The base name of an uploaded file, without directories or control characters (NUL...).
+
+    Client file names are untrusted: ``../../etc/passwd.ply`` becomes ``passwd.ply`` and
+    ``scan\x00.ply`` becomes ``scan.ply``; nothing is ever written under that name.
+    """
+    base = PurePath((filename or "").replace("\\", "/")).name
+    return "".join(ch for ch in base if ch.isprintable())
 
 
 @dataclass

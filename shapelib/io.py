@@ -393,6 +393,8 @@ def _load_mesh(
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         faces = np.asarray(mesh.faces)
         n_faces = len(faces)
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise _garbled(name, "mesh vertices need 3 coordinates")
         if (
             faces.ndim != 2
             or faces.shape[1] != 3

@@ -10,17 +10,17 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import geometry
-from ..deps import ReadAuth, Services, ServicesDep, WriteAuth
+from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, WriteAuth
 
 router = APIRouter(prefix="/fits", tags=["fits"])
 
-FitId = Annotated[int, Path(ge=1, description="Fit (experiment) id")]
+FitId = Annotated[int, Path(ge=1, le=MAX_INT, description="Fit (experiment) id")]
 
 
 @router.get("", dependencies=ReadAuth, summary="List fits (keyset pagination)")
 async def list_fits(
     svc: ServicesDep,
-    after: Annotated[int | None, Query(ge=0)] = None,
+    after: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     label: Annotated[str | None, Query(max_length=255)] = None,
     specimen_id: Annotated[int | None, Query(ge=1)] = None,

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query
 from starlette.concurrency import run_in_threadpool
 
 from .. import geometry
+from ..deps import MAX_INT
 from ..errors import Invalid
 
 router = APIRouter(tags=["generate"])
@@ -46,7 +47,7 @@ async def generate(
     points: Annotated[int, Query(ge=0, le=20000, description="Also sample this many surface "
                                                             "points")] = 0,
     noise: Annotated[float, Query(ge=0, le=0.5)] = 0.0,
-    seed: Annotated[int, Query(ge=0)] = 0,
+    seed: Annotated[int, Query(ge=0, le=MAX_INT)] = 0,
 ) -> dict[str, Any]:
     """``{"dim", "geometry": {vertices, faces} | {polyline}, "splines", "params"[, "points"]}``.
     Open to everyone (computes, stores nothing)."""

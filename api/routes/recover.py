@@ -13,7 +13,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import ReadAuth, ServicesDep, WriteAuth, read_upload
+from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, clean_filename, read_upload
 from ..errors import Invalid, NotAvailable
 from .specimens import job_accepted
 
@@ -27,7 +27,7 @@ async def fit_preview(
     file: Annotated[UploadFile, File(description="Mesh or point file")],
     model: Annotated[str | None, Form()] = None,
     control_points: Annotated[str | None, Form()] = None,
-    seed: Annotated[int, Form(ge=0)] = 0,
+    seed: Annotated[int, Form(ge=0, le=MAX_INT)] = 0,
     options: Annotated[str | None, Form()] = None,
     name: Annotated[str | None, Form(max_length=255)] = None,
 ) -> JSONResponse:
@@ -38,12 +38,12 @@ async def fit_preview(
                               options=options)
     s = svc.settings
     data = await read_upload(file, s.max_upload_bytes)
-    filename = file.filename or ""
+    filename = clean_filename(file.filename)
     points, info = await run_in_threadpool(fitting.load_upload, data, filename,
                                            n_samples=s.mesh_samples, seed=seed,
                                            max_bytes=s.max_upload_bytes)
     await run_in_threadpool(fitting.check_points_for_fit, points, req)
-    stem = PurePath(filename.replace("\\", "/")).stem
+    stem = PurePath(filename).stem
     req.update(name=(name or "").strip() or stem, filename=filename, info=info)
     return job_accepted(svc.jobs.submit("fit", points, req))
 

@@ -13,7 +13,7 @@ import shapelib
 from index.errors import BadRequest
 
 from .. import fitting
-from ..deps import ReadAuth, Services, ServicesDep, read_upload
+from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
 
 router = APIRouter(prefix="/search", tags=["search"])
 
@@ -27,7 +27,7 @@ def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
 @router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit")
 async def search_by_fit(
     svc: ServicesDep,
-    fit_id: Annotated[int, Query(ge=1, description="Query with this stored fit")],
+    fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
     k: Annotated[int, Query(ge=1, le=1000)] = 10,
     label: Annotated[str | None, Query(max_length=255)] = None,
 ) -> JSONResponse:

@@ -10,12 +10,12 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import ReadAuth, ServicesDep, WriteAuth, read_upload
+from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, clean_filename, read_upload
 from ..errors import Invalid
 
 router = APIRouter(prefix="/specimens", tags=["specimens"])
 
-SpecimenId = Annotated[int, Path(ge=1, description="Specimen id")]
+SpecimenId = Annotated[int, Path(ge=1, le=MAX_INT, description="Specimen id")]
 
 
 def job_accepted(job_id: str) -> JSONResponse:
@@ -41,7 +41,7 @@ async def create_specimen(
                                                   "(default: plain model by dimension)")] = None,
     control_points: Annotated[str | None, Form(description="extended: 'max' or 'min,max'")]
     = None,
-    seed: Annotated[int, Form(ge=0)] = 0,
+    seed: Annotated[int, Form(ge=0, le=MAX_INT)] = 0,
     options: Annotated[str | None, Form(description="JSON object of extra fit options")] = None,
     background: Annotated[bool, Form(description="Always fit in a background job")] = False,
 ) -> Any:
@@ -52,11 +52,11 @@ async def create_specimen(
                               options=options)
     s = svc.settings
     data = await read_upload(file, s.max_upload_bytes)
-    filename = file.filename or ""
+    filename = clean_filename(file.filename)
     points, info = await run_in_threadpool(fitting.load_upload, data, filename,
                                            n_samples=s.mesh_samples, seed=seed,
                                            max_bytes=s.max_upload_bytes)
-    stem = PurePath(filename.replace("\\", "/")).stem
+    stem = PurePath(filename).stem
     spec_name = (name or "").strip() or stem
     if not spec_name:
         raise Invalid("name: give a specimen name (the file name has none)")
@@ -72,9 +72,9 @@ async def create_specimen(
 @router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)")
 async def list_specimens(
     svc: ServicesDep,
-    after: Annotated[int | None, Query(ge=0, description="Return specimens with id > after "
-                                                         "(the previous page's next_after)")]
-    = None,
+    after: Annotated[int | None, Query(
+        ge=0, le=MAX_INT,
+        description="Return specimens with id > after (the previous page's next_after)")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     label: Annotated[str | None, Query(max_length=255)] = None,
 ) -> dict[str, Any]:

@@ -1,0 +1,255 @@
+"""Load test of the HTTP API (issue 7): mixed reads and writes from many concurrent clients.
+
+Run from the repository root::
+
+    python tests/bench/bench_load.py [--seconds 60] [--clients 32] [--max-requests 200000]
+
+A uvicorn server (one process, started here in a subprocess) on a free loopback port serves a
+temporary database seeded with ~200 synthetic specimens (really fitted, through the API).  Then
+``--clients`` asyncio clients (httpx, 127.0.0.1 only) loop for ``--seconds`` (and at most
+``--max-requests`` requests in all) over a mix of
+
+* ``GET /search?fit_id=...`` (70 %),
+* ``POST /search`` with a small 500-point XYZ file (15 %),
+* ``POST /specimens`` with a fresh small synthetic cloud (15 %).
+
+Afterwards every upload answered 201 is fetched back (``GET /specimens/{id}`` and its fit) to
+check nothing was lost.  Prints a table and writes ``tests/bench/results/load.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import io
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import httpx  # noqa: E402
+from _common import table, write_json  # noqa: E402
+
+import shapelib  # noqa: E402
+
+HOST = "127.0.0.1"  # loopback only
+MIX = (("GET /search", 0.70), ("POST /search", 0.15), ("POST /specimens", 0.15))
+
+
+def xyz(points: np.ndarray) -> bytes:
+    buf = io.StringIO()
+    np.savetxt(buf, points, fmt="%.7g")
+    return buf.getvalue().encode()
+
+
+def synthetic(seed: int, n: int) -> bytes:
+    """A seeded random superquadric cloud as XYZ bytes (distinct per seed)."""
+    rng = np.random.default_rng(seed)
+    pts = shapelib.generate("superquadric", size=tuple(rng.uniform(0.5, 2.0, 3)),
+                            eps=tuple(rng.uniform(0.3, 1.5, 2)), n=n, seed=seed,
+                            noise=0.005)
+    return xyz(pts)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(db_path: Path, port: int) -> subprocess.Popen[bytes]:
+    code = ("import uvicorn; from api.app import create_app; from api.settings import "
+            f"ApiSettings; uvicorn.run(create_app(ApiSettings(db={str(db_path)!r})), "
+            f"host={HOST!r}, port={port}, log_level='warning', access_log=False)")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    for var in ("SHAPELIB_API_KEY", "SHAPELIB_API_KEY_READS", "SHAPELIB_MAX_UPLOAD_MB",
+                "SHAPELIB_DB", "SHAPELIB_INDEX_DIR", "SHAPELIB_JOBS_PATH"):
+        env.pop(var, None)
+    return subprocess.Popen([sys.executable, "-c", code], env=env, cwd=str(REPO))
+
+
+def wait_up(base: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise SystemExit(f"server exited with {proc.returncode}")
+        try:
+            if httpx.get(base + "/health", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise SystemExit("server did not start")
+
+
+async def seed_library(base: str, n: int, clients: int = 8) -> list[int]:
+    """Upload ``n`` synthetic specimens; return their fit ids."""
+    fit_ids: list[int] = []
+    queue = list(range(n))
+    async with httpx.AsyncClient(base_url=base, timeout=120) as c:
+        async def worker() -> None:
+            while queue:
+                i = queue.pop()
+                r = await c.post("/specimens", files={"file": (f"seed{i}.xyz",
+                                                               synthetic(10_000 + i, 400))},
+                                 data={"label": "even" if i % 2 == 0 else "odd"})
+                if r.status_code not in (200, 201):
+                    raise SystemExit(f"seeding failed: {r.status_code} {r.text[:200]}")
+                fit_ids.append(int(r.json()["fit_id"]))
+        await asyncio.gather(*(worker() for _ in range(clients)))
+    return sorted(fit_ids)
+
+
+def summarise(route: str, lat: list[float], errors: int, codes: dict[int, int],
+              wall: float) -> dict[str, Any]:
+    a = np.asarray(lat) * 1e3
+    pct = (lambda q: float(np.percentile(a, q))) if a.size else (lambda q: float("nan"))
+    return {"route": route, "requests": len(lat) + errors, "ok": len(lat), "errors": errors,
+            "rps": (len(lat) + errors) / wall if wall else 0.0,
+            "p50_ms": pct(50), "p90_ms": pct(90), "p99_ms": pct(99),
+            "max_ms": float(a.max()) if a.size else float("nan"),
+            "status_codes": {str(k): v for k, v in sorted(codes.items())}}
+
+
+async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: float,
+                   max_requests: int) -> dict[str, Any]:
+    query = synthetic(7, 500)
+    lat: dict[str, list[float]] = {r: [] for r, _ in MIX}
+    errors: dict[str, int] = {r: 0 for r, _ in MIX}
+    codes: dict[str, dict[int, int]] = {r: {} for r, _ in MIX}
+    created: list[dict[str, Any]] = []
+    routes = [r for r, _ in MIX]
+    weights = np.array([w for _, w in MIX])
+    issued = 0
+    upload_seq = 0
+    stop = time.monotonic() + seconds
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as c:
+        async def one(route: str, rng: np.random.Generator) -> httpx.Response:
+            nonlocal upload_seq
+            if route == "GET /search":
+                return await c.get("/search", params={"fit_id": int(rng.choice(fit_ids)),
+                                                      "k": 10})
+            if route == "POST /search":
+                return await c.post("/search", files={"file": ("q.xyz", query)},
+                                    data={"k": "10"})
+            upload_seq += 1
+            seq = upload_seq
+            r = await c.post("/specimens",
+                             files={"file": (f"load{seq}.xyz", synthetic(1_000_000 + seq, 300))},
+                             data={"name": f"load-{seq}", "label": "load"})
+            if r.status_code == 201:
+                body = r.json()
+                created.append({"specimen_id": body["specimen_id"], "fit_id": body["fit_id"],
+                                "name": f"load-{seq}"})
+            return r
+
+        async def worker(w: int) -> None:
+            nonlocal issued
+            rng = np.random.default_rng(w)
+            while issued < max_requests and time.monotonic() < stop:
+                issued += 1
+                route = routes[int(rng.choice(len(routes), p=weights))]
+                t = time.perf_counter()
+                try:
+                    r = await one(route, rng)
+                    code = r.status_code
+                except httpx.HTTPError:
+                    code = -1
+                dt = time.perf_counter() - t
+                codes[route][code] = codes[route].get(code, 0) + 1
+                expected = (201,) if route == "POST /specimens" else (200,)
+                if code in expected:
+                    lat[route].append(dt)
+                else:
+                    errors[route] += 1
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*(worker(w) for w in range(clients)))
+        wall = time.perf_counter() - t0
+
+        # nothing lost: every 201 upload is retrievable, with its name and its fit
+        lost: list[dict[str, Any]] = []
+        for rec in created:
+            s = await c.get(f"/specimens/{rec['specimen_id']}")
+            f = await c.get(f"/fits/{rec['fit_id']}")
+            if s.status_code != 200 or s.json().get("name") != rec["name"] \
+                    or f.status_code != 200:
+                lost.append({**rec, "specimen_status": s.status_code,
+                             "fit_status": f.status_code})
+        listed = 0
+        after = None
+        while True:
+            params: dict[str, Any] = {"limit": 1000, "label": "load"}
+            if after is not None:
+                params["after"] = after
+            page = (await c.get("/specimens", params=params)).json()
+            listed += len(page["specimens"])
+            after = page["next_after"]
+            if after is None:
+                break
+    rows = [summarise(r, lat[r], errors[r], codes[r], wall) for r in routes]
+    total = sum(row["requests"] for row in rows)
+    return {"wall_s": wall, "rows": rows, "total_requests": total,
+            "total_ok": sum(row["ok"] for row in rows),
+            "total_errors": sum(row["errors"] for row in rows), "rps": total / wall,
+            "uploads_201": len(created), "uploads_listed": listed, "lost": lost}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="duration of the load phase")
+    ap.add_argument("--clients", type=int, default=32)
+    ap.add_argument("--max-requests", type=int, default=200_000,
+                    help="stop after this many requests in all")
+    ap.add_argument("--specimens", type=int, default=200, help="seeded before the load")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-load-") as t:
+        db_path = Path(t) / "load.db"
+        port = free_port()
+        base = f"http://{HOST}:{port}"
+        proc = start_server(db_path, port)
+        try:
+            wait_up(base, proc)
+            t0 = time.perf_counter()
+            fit_ids = asyncio.run(seed_library(base, args.specimens))
+            seed_s = time.perf_counter() - t0
+            httpx.get(base + "/search", params={"fit_id": fit_ids[0]}, timeout=120)  # warm
+            res = asyncio.run(run_load(base, fit_ids, clients=args.clients,
+                                       seconds=args.seconds, max_requests=args.max_requests))
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    payload = {"config": {"clients": args.clients, "seconds": args.seconds,
+                          "max_requests": args.max_requests, "specimens": args.specimens,
+                          "mix": dict(MIX), "host": HOST},
+               "seed_s": seed_s, **res}
+    cols = ["route", "requests", "ok", "errors", "rps", "p50_ms", "p90_ms", "p99_ms", "max_ms"]
+    print(table(res["rows"], cols))
+    print(f"\ntotal {res['total_requests']} requests in {res['wall_s']:.1f} s "
+          f"({res['rps']:.1f}/s), {res['total_errors']} errors; {res['uploads_201']} uploads "
+          f"stored, {res['uploads_listed']} listed, {len(res['lost'])} lost "
+          f"(seeding {args.specimens} specimens took {seed_s:.1f} s)")
+    for row in res["rows"]:
+        print(f"  {row['route']}: status codes {row['status_codes']}")
+    path = write_json("load", payload)
+    print(f"wrote {path.relative_to(REPO)}")
+    if res["lost"] or res["uploads_listed"] < res["uploads_201"]:
+        raise SystemExit(f"LOST uploads: {res['lost'][:5]}")
+
+
+if __name__ == "__main__":
+    main()
