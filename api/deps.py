@@ -188,3 +188,23 @@ async def _send_json(send: Send, status: int, body: dict[str, Any]) -> None:
 
 __all__ = ["LRU", "BodyLimitMiddleware", "ReadAuth", "Services", "ServicesDep", "WriteAuth",
            "get_services", "read_upload", "require_read", "require_write"]
+
+
+async def read_points(svc: Services, file: UploadFile, seed: int
+                      ) -> tuple[Any, dict[str, Any], str]:
+    """Read an upload within the size limit and parse it off the event loop.
+
+    Returns ``(points (N, d), provenance info, cleaned file name)``; a bad file raises the
+    core's one-line error before anything is stored.
+    """
+    from starlette.concurrency import run_in_threadpool
+
+    from . import fitting
+
+    s = svc.settings
+    data = await read_upload(file, s.max_upload_bytes)
+    filename = clean_filename(file.filename)
+    points, info = await run_in_threadpool(fitting.load_upload, data, filename,
+                                           n_samples=s.mesh_samples, seed=seed,
+                                           max_bytes=s.max_upload_bytes)
+    return points, info, filename

@@ -13,7 +13,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, clean_filename, read_upload
+from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points, read_upload
 from ..errors import Invalid, NotAvailable
 from .specimens import job_accepted
 
@@ -36,12 +36,7 @@ async def fit_preview(
     ``POST /jobs/{job_id}/save`` then stores it."""
     req = fitting.fit_request(model=model, control_points=control_points, seed=seed,
                               options=options)
-    s = svc.settings
-    data = await read_upload(file, s.max_upload_bytes)
-    filename = clean_filename(file.filename)
-    points, info = await run_in_threadpool(fitting.load_upload, data, filename,
-                                           n_samples=s.mesh_samples, seed=seed,
-                                           max_bytes=s.max_upload_bytes)
+    points, info, filename = await read_points(svc, file, seed)
     await run_in_threadpool(fitting.check_points_for_fit, points, req)
     stem = PurePath(filename).stem
     req.update(name=(name or "").strip() or stem, filename=filename, info=info)

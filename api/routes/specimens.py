@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, clean_filename, read_upload
+from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points
 from ..errors import Invalid
 
 router = APIRouter(prefix="/specimens", tags=["specimens"])
@@ -51,11 +51,7 @@ async def create_specimen(
     req = fitting.fit_request(model=model, control_points=control_points, seed=seed,
                               options=options)
     s = svc.settings
-    data = await read_upload(file, s.max_upload_bytes)
-    filename = clean_filename(file.filename)
-    points, info = await run_in_threadpool(fitting.load_upload, data, filename,
-                                           n_samples=s.mesh_samples, seed=seed,
-                                           max_bytes=s.max_upload_bytes)
+    points, info, filename = await read_points(svc, file, seed)
     stem = PurePath(filename).stem
     spec_name = (name or "").strip() or stem
     if not spec_name:
