@@ -249,10 +249,10 @@ class VectorIndex:
         if subset is not None:
             sel = faiss.IDSelectorBatch(np.ascontiguousarray(subset, np.int64))
             if self.index_type == "hnsw":
-                params = faiss.SearchParametersHNSW(  # type: ignore[attr-defined]
+                params = faiss.SearchParametersHNSW(  # type: ignore[attr-defined,call-arg]
                     sel=sel, efSearch=int(self.options["ef_search"]))
             elif self.index_type == "ivf":
-                params = faiss.SearchParametersIVF(  # type: ignore[call-arg]
+                params = faiss.SearchParametersIVF(  # type: ignore[attr-defined,call-arg]
                     sel=sel, nprobe=int(self.options["nprobe"]))
             else:
                 params = faiss.SearchParameters(sel=sel)  # type: ignore[call-arg]
