@@ -5,11 +5,16 @@ from __future__ import annotations
 import json
 import os
 import platform
+import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
+REPO = Path(__file__).resolve().parents[2]
+HOST = "127.0.0.1"  # benchmarks only ever talk to loopback
 
 
 def machine() -> dict[str, Any]:
@@ -57,3 +62,39 @@ def write_json(name: str, payload: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps({"machine": machine(), **payload}, indent=2))
     os.replace(tmp, path)
     return path
+
+
+def free_port() -> int:
+    """A free TCP port on loopback."""
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(db_path: Path, port: int) -> subprocess.Popen[bytes]:
+    """The HTTP API on ``HOST:port`` over ``db_path``, in a subprocess, with a clean env."""
+    code = ("import uvicorn; from api.app import create_app; from api.settings import "
+            f"ApiSettings; uvicorn.run(create_app(ApiSettings(db={str(db_path)!r})), "
+            f"host={HOST!r}, port={port}, log_level='warning', access_log=False)")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    for var in ("SHAPELIB_API_KEY", "SHAPELIB_API_KEY_READS", "SHAPELIB_MAX_UPLOAD_MB",
+                "SHAPELIB_DB", "SHAPELIB_INDEX_DIR", "SHAPELIB_JOBS_PATH"):
+        env.pop(var, None)
+    return subprocess.Popen([sys.executable, "-c", code], env=env, cwd=str(REPO))
+
+
+def wait_up(base: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
+    """Poll ``base``/health until it answers 200 (or the server exits, or time runs out)."""
+    import httpx
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise SystemExit(f"server exited with {proc.returncode}")
+        try:
+            if httpx.get(base + "/health", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise SystemExit("server did not start")

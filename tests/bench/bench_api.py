@@ -18,9 +18,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import io
-import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,7 +32,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import httpx  # noqa: E402
-from _common import machine, table, write_json  # noqa: E402
+from _common import free_port, machine, start_server, table, wait_up, write_json  # noqa: E402
 from sqlalchemy import insert  # noqa: E402
 
 import shapelib  # noqa: E402
@@ -81,34 +78,6 @@ def fill(db_path: Path, n_fits: int, seed: int = 1) -> dict[str, Any]:
             s.execute(insert(Experiment), rows[i:i + 10_000])
         bump_state(s, space=space, dim=dim, version=version, count=n_fits)
     return {"fits": n_fits, "space": space, "dim": dim, "fill_s": time.perf_counter() - t0}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(db_path: Path, port: int) -> subprocess.Popen[bytes]:
-    code = ("import uvicorn; from api.app import create_app; from api.settings import "
-            f"ApiSettings; uvicorn.run(create_app(ApiSettings(db={str(db_path)!r})), "
-            f"host={HOST!r}, port={port}, log_level='warning', access_log=False)")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    for var in ("SHAPELIB_API_KEY", "SHAPELIB_API_KEY_READS"):
-        env.pop(var, None)
-    return subprocess.Popen([sys.executable, "-c", code], env=env, cwd=str(REPO))
-
-
-def wait_up(base: str, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(base + "/health", timeout=2).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    raise SystemExit("server did not start")
 
 
 def stats(lat: list[float], errors: int, wall: float) -> dict[str, Any]:
@@ -178,7 +147,7 @@ def main() -> None:
         base = f"http://{HOST}:{port}"
         proc = start_server(db_path, port)
         try:
-            wait_up(base)
+            wait_up(base, proc)
             t0 = time.perf_counter()
             r = httpx.get(base + "/search", params={"fit_id": 1, "k": 10}, timeout=120)
             r.raise_for_status()

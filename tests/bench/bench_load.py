@@ -22,8 +22,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import io
-import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -38,7 +36,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import httpx  # noqa: E402
-from _common import table, write_json  # noqa: E402
+from _common import free_port, start_server, table, wait_up, write_json  # noqa: E402
 
 import shapelib  # noqa: E402
 
@@ -59,37 +57,6 @@ def synthetic(seed: int, n: int) -> bytes:
                             eps=tuple(rng.uniform(0.3, 1.5, 2)), n=n, seed=seed,
                             noise=0.005)
     return xyz(pts)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(db_path: Path, port: int) -> subprocess.Popen[bytes]:
-    code = ("import uvicorn; from api.app import create_app; from api.settings import "
-            f"ApiSettings; uvicorn.run(create_app(ApiSettings(db={str(db_path)!r})), "
-            f"host={HOST!r}, port={port}, log_level='warning', access_log=False)")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    for var in ("SHAPELIB_API_KEY", "SHAPELIB_API_KEY_READS", "SHAPELIB_MAX_UPLOAD_MB",
-                "SHAPELIB_DB", "SHAPELIB_INDEX_DIR", "SHAPELIB_JOBS_PATH"):
-        env.pop(var, None)
-    return subprocess.Popen([sys.executable, "-c", code], env=env, cwd=str(REPO))
-
-
-def wait_up(base: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise SystemExit(f"server exited with {proc.returncode}")
-        try:
-            if httpx.get(base + "/health", timeout=2).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    raise SystemExit("server did not start")
 
 
 async def seed_library(base: str, n: int, clients: int = 8) -> list[int]:
