@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _kernels
 from .errors import InvalidParameterError
 from .params import SuperquadricParams
 from .rotation import (
@@ -48,6 +49,8 @@ from .rotation import (
 from .superquadric import log_implicit
 
 EOF_NAMES = ("eof1", "eof2", "eof3", "radial")
+_EMPTY = np.empty(0)
+_EMPTY_JAC = {2: np.empty((6, 0)), 3: np.empty((11, 0))}
 
 
 def check_eof(name: str) -> str:
@@ -84,6 +87,24 @@ class Problem:
     r0: np.ndarray = field(default_factory=lambda: np.eye(3))
     sqrt_w: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        # contiguous float64 copies (views of them when they already are) for the kernels
+        self.x = np.ascontiguousarray(self.x, dtype=float)
+        self.xt = np.ascontiguousarray(self.x.T)  # (d, N), the kernels' layout
+        self.r0 = np.array(self.r0, dtype=float, order="C")  # writable: one kernel signature
+        if self.sqrt_w is not None:
+            self.sqrt_w = np.ascontiguousarray(self.sqrt_w, dtype=float)
+
+    @property
+    def code(self) -> int:
+        """The EOF's code in :mod:`shapelib._kernels`."""
+        return _kernels.EOF_CODES[self.eof]
+
+    @property
+    def sw(self) -> np.ndarray:
+        """``sqrt_w``, or an empty array for unit weights (the kernels' convention)."""
+        return _EMPTY if self.sqrt_w is None else self.sqrt_w
+
     @property
     def dim(self) -> int:
         return int(self.x.shape[1])
@@ -100,11 +121,7 @@ class Problem:
     # ------------------------------------------------------------------ packing
     def pack(self, params: SuperquadricParams) -> np.ndarray:
         """Parameter vector of ``params`` (3D: ``v`` is measured from ``r0``)."""
-        if self.dim == 3:
-            v = log_so3(self.r0.T @ params.rotation)
-            return np.concatenate([np.log(params.size), params.eps, v, params.translation])
-        return np.concatenate([np.log(params.size), params.eps,
-                               [angle2d(params.rotation)], params.translation])
+        return pack_theta(params, self.r0)
 
     def rotation(self, theta: np.ndarray) -> np.ndarray:
         if self.dim == 3:
@@ -112,11 +129,7 @@ class Problem:
         return rot2d(theta[3])
 
     def unpack(self, theta: np.ndarray) -> SuperquadricParams:
-        d = self.dim
-        return SuperquadricParams(
-            size=np.exp(theta[:d]), eps=theta[self.i_eps], rotation=self.rotation(theta),
-            translation=theta[-d:],
-        )
+        return unpack_theta(theta, self.r0)
 
     # ------------------------------------------------------------------ evaluation
     def _pose_derivs(self, theta: np.ndarray, y: np.ndarray, g: np.ndarray,
@@ -148,7 +161,23 @@ class Problem:
 
     def evaluate(self, theta: np.ndarray, jacobian: bool = True
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (N,) and, if asked, the Jacobian (N, n) at ``theta``."""
+        """Residuals (N,) and, if asked, the Jacobian (N, n) at ``theta``.
+
+        Runs the compiled kernel of :mod:`shapelib._kernels` when it is enabled, else
+        :meth:`evaluate_numpy` (the two agree to rounding; the tests check it).
+        """
+        if not _kernels.enabled():
+            return self.evaluate_numpy(theta, jacobian)
+        theta = np.ascontiguousarray(theta, dtype=float)
+        r = np.empty(len(self.x))
+        jac_t = np.empty((self.n, len(self.x))) if jacobian else _EMPTY_JAC[self.dim]
+        _kernels.residuals_jacobian(self.xt, self.sw, theta, self.r0, self.code, jacobian, r,
+                                    jac_t)
+        return r, jac_t.T
+
+    def evaluate_numpy(self, theta: np.ndarray, jacobian: bool = True
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The numpy reference implementation of :meth:`evaluate`."""
         theta = np.asarray(theta, dtype=float)
         d = self.dim
         size = np.exp(theta[:d])
@@ -211,6 +240,24 @@ class Problem:
         """``sum r^2`` at ``theta`` (the EOF value)."""
         r = self.residuals(theta)
         return float(r @ r)
+
+
+def pack_theta(params: SuperquadricParams, r0: np.ndarray) -> np.ndarray:
+    """Parameter vector (11,) or (6,) of ``params``; in 3D ``v`` is measured from ``r0``."""
+    if params.dim == 3:
+        v = log_so3(r0.T @ params.rotation)
+        return np.concatenate([np.log(params.size), params.eps, v, params.translation])
+    return np.concatenate([np.log(params.size), params.eps,
+                           [angle2d(params.rotation)], params.translation])
+
+
+def unpack_theta(theta: np.ndarray, r0: np.ndarray) -> SuperquadricParams:
+    """The model of parameter vector ``theta`` (inverse of :func:`pack_theta`)."""
+    theta = np.asarray(theta, dtype=float)
+    d = 3 if len(theta) == 11 else 2
+    rot = r0 @ exp_so3(theta[5:8]) if d == 3 else rot2d(theta[3])
+    return SuperquadricParams(size=np.exp(theta[:d]), eps=theta[d:d + (2 if d == 3 else 1)],
+                              rotation=rot, translation=theta[-d:])
 
 
 def eof_value(params: SuperquadricParams, x: np.ndarray, eof: str,

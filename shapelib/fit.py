@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from . import __version__, _kernels
 from ._threads import single_threaded_blas
 from .defaults import TOL
 from .eof import Problem, check_eof, eof_value, n_params
@@ -79,7 +79,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     -------
     FitResult
     """
-    from .validate import check_points
+    from .validate import check_count, check_points
 
     t0 = time.perf_counter()
     arr = check_points(points)  # any array-like; raises the precise shape/value error
@@ -107,7 +107,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     nfev_budget = int(max_nfev) if max_nfev is not None else TOL.lm_max_nfev
     if nfev_budget < 1:
         raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
-    x = check_points(arr, dim=dim, n_params=n_params(dim))
+    x = check_count(arr, n_params(dim))
     centre = x.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((x - centre) ** 2, axis=1))))
     xn = (x - centre) / scale
@@ -187,9 +187,13 @@ def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: 
 
     def objective(pop: np.ndarray) -> np.ndarray:
         out = np.empty(len(pop))
-        for i, th in enumerate(pop):
-            r = prob.evaluate(th, jacobian=False)[0]
-            out[i] = r @ r
+        if _kernels.enabled():
+            _kernels.costs(prob.xt, np.ascontiguousarray(pop, dtype=float), prob.r0, prob.code,
+                           out)
+        else:
+            for i, th in enumerate(pop):
+                r = prob.evaluate(th, jacobian=False)[0]
+                out[i] = r @ r
         # Selection works on log-cost: raw costs of a random population span many decades,
         # so fitness-proportionate selection on them would be nearly uniform.
         return np.log(out + 1e-12)

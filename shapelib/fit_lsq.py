@@ -15,15 +15,14 @@ The pipeline, on points already normalised to zero mean and unit RMS radius:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
 from .defaults import TOL
-from .eof import Problem, evaluate_batch
-from .lm import lm_probe, lm_probe_batch
+from .eof import Problem, pack_theta, unpack_theta
+from .lm import lm_problem, lm_starts
 from .moments import moment_starts
 from .params import SuperquadricParams
 from .superquadric import radial_distance
@@ -174,20 +173,21 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
     dim = x.shape[1]
     lo, hi = _probe_lo_hi(dim, x)
     nfev = 0
-    cands = [(s, s) for s in starts]
-    ranked: list[tuple[float, SuperquadricParams, SuperquadricParams]] = []
+    eye = np.eye(3)
+    r0s = np.stack([s.rotation if dim == 3 else eye for s in starts])
+    th = np.stack([pack_theta(s, r0) for s, r0 in zip(starts, r0s, strict=True)])
+    origin = np.arange(len(starts))
+    cost = np.zeros(len(starts))
+    xt = np.ascontiguousarray(x.T)
     for keep, iters in rounds:
-        cands = cands[:keep]
-        probs = [Problem(x=x, eof=eof, r0=s.rotation if dim == 3 else np.eye(3))
-                 for s, _ in cands]
-        th0 = np.stack([pr.pack(s) for pr, (s, _) in zip(probs, cands, strict=True)])
-        r0s = np.stack([pr.r0 for pr in probs]) if dim == 3 else None
-        th, cost, k = lm_probe_batch(partial(evaluate_batch, x, eof, r0s=r0s), th0, lo, hi,
-                                     iters=iters)
-        nfev += k * len(cands)
+        th, r0s, origin = th[:keep], r0s[:keep], origin[:keep]
+        th, cost, k = lm_starts(x, eof, th, r0s if dim == 3 else None, lo, hi, iters=iters,
+                                xt=xt)
+        nfev += k * len(th)
         order = np.argsort(cost, kind="stable")
-        ranked = [(float(cost[i]), probs[i].unpack(th[i]), cands[i][1]) for i in order]
-        cands = [(p, origin) for _, p, origin in ranked]
+        th, r0s, origin, cost = th[order], r0s[order], origin[order], cost[order]
+    ranked = [(float(c), unpack_theta(t, r0), starts[o])
+              for c, t, r0, o in zip(cost, th, r0s, origin, strict=True)]
     return ranked, nfev
 
 
@@ -212,7 +212,7 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricPa
         sw = None if weights is None else np.sqrt(weights[idx])
         prob = Problem(x=x[idx], eof=eof, r0=c.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
         lo, hi = _probe_lo_hi(dim, prob.x)
-        th, cost, k = lm_probe(prob.evaluate, prob.pack(c), lo, hi, iters=iters, rtol=1e-9)
+        th, cost, k = lm_problem(prob, prob.pack(c), lo, hi, iters=iters, rtol=1e-9)
         nfev += k
         return cost, prob.unpack(th)
 
@@ -446,8 +446,7 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
         pi_in = float(np.clip(w.mean(), 0.05, 0.999))
         prob = Problem(x=xs, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
                        sqrt_w=np.sqrt(w))
-        th, _, k = lm_probe(prob.evaluate, prob.pack(cur), lo, hi, iters=TOL.em_steps,
-                            rtol=1e-7)
+        th, _, k = lm_problem(prob, prob.pack(cur), lo, hi, iters=TOL.em_steps, rtol=1e-7)
         nfev += k
         cur = prob.unpack(th)
         ds = radial_distance(cur, xs)

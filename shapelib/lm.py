@@ -2,13 +2,23 @@
 
 The final fit always goes through :func:`scipy.optimize.least_squares`; this loop only ranks
 starting points on a subsample, where scipy's per-call overhead would dominate.
+:func:`lm_problem` and :func:`lm_starts` run it on a :class:`~shapelib.eof.Problem` through the
+compiled kernels (:mod:`shapelib._kernels`) when they are enabled, else through the numpy
+functions :func:`lm_probe` and :func:`lm_probe_batch` below (same steps, same rules).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from . import _kernels
+
+if TYPE_CHECKING:
+    from .eof import Problem
 
 
 def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0: np.ndarray,
@@ -114,3 +124,38 @@ def lm_probe_batch(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
         cost = np.where(better, c_c, cost)
         lam = np.where(better, np.maximum(lam / 10.0, 1e-9), np.minimum(lam * 10.0, 1e8))
     return th, cost, nfev
+
+
+def lm_problem(prob: Problem, theta0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+               iters: int = 12, lam0: float = 1e-3, rtol: float = 1e-6
+               ) -> tuple[np.ndarray, float, int]:
+    """:func:`lm_probe` on ``prob`` (its points, weights and EOF); same returns."""
+    if not _kernels.enabled():
+        return lm_probe(prob.evaluate, theta0, lower, upper, iters=iters, lam0=lam0, rtol=rtol)
+    th, cost, nfev = _kernels.lm(prob.xt, prob.sw, np.ascontiguousarray(theta0, dtype=float),
+                                 prob.r0, prob.code, lower, upper, iters, lam0, rtol, False)
+    return th, float(cost), int(nfev)
+
+
+def lm_starts(x: np.ndarray, eof: str, thetas0: np.ndarray, r0s: np.ndarray | None,
+              lower: np.ndarray, upper: np.ndarray, iters: int = 4, lam0: float = 1e-3,
+              xt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`lm_probe_batch` for K starts on unweighted points ``x`` (N, d); same returns.
+
+    ``r0s`` (K, 3, 3) are the starts' reference rotations (3D; None in 2D); ``xt`` optionally
+    the points already transposed to (d, N), C-contiguous.
+    """
+    from .eof import evaluate_batch
+
+    thetas0 = np.ascontiguousarray(thetas0, dtype=float)
+    if not _kernels.enabled():
+        return lm_probe_batch(partial(evaluate_batch, x, eof, r0s=r0s), thetas0, lower, upper,
+                              iters=iters, lam0=lam0)
+    if r0s is None:
+        r0s = np.broadcast_to(np.eye(3), (len(thetas0), 3, 3))
+    if xt is None:
+        xt = np.ascontiguousarray(np.asarray(x, dtype=float).T)
+    th, costs, nfev = _kernels.lm_many(xt, thetas0,
+                                       np.ascontiguousarray(r0s, dtype=float),
+                                       _kernels.EOF_CODES[eof], lower, upper, iters, lam0)
+    return th, costs, int(nfev)

@@ -140,7 +140,16 @@ def radial_distance(params: SuperquadricParams, x: np.ndarray) -> np.ndarray:
     ``e`` is ``e1`` (3D) or ``e`` (2D).  It equals the true distance for spheres and is a close,
     cheap stand-in elsewhere (Jaklic, Leonardis & Solina 2000).
     """
-    p = to_object(params, np.atleast_2d(x))
+    from . import _kernels
+
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    if _kernels.enabled() and x.ndim == 2 and x.shape[1] == params.dim:
+        out = np.empty(len(x))
+        _kernels.radial_distance(np.ascontiguousarray(x.T), np.array(params.size),
+                                 np.array(params.eps), np.array(params.rotation),
+                                 np.array(params.translation), out)
+        return out
+    p = to_object(params, x)
     lf = log_implicit(p, params.size, params.eps, derivatives=False).lf
     return np.linalg.norm(p, axis=1) * (1.0 - np.exp(-0.5 * params.eps[0] * lf))
 

@@ -93,12 +93,7 @@ def check_points(
         raise InvalidPointsError(f"{name} must have shape (N, 2) or (N, 3), got {arr.shape}")
 
     if n_params is not None:
-        needed = TOL.min_points_factor * int(n_params)
-        if n < needed:
-            raise InvalidPointsError(
-                f"{name} has {n} points; at least {needed} are needed "
-                f"({TOL.min_points_factor} per parameter, {int(n_params)} parameters)"
-            )
+        check_count(arr, int(n_params), name)
 
     bad = ~np.isfinite(arr).all(axis=1)
     n_bad = int(bad.sum())
@@ -142,6 +137,21 @@ def check_points(
                 f"{name} are coplanar: use the 2D model (superellipse) on the plane's "
                 f"coordinates (principal spread ratio {ratio_plane:.1e} < {TOL.degenerate_rel:g})"
             )
+    return arr
+
+
+def check_count(arr: np.ndarray, n_params: int, name: str = "points") -> np.ndarray:
+    """Raise InvalidPointsError unless ``arr`` (N, d) has enough points for ``n_params``.
+
+    At least ``TOL.min_points_factor * n_params`` points are needed; returns ``arr``.
+    """
+    n = len(arr)
+    needed = TOL.min_points_factor * int(n_params)
+    if n < needed:
+        raise InvalidPointsError(
+            f"{name} has {n} points; at least {needed} are needed "
+            f"({TOL.min_points_factor} per parameter, {int(n_params)} parameters)"
+        )
     return arr
 
 

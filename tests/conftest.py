@@ -21,3 +21,14 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"shared data not found at {SHARED_DATA} (../shared/data is not in the repo)")
     return SHARED_DATA
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile shapelib's numba kernels before any test runs (see shapelib._kernels.warmup).
+
+    In a fresh checkout the first compilation takes tens of seconds; doing it here keeps it out
+    of every test's own timing (hypothesis deadlines, server start-up timeouts).
+    """
+    from shapelib._kernels import warmup
+
+    warmup()

@@ -1,0 +1,622 @@
+"""Compiled (numba) kernels for the plain superquadric EOFs and a small Marquardt loop.
+
+The numpy implementation in :mod:`shapelib.eof` builds a dozen (N,)-sized temporaries per
+evaluation and, in the multi-start probes, spends most of its time in numpy's per-call
+overhead.  These kernels make one pass over the points, compute each point's residual and
+Jacobian row in registers and either store them (for MINPACK) or fold them straight into the
+normal equations ``J^T J`` and ``J^T r`` (for the Marquardt loops, which never need ``J``).
+The whole loop of :func:`lm_probe` runs compiled as well.
+
+The mathematics is exactly that of :meth:`shapelib.eof.Problem.evaluate` (the test suite checks
+the two against each other and against finite differences); the numpy path remains the
+reference and the fallback, chosen with ``SHAPELIB_KERNELS=numpy`` or when numba is missing.
+
+Parameter vectors are laid out as in :mod:`shapelib.eof`: 3D ``[ln a (3), e1, e2, v (3),
+t (3)]`` with rotation ``r0 @ exp(v)``; 2D ``[ln a (2), e, phi, t (2)]``.  ``sw`` holds the
+square roots of per-point weights, or is empty for unit weights.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .defaults import TOL
+
+try:  # numba is a core dependency; the numpy path covers platforms without wheels
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    numba = None  # type: ignore[assignment]
+    HAVE_NUMBA = False
+
+EOF_CODES = {"eof1": 0, "eof2": 1, "eof3": 2, "radial": 3}
+_TINY = TOL.tiny
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are in use (numba present, not switched off)."""
+    return HAVE_NUMBA and os.environ.get("SHAPELIB_KERNELS", "numba").lower() != "numpy"
+
+
+def _jit(f):  # type: ignore[no-untyped-def]
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(f)
+
+
+def _inline(f):  # type: ignore[no-untyped-def]
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(f)
+
+
+@_jit
+def _pose3(theta, r0, rot, jr):  # type: ignore[no-untyped-def]
+    """Fill ``rot = r0 @ exp(v)`` and ``jr = J_r(v)`` (3, 3) from ``theta[5:8]``."""
+    v0, v1, v2 = theta[5], theta[6], theta[7]
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2], k[1, 0] = -v2, v1, v2
+    k[1, 2], k[2, 0], k[2, 1] = -v0, -v1, v0
+    k2 = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += k[i, m] * k[m, j]
+            k2[i, j] = s
+    th2 = v0 * v0 + v1 * v1 + v2 * v2
+    if th2 < 1e-12:
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+        c = 1.0 / 6.0 - th2 / 120.0
+    else:
+        th = math.sqrt(th2)
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+        c = (th - math.sin(th)) / (th2 * th)
+    ex = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            e = a * k[i, j] + b * k2[i, j]
+            g = -b * k[i, j] + c * k2[i, j]
+            if i == j:
+                e += 1.0
+                g += 1.0
+            ex[i, j] = e
+            jr[i, j] = g
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += r0[i, m] * ex[m, j]
+            rot[i, j] = s
+
+
+# --------------------------------------------------------------------------- vector math
+# exp and log written out so that LLVM vectorises the point loops (numba calls libm's scalar
+# exp/log, which blocks vectorisation): Cody-Waite reduction plus a degree-13 Taylor
+# polynomial for exp, and the atanh series on [sqrt(1/2), sqrt(2)) for log.  Both are within
+# a few ulp of libm (tests/shapelib/test_kernels.py checks them over their whole range).
+_LN2 = 0.6931471805599453
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+_MANT = 0x000FFFFFFFFFFFFF
+_ONE_BITS = 0x3FF0000000000000
+
+if HAVE_NUMBA:
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _i64_as_f64(typingctx, v):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.bitcast(args[0], ir.DoubleType())
+        return types.float64(types.int64), codegen
+
+    @intrinsic
+    def _f64_as_i64(typingctx, v):  # type: ignore[no-untyped-def]
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            return builder.bitcast(args[0], ir.IntType(64))
+        return types.int64(types.float64), codegen
+else:  # pragma: no cover
+    def _i64_as_f64(v):  # type: ignore[no-untyped-def,misc]
+        return float(np.array([v], np.int64).view(np.float64)[0])
+
+    def _f64_as_i64(v):  # type: ignore[no-untyped-def,misc]
+        return int(np.array([v], np.float64).view(np.int64)[0])
+
+
+@_inline
+def vexp(v):  # type: ignore[no-untyped-def]
+    """``exp(v)`` for ``v`` clamped to [-708, 709] (so never 0 or inf)."""
+    v = min(max(v, -708.0), 709.0)
+    k = math.floor(v * _INV_LN2 + 0.5)
+    r = (v - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6 + r * (1.0 / 24 + r * (
+        1.0 / 120 + r * (1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (
+            1.0 / 362880 + r * (1.0 / 3628800 + r * (1.0 / 39916800 + r * (
+                1.0 / 479001600 + r * (1.0 / 6227020800)))))))))))))
+    return p * _i64_as_f64((np.int64(k) + 1023) << 52)
+
+
+@_inline
+def vlog(v):  # type: ignore[no-untyped-def]
+    """``log(v)`` for finite ``v > 0`` in the normal range."""
+    b = _f64_as_i64(v)
+    e = (b >> 52) - 1023
+    m = _i64_as_f64((b & _MANT) | _ONE_BITS)  # mantissa in [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    f = (m - 1.0) / (m + 1.0)
+    f2 = f * f
+    s = f2 * (2.0 / 3 + f2 * (2.0 / 5 + f2 * (2.0 / 7 + f2 * (2.0 / 9 + f2 * (
+        2.0 / 11 + f2 * (2.0 / 13 + f2 * (2.0 / 15 + f2 * (2.0 / 17 + f2 * (
+            2.0 / 19 + f2 * (2.0 / 21 + f2 * (2.0 / 23)))))))))))
+    return e * _LN2_HI + (2.0 * f + f * s + e * _LN2_LO)
+
+
+@_jit
+def vexp_array(v, out):  # type: ignore[no-untyped-def]
+    """:func:`vexp` over an array (for the tests)."""
+    for i in range(v.shape[0]):
+        out[i] = vexp(v[i])
+
+
+@_jit
+def vlog_array(v, out):  # type: ignore[no-untyped-def]
+    """:func:`vlog` over an array (for the tests)."""
+    for i in range(v.shape[0]):
+        out[i] = vlog(v[i])
+
+
+# --------------------------------------------------------------------------- point loops
+@_jit
+def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
+    """Residuals ``r[i]`` and Jacobian columns ``jc[:, i - lo]`` (11, m) of points lo..hi-1.
+
+    ``xt`` is (3, N) (one contiguous row per coordinate, so the loop vectorises).  EOF codes:
+    0 eof1, 1 eof2, 2 eof3 (``s3`` the size factor), 3 radial; see :mod:`shapelib.eof`.
+    """
+    t0, t1, t2 = theta[8], theta[9], theta[10]
+    l0, l1, l2 = theta[0], theta[1], theta[2]
+    e1 = theta[3]
+    e2 = theta[4]
+    k1 = 2.0 / e1
+    k2 = 2.0 / e2
+    ratio = e2 / e1
+    inv_e1 = 1.0 / e1
+    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
+    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
+    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
+    j00, j01, j02 = jr[0, 0], jr[0, 1], jr[0, 2]
+    j10, j11, j12 = jr[1, 0], jr[1, 1], jr[1, 2]
+    j20, j21, j22 = jr[2, 0], jr[2, 1], jr[2, 2]
+    # exponent of the outer exp: eof1 exp(lf); eof2/3 exp(e lf); radial exp(-e lf / 2)
+    zf = 1.0 if code == 0 else (-0.5 * e1 if code == 3 else e1)
+    radial = code == 3
+    scaled = code == 2
+    s = s3 if scaled else 1.0
+    x0 = xt[0]
+    x1 = xt[1]
+    x2 = xt[2]
+    for i in range(lo, hi):
+        y0 = x0[i] - t0
+        y1 = x1[i] - t1
+        y2 = x2[i] - t2
+        p0 = y0 * r00 + y1 * r10 + y2 * r20
+        p1 = y0 * r01 + y1 * r11 + y2 * r21
+        p2 = y0 * r02 + y1 * r12 + y2 * r22
+        a0 = max(abs(p0), _TINY)
+        a1 = max(abs(p1), _TINY)
+        a2 = max(abs(p2), _TINY)
+        lx = k2 * (vlog(a0) - l0)
+        ly = k2 * (vlog(a1) - l1)
+        lz = k1 * (vlog(a2) - l2)
+        dxy = lx - ly
+        exy = vexp(-abs(dxy))
+        la_xy = max(lx, ly) + vlog(1.0 + exy)
+        lt = la_xy * ratio
+        dtz = lt - lz
+        etz = vexp(-abs(dtz))
+        lf = max(lt, lz) + vlog(1.0 + etz)
+        val = vexp(min(zf * lf, 700.0))
+        rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if radial:
+            res = rho * (1.0 - val)
+            outer = 0.5 * rho * val * e1
+            add_e = 0.5 * rho * val * lf
+        else:
+            res = 1.0 - val
+            outer = -val * zf
+            add_e = 0.0 if code == 0 else -val * lf
+        r[i] = res * s
+        if want:
+            ixy = 1.0 / (1.0 + exy)
+            sx = ixy if dxy >= 0.0 else exy * ixy
+            sy = 1.0 - sx
+            itz = 1.0 / (1.0 + etz)
+            qt = itz if dtz >= 0.0 else etz * itz
+            qz = 1.0 - qt
+            pd0 = k1 * qt * sx
+            pd1 = k1 * qt * sy
+            pd2 = k1 * qz
+            de0 = -(qt * lt + qz * lz) * inv_e1
+            de1 = (qt * inv_e1) * (la_xy - (sx * lx + sy * ly))
+            g0 = pd0 / math.copysign(a0, p0)
+            g1 = pd1 / math.copysign(a1, p1)
+            g2 = pd2 / math.copysign(a2, p2)
+            c0 = g1 * p2 - g2 * p1
+            c1 = g2 * p0 - g0 * p2
+            c2 = g0 * p1 - g1 * p0
+            so = s * outer
+            q = 0.25 * s * res if scaled else 0.0
+            m = i - lo
+            jc[0, m] = q - pd0 * so
+            jc[1, m] = q - pd1 * so
+            jc[2, m] = q - pd2 * so
+            jc[3, m] = de0 * so + add_e * s
+            jc[4, m] = de1 * so
+            jc[5, m] = (c0 * j00 + c1 * j10 + c2 * j20) * so
+            jc[6, m] = (c0 * j01 + c1 * j11 + c2 * j21) * so
+            jc[7, m] = (c0 * j02 + c1 * j12 + c2 * j22) * so
+            u0 = g0 * so
+            u1 = g1 * so
+            u2 = g2 * so
+            if radial:  # the distance's own pose term d|p|/dt (its rotation term is zero)
+                w = (1.0 - val) / max(rho, 1e-300)
+                u0 += p0 * w
+                u1 += p1 * w
+                u2 += p2 * w
+            jc[8, m] = -(u0 * r00 + u1 * r01 + u2 * r02)
+            jc[9, m] = -(u0 * r10 + u1 * r11 + u2 * r12)
+            jc[10, m] = -(u0 * r20 + u1 * r21 + u2 * r22)
+
+
+@_jit
+def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
+    """:func:`_columns3` in 2D: ``xt`` (2, N), ``jc`` (6, m)."""
+    t0, t1 = theta[4], theta[5]
+    l0, l1 = theta[0], theta[1]
+    e = theta[2]
+    k = 2.0 / e
+    inv_e = 1.0 / e
+    r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
+    d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
+    zf = 1.0 if code == 0 else (-0.5 * e if code == 3 else e)
+    radial = code == 3
+    scaled = code == 2
+    s = s3 if scaled else 1.0
+    x0 = xt[0]
+    x1 = xt[1]
+    for i in range(lo, hi):
+        y0 = x0[i] - t0
+        y1 = x1[i] - t1
+        p0 = y0 * r00 + y1 * r10
+        p1 = y0 * r01 + y1 * r11
+        a0 = max(abs(p0), _TINY)
+        a1 = max(abs(p1), _TINY)
+        lx = k * (vlog(a0) - l0)
+        ly = k * (vlog(a1) - l1)
+        dxy = lx - ly
+        exy = vexp(-abs(dxy))
+        lf = max(lx, ly) + vlog(1.0 + exy)
+        val = vexp(min(zf * lf, 700.0))
+        rho = math.sqrt(p0 * p0 + p1 * p1)
+        if radial:
+            res = rho * (1.0 - val)
+            outer = 0.5 * rho * val * e
+            add_e = 0.5 * rho * val * lf
+        else:
+            res = 1.0 - val
+            outer = -val * zf
+            add_e = 0.0 if code == 0 else -val * lf
+        r[i] = res * s
+        if want:
+            ixy = 1.0 / (1.0 + exy)
+            sx = ixy if dxy >= 0.0 else exy * ixy
+            sy = 1.0 - sx
+            pd0 = k * sx
+            pd1 = k * sy
+            de = -(sx * lx + sy * ly) * inv_e
+            g0 = pd0 / math.copysign(a0, p0)
+            g1 = pd1 / math.copysign(a1, p1)
+            so = s * outer
+            q = 0.25 * s * res if scaled else 0.0
+            m = i - lo
+            jc[0, m] = q - pd0 * so
+            jc[1, m] = q - pd1 * so
+            jc[2, m] = de * so + add_e * s
+            q0 = y0 * d00 + y1 * d10  # d p / d phi = y @ drot
+            q1 = y0 * d01 + y1 * d11
+            jc[3, m] = (q0 * g0 + q1 * g1) * so
+            u0 = g0 * so
+            u1 = g1 * so
+            if radial:
+                w = (1.0 - val) / max(rho, 1e-300)
+                u0 += p0 * w
+                u1 += p1 * w
+            jc[4, m] = -(u0 * r00 + u1 * r01)
+            jc[5, m] = -(u0 * r10 + u1 * r11)
+
+
+@_jit
+def _prepare(d, theta, r0, rot, aux):  # type: ignore[no-untyped-def]
+    """Rotation (and its derivative matrix) of ``theta``; returns the EOF3 size factor."""
+    if d == 3:
+        _pose3(theta, r0, rot, aux)
+        return math.exp((theta[0] + theta[1] + theta[2]) / 4.0)
+    c, s = math.cos(theta[3]), math.sin(theta[3])
+    rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1] = c, -s, s, c
+    aux[0, 0], aux[0, 1], aux[1, 0], aux[1, 1] = -s, -c, c, -s
+    return math.exp((theta[0] + theta[1]) / 4.0)
+
+
+@_jit
+def _columns(xt, lo, hi, theta, rot, aux, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
+    if xt.shape[0] == 3:
+        _columns3(xt, lo, hi, theta, rot, aux, code, s3, want, r, jc)
+    else:
+        _columns2(xt, lo, hi, theta, rot, aux, code, s3, want, r, jc)
+
+
+_CHUNK = 512
+
+
+@_jit
+def residuals_jacobian(xt, sw, theta, r0, code, want, r_out, j_out):  # type: ignore[no-untyped-def]
+    """Residuals (N,) into ``r_out`` and, when ``want``, the Jacobian (n, N) into ``j_out``.
+
+    ``xt`` (d, N) holds the points one coordinate per row; ``j_out`` is the transposed
+    Jacobian, so ``j_out.T`` is the (N, n) matrix.
+    """
+    d, n_pts = xt.shape
+    n = theta.shape[0]
+    rot = np.zeros((d, d))
+    aux = np.zeros((3, 3))
+    s3 = _prepare(d, theta, r0, rot, aux)
+    _columns(xt, 0, n_pts, theta, rot, aux, code, s3, want, r_out, j_out)
+    if sw.shape[0] > 0:
+        for i in range(n_pts):
+            r_out[i] *= sw[i]
+        if want:
+            for m in range(n):
+                for i in range(n_pts):
+                    j_out[m, i] *= sw[i]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy",
+            fastmath={"reassoc", "contract", "nsz"}) if HAVE_NUMBA else (lambda f: f)
+def _accumulate(jc, r, lo, m, sw, jtj, g):  # type: ignore[no-untyped-def]
+    """Add the chunk's ``J^T J`` (upper triangle) and ``J^T r`` (weights ``sw`` if any)."""
+    n = jc.shape[0]
+    weighted = sw.shape[0] > 0
+    if weighted:
+        for i in range(m):
+            w = sw[lo + i]
+            r[lo + i] *= w
+            for a in range(n):
+                jc[a, i] *= w
+    cost = 0.0
+    for i in range(m):
+        cost += r[lo + i] * r[lo + i]
+    for a in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += jc[a, i] * r[lo + i]
+        g[a] += acc
+        for b in range(a, n):
+            acc = 0.0
+            for i in range(m):
+                acc += jc[a, i] * jc[b, i]
+            jtj[a, b] += acc
+    return cost
+
+
+@_jit
+def normal_equations(xt, sw, theta, r0, code, jtj, g):  # type: ignore[no-untyped-def]
+    """``sum r^2``; fills ``jtj = J^T J`` (n, n) and ``g = J^T r`` (n,), J never stored whole.
+
+    The points go through in chunks whose Jacobian columns stay in cache.
+    """
+    d, n_pts = xt.shape
+    n = theta.shape[0]
+    rot = np.zeros((d, d))
+    aux = np.zeros((3, 3))
+    s3 = _prepare(d, theta, r0, rot, aux)
+    jtj[:, :] = 0.0
+    g[:] = 0.0
+    r = np.empty(n_pts)
+    jc = np.empty((n, n_pts))
+    _columns(xt, 0, n_pts, theta, rot, aux, code, s3, True, r, jc)
+    cost = _accumulate(jc, r, 0, n_pts, sw, jtj, g)
+    for a in range(n):
+        for b in range(a):
+            jtj[a, b] = jtj[b, a]
+    return cost
+
+
+@_jit
+def _solve_damped(jtj, g, lam, step):  # type: ignore[no-untyped-def]
+    """Solve ``(J^T J + lam diag(J^T J)) step = -g`` by Cholesky; False if not positive."""
+    n = g.shape[0]
+    a = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = jtj[i, j]
+        a[i, i] += lam * max(jtj[i, i], 1e-12)
+    low = np.zeros((n, n))
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if not s > 0.0:
+            return False
+        ljj = math.sqrt(s)
+        low[j, j] = ljj
+        for i in range(j + 1, n):
+            t = a[i, j]
+            for k in range(j):
+                t -= low[i, k] * low[j, k]
+            low[i, j] = t / ljj
+    z = np.empty(n)
+    for i in range(n):
+        t = -g[i]
+        for k in range(i):
+            t -= low[i, k] * z[k]
+        z[i] = t / low[i, i]
+    for i in range(n - 1, -1, -1):
+        t = z[i]
+        for k in range(i + 1, n):
+            t -= low[k, i] * step[k]
+        step[i] = t / low[i, i]
+    return True
+
+
+@_jit
+def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]
+    """Marquardt steps with box projection; see :func:`shapelib.lm.lm_probe`.
+
+    ``batch`` selects the damping rule of :func:`shapelib.lm.lm_probe_batch` (a rejected step
+    caps the damping at 1e8 and goes on, no early stop); otherwise that of ``lm_probe``
+    (stop when the relative decrease falls below ``rtol`` or the damping passes 1e8).
+    Returns ``(theta, cost, nfev)``.
+    """
+    n = theta0.shape[0]
+    theta = np.empty(n)
+    for m in range(n):
+        theta[m] = min(max(theta0[m], lower[m]), upper[m])
+    jtj = np.empty((n, n))
+    g = np.empty(n)
+    jtj_c = np.empty((n, n))
+    g_c = np.empty(n)
+    step = np.empty(n)
+    cand = np.empty(n)
+    cost = normal_equations(xt, sw, theta, r0, code, jtj, g)
+    nfev = 1
+    lam = lam0
+    for _ in range(iters):
+        ok = _solve_damped(jtj, g, lam, step)
+        if not ok:
+            lam = min(lam * 10.0, 1e8) if batch else lam * 10.0
+            if not batch and lam > 1e8:
+                break
+            continue
+        for m in range(n):
+            cand[m] = min(max(theta[m] + step[m], lower[m]), upper[m])
+        c_c = normal_equations(xt, sw, cand, r0, code, jtj_c, g_c)
+        nfev += 1
+        if math.isfinite(c_c) and c_c < cost:
+            rel = (cost - c_c) / max(cost, 1e-300)
+            theta[:] = cand
+            jtj[:, :] = jtj_c
+            g[:] = g_c
+            cost = c_c
+            lam = max(lam / 10.0, 1e-9)
+            if not batch and rel < rtol:
+                break
+        else:
+            if batch:
+                lam = min(lam * 10.0, 1e8)
+            else:
+                lam *= 10.0
+                if lam > 1e8:
+                    break
+    return theta, cost, nfev
+
+
+@_jit
+def lm_many(xt, thetas0, r0s, code, lower, upper, iters, lam0):  # type: ignore[no-untyped-def]
+    """:func:`lm` in batch mode for K starts on the same points; ``(thetas, costs, nfev)``."""
+    kk, n = thetas0.shape
+    out = np.empty((kk, n))
+    costs = np.empty(kk)
+    sw = np.empty(0)
+    nfev = 0
+    for k in range(kk):
+        th, c, nf = lm(xt, sw, thetas0[k], r0s[k], code, lower, upper, iters, lam0, -1.0, True)
+        out[k] = th
+        costs[k] = c
+        nfev = max(nfev, nf)
+    return out, costs, nfev
+
+
+@_jit
+def costs(xt, thetas, r0, code, out):  # type: ignore[no-untyped-def]
+    """``sum r^2`` (unit weights) of each of the K parameter vectors ``thetas`` into ``out``."""
+    d, n_pts = xt.shape
+    kk = thetas.shape[0]
+    rot = np.zeros((d, d))
+    aux = np.zeros((3, 3))
+    r = np.empty(n_pts)
+    jc = np.empty((thetas.shape[1], 0))
+    for k in range(kk):
+        s3 = _prepare(d, thetas[k], r0, rot, aux)
+        _columns(xt, 0, n_pts, thetas[k], rot, aux, code, s3, False, r, jc)
+        c = 0.0
+        for i in range(n_pts):
+            c += r[i] * r[i]
+        out[k] = c
+
+
+@_jit
+def radial_distance(xt, size, eps, rot, t, out):  # type: ignore[no-untyped-def]
+    """Signed radial distances (N,) of points ``xt`` (d, N) to a model in world pose."""
+    d = xt.shape[0]
+    if d == 3:
+        theta = np.zeros(11)
+        theta[5:8] = 0.0  # rotation = rot @ exp(0)
+        theta[8:11] = t
+        r0 = np.ascontiguousarray(rot)
+    else:
+        theta = np.zeros(6)
+        theta[3] = math.atan2(rot[1, 0], rot[0, 0])
+        theta[4:6] = t
+        r0 = np.eye(3)
+    for m in range(d):
+        theta[m] = math.log(size[m])
+    theta[d:d + eps.shape[0]] = eps
+    rr = np.zeros((d, d))
+    aux = np.zeros((3, 3))
+    _prepare(d, theta, r0, rr, aux)
+    _columns(xt, 0, xt.shape[1], theta, rr, aux, 3, 1.0, False, out, np.empty((theta.shape[0], 0)))
+
+
+def warmup() -> float:
+    """Compile (or load from numba's cache) every kernel now; returns the seconds it took.
+
+    The first call in a fresh environment compiles for a while (tens of seconds on a busy
+    2-core machine); later processes load the cached machine code in a fraction of a second.
+    Test suites and servers call this once at start so that no timed request pays for it.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    if not HAVE_NUMBA:
+        return 0.0
+    rng = np.random.default_rng(0)
+    for d, n in ((3, 11), (2, 6)):
+        xt = np.ascontiguousarray(rng.normal(size=(d, 16)))
+        theta = np.zeros(n)
+        theta[d:d + (2 if d == 3 else 1)] = 1.0
+        r0 = np.eye(3)
+        lo, hi = np.full(n, -1e6), np.full(n, 1e6)
+        sw = np.empty(0)
+        r = np.empty(16)
+        jac = np.empty((n, 16))
+        residuals_jacobian(xt, sw, theta, r0, 2, True, r, jac)
+        residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, np.empty((n, 0)))
+        lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
+        lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
+        lm_many(xt, theta[None, :].copy(), r0[None].copy(), 2, lo, hi, 1, 1e-3)
+        costs(xt, theta[None, :].copy(), r0, 2, np.empty(1))
+        radial_distance(xt, np.ones(d), np.ones(2 if d == 3 else 1), np.eye(d), np.zeros(d),
+                        np.empty(16))
+    return time.perf_counter() - t0

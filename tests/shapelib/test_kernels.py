@@ -1,0 +1,147 @@
+"""The compiled kernels (shapelib._kernels) against the numpy reference implementation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shapelib import _kernels as K
+from shapelib.eof import EOF_NAMES, Problem
+from shapelib.lm import lm_probe, lm_probe_batch, lm_problem, lm_starts
+from shapelib.params import SuperquadricParams
+from shapelib.rotation import exp_so3, rot2d
+from shapelib.superquadric import radial_distance
+
+pytestmark = pytest.mark.skipif(not K.HAVE_NUMBA, reason="numba is not installed")
+
+
+def _case(seed: int, dim: int, eof: str, n: int = 300, weighted: bool = True):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, dim)) * rng.uniform(0.2, 3.0)
+    n_par = 11 if dim == 3 else 6
+    theta = rng.normal(size=n_par) * 0.4
+    ne = 2 if dim == 3 else 1
+    theta[dim:dim + ne] = rng.uniform(0.1, 1.9, ne)
+    r0 = exp_so3(rng.normal(size=3)) if dim == 3 else np.eye(3)
+    sw = rng.uniform(0.0, 1.0, n) if weighted else None
+    return Problem(x=x, eof=eof, r0=r0, sqrt_w=sw), theta
+
+
+def test_vexp_vlog_match_libm_over_their_range():
+    rng = np.random.default_rng(0)
+    v = np.concatenate([rng.uniform(-700, 700, 20000), rng.uniform(-1, 1, 20000), [0.0]])
+    out = np.empty_like(v)
+    K.vexp_array(v, out)
+    np.testing.assert_allclose(out, np.exp(v), rtol=4e-15, atol=0)
+    w = np.concatenate([np.exp(rng.uniform(-700, 700, 20000)), rng.uniform(0.5, 2.0, 20000),
+                        [1.0, 1e-12, 2.0 ** 0.5]])
+    got = np.empty_like(w)
+    K.vlog_array(w, got)
+    ref = np.log(w)
+    assert np.max(np.abs(got - ref) / np.maximum(np.abs(ref), 1.0)) < 4e-15
+
+
+def test_vexp_clamps_instead_of_overflowing():
+    out = np.empty(2)
+    K.vexp_array(np.array([-1e4, 1e4]), out)
+    assert np.all(np.isfinite(out)) and out[0] > 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), dim=st.sampled_from([2, 3]),
+       eof=st.sampled_from(EOF_NAMES), weighted=st.booleans())
+def test_kernel_residuals_and_jacobian_match_numpy(seed, dim, eof, weighted):
+    prob, theta = _case(seed, dim, eof, weighted=weighted)
+    r_ref, j_ref = prob.evaluate_numpy(theta)
+    r, j = prob.evaluate(theta)
+    scale_r = max(np.abs(r_ref).max(), 1e-300)
+    np.testing.assert_allclose(r, r_ref, rtol=1e-11, atol=1e-12 * scale_r)
+    np.testing.assert_allclose(j, j_ref, rtol=1e-9, atol=1e-10 * max(np.abs(j_ref).max(), 1e-300))
+    r2, j2 = prob.evaluate(theta, jacobian=False)
+    np.testing.assert_array_equal(r2, r)
+    assert j2.shape == (0, prob.n)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), dim=st.sampled_from([2, 3]),
+       eof=st.sampled_from(EOF_NAMES))
+def test_normal_equations_match_dense_products(seed, dim, eof):
+    prob, theta = _case(seed, dim, eof, n=700)
+    r, j = prob.evaluate_numpy(theta)
+    jtj = np.empty((prob.n, prob.n))
+    g = np.empty(prob.n)
+    cost = K.normal_equations(prob.xt, prob.sw, theta, prob.r0, prob.code, jtj, g)
+    np.testing.assert_allclose(cost, r @ r, rtol=1e-11)
+    ref = j.T @ j
+    np.testing.assert_allclose(jtj, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
+    np.testing.assert_allclose(g, j.T @ r, rtol=1e-9, atol=1e-11 * np.abs(j.T @ r).max())
+    np.testing.assert_array_equal(jtj, jtj.T)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_marquardt_follows_the_numpy_loop(dim, monkeypatch):
+    prob, theta = _case(3, dim, "eof2", n=400, weighted=False)
+    lo = np.full(prob.n, -1e6)
+    hi = np.full(prob.n, 1e6)
+    sl = prob.i_eps
+    lo[sl], hi[sl] = 0.1, 1.9
+    th_k, c_k, n_k = lm_problem(prob, theta, lo, hi, iters=8, rtol=1e-12)
+    th_n, c_n, n_n = lm_probe(prob.evaluate_numpy, theta, lo, hi, iters=8, rtol=1e-12)
+    assert n_k == n_n
+    np.testing.assert_allclose(c_k, c_n, rtol=1e-8)
+    np.testing.assert_allclose(th_k, th_n, rtol=1e-6, atol=1e-8)
+    # the batched form, K starts at once
+    thetas = np.stack([theta, theta + 0.05, theta - 0.05])
+    thetas[:, sl] = np.clip(thetas[:, sl], 0.1, 1.9)
+    r0s = np.stack([prob.r0] * 3) if dim == 3 else None
+    tk, ck, _ = lm_starts(prob.x, "eof2", thetas, r0s, lo, hi, iters=4)
+    from functools import partial
+
+    from shapelib.eof import evaluate_batch
+
+    tn, cn, _ = lm_probe_batch(partial(evaluate_batch, prob.x, "eof2", r0s=r0s), thetas, lo,
+                               hi, iters=4)
+    np.testing.assert_allclose(ck, cn, rtol=1e-8)
+    np.testing.assert_allclose(tk, tn, rtol=1e-6, atol=1e-8)
+
+
+def test_batch_costs_match_single_evaluations():
+    prob, theta = _case(5, 3, "eof3", n=250, weighted=False)
+    rng = np.random.default_rng(1)
+    pop = theta + 0.1 * rng.normal(size=(16, prob.n))
+    out = np.empty(16)
+    K.costs(prob.xt, pop, prob.r0, prob.code, out)
+    ref = [float(r @ r) for r in (prob.evaluate_numpy(t, jacobian=False)[0] for t in pop)]
+    np.testing.assert_allclose(out, ref, rtol=1e-11)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_radial_distance_kernel_matches_numpy(dim, monkeypatch):
+    rng = np.random.default_rng(dim)
+    if dim == 3:
+        p = SuperquadricParams(size=[0.4, 0.9, 1.3], eps=[0.2, 1.7],
+                               rotation=exp_so3(rng.normal(size=3)), translation=[1, -2, 0.5])
+    else:
+        p = SuperquadricParams(size=[0.4, 0.9], eps=[1.7], rotation=rot2d(2.0),
+                               translation=[1, -2])
+    x = rng.normal(size=(400, dim)) * 2
+    got = radial_distance(p, x)
+    monkeypatch.setenv("SHAPELIB_KERNELS", "numpy")
+    assert not K.enabled()
+    ref = radial_distance(p, x)
+    np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-13)
+
+
+def test_switching_kernels_off_gives_the_same_fit(monkeypatch):
+    import shapelib
+
+    pts = shapelib.generate(size=[0.5, 0.8, 1.0], eps=[0.6, 1.3], n=800, noise=0.005,
+                            pose="random", seed=4)
+    a = shapelib.fit(pts, seed=0)
+    monkeypatch.setenv("SHAPELIB_KERNELS", "numpy")
+    b = shapelib.fit(pts, seed=0)
+    np.testing.assert_allclose(a.params.size, b.params.size, rtol=1e-5)
+    np.testing.assert_allclose(a.params.eps, b.params.eps, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a.params.translation, b.params.translation, atol=1e-6)
