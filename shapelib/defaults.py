@@ -96,6 +96,7 @@ class Tolerances:
     escalate_factor: float = 1.5
     escalate_floor: float = 2e-3
     escalate_eps: tuple[float, ...] = (0.4, 1.0, 1.6)
+    start_eps: tuple[float, ...] = (1.0,)
     robust_iters: int = 12
     em_steps: int = 5
     em_tol: float = 0.05

@@ -11,7 +11,7 @@ import numpy as np
 from . import __version__, _kernels
 from ._threads import single_threaded_blas
 from .defaults import TOL
-from .eof import Problem, check_eof, eof_value, n_params
+from .eof import Problem, check_eof, n_params
 from .errors import InvalidParameterError
 from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
 from .moments import moment_starts
@@ -128,12 +128,14 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
                                translation=p.translation * scale + centre)
     w = out.weights
     rad = radial_distance(world, x)
+    final = Problem(x=x, eof=eof_name, r0=world.rotation if dim == 3 else np.eye(3))
+    r_all = final.residuals(final.pack(world))  # EOF residuals in world units, unit weights
     inl = w >= TOL.robust_min_weight
     from .signature import residual_profile
 
     metrics = {
         "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
-        "eof_unweighted": eof_value(world, x, eof_name),
+        "eof_unweighted": float(r_all @ r_all),
         "inlier_fraction": float(inl.mean()),
         "n_starts": out.n_starts,
         "robust_iters": out.robust_iters,
@@ -144,7 +146,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "residual_profile_version": 1,
     }
     return FitResult(
-        model=name, params=world, eof=eof_value(world, x, eof_name, weights=w),
+        model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
         n_points=len(x), config=config, metrics=metrics,

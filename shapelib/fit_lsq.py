@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 
+from . import _kernels
 from .defaults import TOL
 from .eof import Problem, pack_theta, unpack_theta
 from .lm import lm_problem, lm_starts
@@ -80,10 +81,20 @@ def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
     lo, hi = bounds(prob.dim, prob.x)
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
 
+    # The compiled kernel computes the Jacobian nearly for free alongside the residuals, and
+    # MINPACK only asks for J at points whose residuals it has just evaluated: keep it.
+    last: dict[str, np.ndarray] = {}
+    with_jac = _kernels.enabled()
+
     def fun(t: np.ndarray) -> np.ndarray:
-        return prob.evaluate(t, jacobian=False)[0]
+        r, j = prob.evaluate(t, jacobian=with_jac)
+        if with_jac:
+            last["t"], last["j"] = t.copy(), j
+        return r
 
     def jac(t: np.ndarray) -> np.ndarray:
+        if "t" in last and np.array_equal(last["t"], t):
+            return last["j"]
         return prob.evaluate(t, jacobian=True)[1]
 
     nfev = 0
@@ -184,11 +195,40 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
         th, cost, k = lm_starts(x, eof, th, r0s if dim == 3 else None, lo, hi, iters=iters,
                                 xt=xt)
         nfev += k * len(th)
-        order = np.argsort(cost, kind="stable")
+        order = _distinct(th, r0s, np.argsort(cost, kind="stable"), dim)
         th, r0s, origin, cost = th[order], r0s[order], origin[order], cost[order]
     ranked = [(float(c), unpack_theta(t, r0), starts[o])
               for c, t, r0, o in zip(cost, th, r0s, origin, strict=True)]
     return ranked, nfev
+
+
+def _distinct(th: np.ndarray, r0s: np.ndarray, order: np.ndarray, dim: int,
+              tol: float = 0.02) -> np.ndarray:
+    """``order`` without candidates that converged onto an earlier (better) one.
+
+    Several starts often run into the same basin; carrying copies forward wastes the later
+    rounds (and, in the escalation, whole EM runs) on one solution while a distinct runner-up
+    is dropped.  Two candidates are the same when their log sizes, exponents and centres differ
+    by less than ``tol`` and their rotations by less than ``5 tol`` (Frobenius norm of
+    ``|R_i^T R_j| - I``: the model is symmetric under axis sign flips).
+    """
+    from .rotation import exp_so3_batch
+
+    d = dim
+    if dim == 3:
+        rot = r0s @ exp_so3_batch(th[:, 5:8])[0]
+    else:
+        c, s_ = np.cos(th[:, 3]), np.sin(th[:, 3])
+        rot = np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2)
+    shape = np.concatenate([th[:, :d + (2 if d == 3 else 1)], th[:, -d:]], axis=1)
+    eye = np.eye(dim)
+    kept: list[int] = []
+    for i in order:
+        if any(np.max(np.abs(shape[i] - shape[j])) < tol
+               and np.linalg.norm(np.abs(rot[i].T @ rot[j]) - eye) < 5 * tol for j in kept):
+            continue
+        kept.append(int(i))
+    return np.asarray(kept, dtype=int)
 
 
 def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
@@ -332,7 +372,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if start is not None:
         starts = [start]
     else:
-        starts = moment_starts(x if w0 is None else x[dens_i[w0 > 0]])
+        xs = x if w0 is None else x[dens_i[w0 > 0]]
+        starts = [s for e0 in TOL.start_eps for s in moment_starts(xs, eps0=e0)]
         if not multistart:
             starts = starts[:1]
     pool = np.arange(n) if w0 is None else dens_i[w0 > 0]

@@ -37,8 +37,17 @@ def principal_frame(x: np.ndarray, weights: np.ndarray | None = None
 
 
 def _extent(y: np.ndarray, axes: np.ndarray, pct: float) -> np.ndarray:
-    proj = np.abs(y @ axes)
-    return np.maximum(np.percentile(proj, pct, axis=0), TOL.size_min_rel)
+    """``pct``-th percentile (numpy's default linear interpolation) of ``|y @ axes|`` per axis."""
+    proj = np.abs(axes.T @ y.T)  # (d, N): one contiguous row per axis for the partition
+    n = proj.shape[1]
+    pos = (n - 1) * pct / 100.0
+    k = int(np.floor(pos))
+    frac = pos - k
+    kk = [k, k + 1] if k + 1 < n else [k]
+    part = np.partition(proj, kk, axis=1)
+    lo = part[:, k]
+    val = lo + frac * (part[:, k + 1] - lo) if k + 1 < n else lo
+    return np.maximum(val, TOL.size_min_rel)
 
 
 def _turn(d: int, i: int, j: int) -> np.ndarray:
