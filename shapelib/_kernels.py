@@ -487,7 +487,9 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     ``batch`` selects the damping rule of :func:`shapelib.lm.lm_probe_batch` (a rejected step
     caps the damping at 1e8 and goes on, no early stop); otherwise that of ``lm_probe``
     (stop when the relative decrease falls below ``rtol`` or the damping passes 1e8).
-    Returns ``(theta, cost, nfev)``.
+    Returns ``(theta, cost, nfev, status)``: status 1 when the relative decrease fell below
+    ``rtol``, 2 when no step lowered the cost any more (damping past 1e8), 0 when the
+    iteration budget ran out (always 0 in batch mode).
     """
     n = theta0.shape[0]
     theta = np.empty(n)
@@ -502,11 +504,13 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     cost = normal_equations(xt, sw, theta, r0, code, jtj, g)
     nfev = 1
     lam = lam0
+    status = 0
     for _ in range(iters):
         ok = _solve_damped(jtj, g, lam, step)
         if not ok:
             lam = min(lam * 10.0, 1e8) if batch else lam * 10.0
             if not batch and lam > 1e8:
+                status = 2
                 break
             continue
         for m in range(n):
@@ -521,6 +525,7 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
             cost = c_c
             lam = max(lam / 10.0, 1e-9)
             if not batch and rel < rtol:
+                status = 1
                 break
         else:
             if batch:
@@ -528,8 +533,9 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
             else:
                 lam *= 10.0
                 if lam > 1e8:
+                    status = 2
                     break
-    return theta, cost, nfev
+    return theta, cost, nfev, status
 
 
 @_jit
@@ -541,7 +547,8 @@ def lm_many(xt, thetas0, r0s, code, lower, upper, iters, lam0):  # type: ignore[
     sw = np.empty(0)
     nfev = 0
     for k in range(kk):
-        th, c, nf = lm(xt, sw, thetas0[k], r0s[k], code, lower, upper, iters, lam0, -1.0, True)
+        th, c, nf, _ = lm(xt, sw, thetas0[k], r0s[k], code, lower, upper, iters, lam0, -1.0,
+                          True)
         out[k] = th
         costs[k] = c
         nfev = max(nfev, nf)

@@ -53,6 +53,12 @@ class Tolerances:
         shapes), wrong basins 1.6x and more.
     escalate_eps : tuple of float
         Exponent levels of the escalation's starts.
+    start_eps : tuple of float
+        Exponent levels of the moment starts of the first probe.
+    polish_rtol : float
+        The compiled final polish stops when an accepted step lowers the EOF by less than this
+        fraction (Gauss-Newton converges quadratically there, so a tight value costs one or
+        two steps).
     em_steps : int
         Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
     em_tol : float
@@ -97,6 +103,7 @@ class Tolerances:
     escalate_floor: float = 2e-3
     escalate_eps: tuple[float, ...] = (0.4, 1.0, 1.6)
     start_eps: tuple[float, ...] = (1.0,)
+    polish_rtol: float = 1e-10
     robust_iters: int = 12
     em_steps: int = 5
     em_tol: float = 0.05

@@ -145,12 +145,16 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "residual_profile": residual_profile(world, x).tolist(),
         "residual_profile_version": 1,
     }
-    return FitResult(
+    res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
         n_points=len(x), config=config, metrics=metrics,
     )
+    from ._gc import freeze_once
+
+    freeze_once()  # after the first fit every lazy import is in (see shapelib._gc)
+    return res
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

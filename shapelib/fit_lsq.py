@@ -71,15 +71,31 @@ def _probe_lo_hi(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.
     return np.where(np.isfinite(lo), lo, -1e6), np.where(np.isfinite(hi), hi, 1e6)
 
 
-def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, int, bool, str]:
-    """Levenberg-Marquardt from ``theta0`` with :func:`scipy.optimize.least_squares`.
+_POLISH_MESSAGES = {
+    0: "iteration budget (max_nfev) reached before convergence",
+    1: "converged: relative EOF decrease below TOL.polish_rtol",
+    2: "converged: no damped step lowers the EOF further",
+}
 
-    MINPACK's ``lm`` (analytic Jacobian) is tried first: it is the fastest on these small
-    dense problems.  It knows no bounds, so if it leaves the exponent box (or fails), the
-    bounded trust-region reflective method ``trf`` redoes the polish inside the box.
+
+def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, int, bool, str]:
+    """Levenberg-Marquardt from ``theta0`` to convergence on all of ``prob``'s points.
+
+    With the compiled kernels: the Marquardt loop of :mod:`shapelib._kernels` (projected onto
+    the bounds), run until an accepted step lowers the EOF by less than ``TOL.polish_rtol``
+    or no damped step lowers it (at most ``max_nfev`` steps); scipy's per-call overhead
+    was most of a 2D fit's time.  Without them: :func:`scipy.optimize.least_squares`,
+    MINPACK's ``lm`` first (analytic Jacobian) and, if it leaves the exponent box (or fails),
+    the bounded trust-region reflective ``trf`` inside the box.
     """
     lo, hi = bounds(prob.dim, prob.x)
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    if _kernels.enabled() and len(prob.x) > prob.n:
+        th, _, nfev, status = _kernels.lm(
+            prob.xt, prob.sw, np.ascontiguousarray(theta0), prob.r0, prob.code,
+            np.where(np.isfinite(lo), lo, -1e6), np.where(np.isfinite(hi), hi, 1e6), max_nfev,
+            1e-3, TOL.polish_rtol, False)
+        return th, int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
 
     # The compiled kernel computes the Jacobian nearly for free alongside the residuals, and
     # MINPACK only asks for J at points whose residuals it has just evaluated: keep it.

@@ -132,8 +132,8 @@ def lm_problem(prob: Problem, theta0: np.ndarray, lower: np.ndarray, upper: np.n
     """:func:`lm_probe` on ``prob`` (its points, weights and EOF); same returns."""
     if not _kernels.enabled():
         return lm_probe(prob.evaluate, theta0, lower, upper, iters=iters, lam0=lam0, rtol=rtol)
-    th, cost, nfev = _kernels.lm(prob.xt, prob.sw, np.ascontiguousarray(theta0, dtype=float),
-                                 prob.r0, prob.code, lower, upper, iters, lam0, rtol, False)
+    th, cost, nfev, _ = _kernels.lm(prob.xt, prob.sw, np.ascontiguousarray(theta0, dtype=float),
+                                    prob.r0, prob.code, lower, upper, iters, lam0, rtol, False)
     return th, float(cost), int(nfev)
 
 
