@@ -218,6 +218,13 @@ def _probe(x: np.ndarray, starts: list[SuperquadricParams], eof: str,
     return ranked, nfev
 
 
+def _subsample(idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """At most ``TOL.start_points`` of the indices ``idx`` (seeded), for a probe."""
+    if len(idx) <= TOL.start_points:
+        return idx
+    return rng.choice(idx, TOL.start_points, replace=False)
+
+
 def _distinct(th: np.ndarray, r0s: np.ndarray, order: np.ndarray, dim: int,
               tol: float = 0.02) -> np.ndarray:
     """``order`` without candidates that converged onto an earlier (better) one.
@@ -434,7 +441,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             # rank the starts again on the EM inliers and redo EM if another basin wins.
             inl = dens_i[weights[dens_i] >= TOL.robust_min_weight]
             if len(inl) > 4 * len(starts):
-                ranked, k = _probe(x[inl], moment_starts(x[inl]), eof)
+                sub = _subsample(inl, rng)
+                ranked, k = _probe(x[sub], moment_starts(x[inl]), eof)
                 nfev += k
                 if ranked[0][0] < 0.9 * eof_cost(cur, x[inl], eof):
                     d = radial_distance(ranked[0][1], x)
@@ -454,20 +462,29 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             if rms > TOL.escalate_factor * noise + TOL.escalate_floor:
                 escalated = True
                 tol = 3.0 * noise
-                best = (_consensus(cur, x, tol), cur, weights, ok, msg)
+                base = _consensus(cur, x, tol)
+                best: tuple = (base, cur, weights, ok, msg)
                 pool = dens_i[weights[dens_i] >= TOL.robust_min_weight]
                 more = wide_starts(x[pool])
-                ranked, k = _probe(x[pool], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
+                ranked, k = _probe(x[_subsample(pool, rng)], more, eof,
+                                   rounds=((99, 10), (6, 15), (3, 15)))
                 nfev += k
                 w_sub = (weights[dens_i] >= TOL.robust_min_weight).astype(float)
+                # candidates run EM on the subsample only; the winner is polished after
+                won = None
                 for _, cand, _ in ranked:
                     em_out = _em(x, cand, eof, w_sub, dens_i, radial_distance(cand, x), rng,
-                              max_nfev)
+                                 max_nfev, finish=False)
                     nfev += em_out[3]
                     score = _consensus(em_out[0], x, tol)
                     if score > best[0]:
                         best = (score, em_out[0], em_out[1], em_out[4], em_out[5])
-                _, cur, weights, ok, msg = best
+                        won = em_out
+                if won is not None:
+                    new, w_new, k, ok_new, msg_new = _em_finish(x, won[0], eof, won[1], max_nfev)
+                    nfev += k
+                    if _consensus(new, x, tol) >= base:
+                        cur, weights, ok, msg = new, w_new, ok_new, msg_new
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,
@@ -475,12 +492,14 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
 
 
 def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
-        dens_i: np.ndarray, d: np.ndarray, rng: np.random.Generator, max_nfev: int
-        ) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
+        dens_i: np.ndarray, d: np.ndarray, rng: np.random.Generator, max_nfev: int,
+        finish: bool = True) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
     """EM over the Gaussian + uniform mixture: weights <-> weighted LM, until weights settle.
 
     The iterations run on the density subsample ``dens_i`` (generalised EM: a few Marquardt
-    steps per M-step); the final weights and a scipy polish then use every point.
+    steps per M-step); the final weights and a polish then use every point
+    (:func:`_em_finish`).  With ``finish=False`` the polish is skipped: the weights of every
+    point are those of the subsample's model (for ranking candidates before polishing one).
     """
     dim = x.shape[1]
     span = np.ptp(x, axis=0)
@@ -513,11 +532,21 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
             break
     d = radial_distance(cur, x)
     w = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
+    if not finish:
+        return cur, w, it, nfev, True, "EM on the density subsample (not polished)"
+    cur, w, k, ok, msg = _em_finish(x, cur, eof, w, max_nfev)
+    return cur, w, it, nfev + k, ok, msg
+
+
+def _em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
+               max_nfev: int) -> tuple[SuperquadricParams, np.ndarray, int, bool, str]:
+    """Weighted polish of an EM result on every point, then its final inlier weights."""
+    dim = x.shape[1]
+    box = float(np.prod(np.maximum(np.ptp(x, axis=0), 1e-6)))
     prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=np.sqrt(w))
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
-    nfev += k
     cur = prob.unpack(th)
     d = radial_distance(cur, x)
     sigma = max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4)
     w = mixture_weights(d, sigma, float(np.clip(w.mean(), 0.05, 0.999)), _surface_area(cur), box)
-    return cur, w, it, nfev, ok, msg
+    return cur, w, k, ok, msg
