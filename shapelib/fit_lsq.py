@@ -176,7 +176,8 @@ def heavy_tailed(d: np.ndarray) -> bool:
     return float(np.mean(np.abs(d) > 6.0 * scale)) > 0.005
 
 
-def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
+def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0,
+                  dk: np.ndarray | None = None) -> np.ndarray:
     """Points in sparse neighbourhoods: stray points off a sampled surface, (N,) bool.
 
     A surface sample's k-th neighbour lies within a distance that scales like the square
@@ -184,7 +185,8 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0) -> np.ndarray:
     farther from its k-th neighbour.  Points farther than ``ratio`` times the median are
     flagged.
     """
-    dk = cKDTree(x).query(x, k + 1)[0][:, -1]
+    if dk is None:  # else: the k-th neighbour distances (N,), already computed
+        dk = cKDTree(x).query(x, k + 1)[0][:, -1]
     return dk > ratio * np.median(dk)
 
 
@@ -295,7 +297,8 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricPa
     return prob.unpack(th), nfev + k, ok, msg
 
 
-def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 150) -> float:
+def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 150,
+                nb: np.ndarray | None = None) -> float:
     """Robust estimate of the surface noise: distances of points to their neighbours' plane.
 
     For ``m`` seeded sample points, the RMS distance of the ``k`` nearest neighbours to their
@@ -304,9 +307,12 @@ def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 1
     """
     if len(x) <= k:  # too few points for a neighbourhood: no evidence of low noise
         return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1)))) if len(x) else 1.0
-    pick = x if len(x) <= m else x[rng.choice(len(x), m, replace=False)]
-    _, nb = cKDTree(x).query(pick, k)
-    nbr = x[nb]
+    idx = np.arange(len(x)) if len(x) <= m else rng.choice(len(x), m, replace=False)
+    if nb is None:  # else: the k nearest neighbours (self first) of every point, (N, >= k)
+        _, nb_pick = cKDTree(x).query(x[idx], k)
+    else:
+        nb_pick = nb[idx, :k]
+    nbr = x[nb_pick]
     nbr = nbr - nbr.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nbr, nbr) / nbr.shape[1]
     lam = np.linalg.eigvalsh(cov)[:, 0]
@@ -388,8 +394,11 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     nfev = 0
     w0 = None  # 0/1 density weights of the points in ``dens_i`` when strays are present
     dens_i = rng.choice(n, min(n, TOL.density_points), replace=False)
+    # Small clouds: one k-NN query serves both the density filter and the noise estimate.
+    wants_knn = robust is not False or (multistart and start is None)
+    knn = cKDTree(x).query(x, 12) if n <= TOL.density_points and wants_knn else None
     if robust is not False:
-        sparse = sparse_points(x[dens_i])
+        sparse = sparse_points(x[dens_i], dk=None if knn is None else knn[0][dens_i, 8])
         if robust is True or float(np.mean(sparse)) > TOL.sparse_fraction:
             w0 = np.where(sparse, 0.0, 1.0)
     if start is not None:
@@ -417,8 +426,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if multistart and start is None and w0 is None:
         # A fit much worse than the local noise is a wrong basin: search harder.
         rms = float(np.sqrt(np.mean(radial_distance(cur, x) ** 2)))
-        if rms > TOL.escalate_floor and rms > (TOL.escalate_factor * local_noise(x, rng)
-                                               + TOL.escalate_floor):
+        noise = local_noise(x, rng, nb=None if knn is None else knn[1])
+        if rms > TOL.escalate_floor and rms > TOL.escalate_factor * noise + TOL.escalate_floor:
             escalated = True
             more = wide_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))
