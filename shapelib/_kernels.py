@@ -178,6 +178,20 @@ def vlog_array(v, out):  # type: ignore[no-untyped-def]
 
 
 # --------------------------------------------------------------------------- point loops
+@_inline
+def _outer(code, zf, e, lf, rho):  # type: ignore[no-untyped-def]
+    """The EOF's outer map of ``lf = log F`` at one point (``e`` the correction exponent).
+
+    Returns ``(val, r, outer, add_e)``: ``val = exp(zf lf)`` (``zf`` 1 for eof1, ``e`` for
+    eof2/eof3, ``-e/2`` for radial), the residual, the factor turning ``d lf`` into ``d r``, and
+    the extra term of ``d r / d e``.
+    """
+    val = vexp(min(zf * lf, 700.0))
+    if code == 3:
+        return val, rho * (1.0 - val), 0.5 * rho * val * e, 0.5 * rho * val * lf
+    return val, 1.0 - val, -val * zf, (0.0 if code == 0 else -val * lf)
+
+
 @_jit
 def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
     """Residuals ``r[i]`` and Jacobian columns ``jc[:, i - lo]`` (11, m) of points lo..hi-1.
@@ -227,16 +241,8 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
         dtz = lt - lz
         etz = vexp(-abs(dtz))
         lf = max(lt, lz) + vlog(1.0 + etz)
-        val = vexp(min(zf * lf, 700.0))
         rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        if radial:
-            res = rho * (1.0 - val)
-            outer = 0.5 * rho * val * e1
-            add_e = 0.5 * rho * val * lf
-        else:
-            res = 1.0 - val
-            outer = -val * zf
-            add_e = 0.0 if code == 0 else -val * lf
+        val, res, outer, add_e = _outer(code, zf, e1, lf, rho)
         r[i] = res * s
         if want:
             ixy = 1.0 / (1.0 + exy)
@@ -308,16 +314,8 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
         dxy = lx - ly
         exy = vexp(-abs(dxy))
         lf = max(lx, ly) + vlog(1.0 + exy)
-        val = vexp(min(zf * lf, 700.0))
         rho = math.sqrt(p0 * p0 + p1 * p1)
-        if radial:
-            res = rho * (1.0 - val)
-            outer = 0.5 * rho * val * e
-            add_e = 0.5 * rho * val * lf
-        else:
-            res = 1.0 - val
-            outer = -val * zf
-            add_e = 0.0 if code == 0 else -val * lf
+        val, res, outer, add_e = _outer(code, zf, e, lf, rho)
         r[i] = res * s
         if want:
             ixy = 1.0 / (1.0 + exy)
