@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from ._kernels import warmup  # noqa: E402
 from .errors import (  # noqa: E402
     FileTooLargeError,
     InvalidParameterError,
@@ -62,4 +63,5 @@ __all__ = [
     "load_points_info",
     "save_points",
     "surface_distance",
+    "warmup",
 ]

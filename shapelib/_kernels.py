@@ -179,17 +179,21 @@ def vlog_array(v, out):  # type: ignore[no-untyped-def]
 
 # --------------------------------------------------------------------------- point loops
 @_inline
-def _outer(code, zf, e, lf, rho):  # type: ignore[no-untyped-def]
+def _outer(zf, rad, lin, e, lf, rho):  # type: ignore[no-untyped-def]
     """The EOF's outer map of ``lf = log F`` at one point (``e`` the correction exponent).
 
-    Returns ``(val, r, outer, add_e)``: ``val = exp(zf lf)`` (``zf`` 1 for eof1, ``e`` for
-    eof2/eof3, ``-e/2`` for radial), the residual, the factor turning ``d lf`` into ``d r``, and
+    Branch-free, so that LLVM keeps one vectorised loop body for every EOF: ``zf`` is 1 for
+    eof1, ``e`` for eof2/eof3, ``-e/2`` for radial; ``rad`` is 1.0 for radial, else 0.0;
+    ``lin`` is 1.0 for eof2/eof3 (their exponent term), else 0.0.  Returns ``(val, r, outer,
+    add_e)``: ``val = exp(zf lf)``, the residual, the factor turning ``d lf`` into ``d r``, and
     the extra term of ``d r / d e``.
     """
     val = vexp(min(zf * lf, 700.0))
-    if code == 3:
-        return val, rho * (1.0 - val), 0.5 * rho * val * e, 0.5 * rho * val * lf
-    return val, 1.0 - val, -val * zf, (0.0 if code == 0 else -val * lf)
+    hr = 0.5 * rho * val
+    res = (1.0 - val) * (rad * rho + (1.0 - rad))
+    outer = rad * (hr * e) - (1.0 - rad) * (val * zf)
+    add_e = rad * (hr * lf) - lin * (val * lf)
+    return val, res, outer, add_e
 
 
 @_jit
@@ -215,9 +219,10 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
     j20, j21, j22 = jr[2, 0], jr[2, 1], jr[2, 2]
     # exponent of the outer exp: eof1 exp(lf); eof2/3 exp(e lf); radial exp(-e lf / 2)
     zf = 1.0 if code == 0 else (-0.5 * e1 if code == 3 else e1)
-    radial = code == 3
-    scaled = code == 2
-    s = s3 if scaled else 1.0
+    rad = 1.0 if code == 3 else 0.0
+    lin = 1.0 if code == 1 or code == 2 else 0.0
+    s = s3 if code == 2 else 1.0
+    qs = 0.25 * s if code == 2 else 0.0  # EOF3's d r / d ln a_i term, per unit residual
     x0 = xt[0]
     x1 = xt[1]
     x2 = xt[2]
@@ -242,7 +247,7 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
         etz = vexp(-abs(dtz))
         lf = max(lt, lz) + vlog(1.0 + etz)
         rho = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        val, res, outer, add_e = _outer(code, zf, e1, lf, rho)
+        val, res, outer, add_e = _outer(zf, rad, lin, e1, lf, rho)
         r[i] = res * s
         if want:
             ixy = 1.0 / (1.0 + exy)
@@ -263,7 +268,7 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
             c1 = g2 * p0 - g0 * p2
             c2 = g0 * p1 - g1 * p0
             so = s * outer
-            q = 0.25 * s * res if scaled else 0.0
+            q = qs * res
             m = i - lo
             jc[0, m] = q - pd0 * so
             jc[1, m] = q - pd1 * so
@@ -276,11 +281,11 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
             u0 = g0 * so
             u1 = g1 * so
             u2 = g2 * so
-            if radial:  # the distance's own pose term d|p|/dt (its rotation term is zero)
-                w = (1.0 - val) / max(rho, 1e-300)
-                u0 += p0 * w
-                u1 += p1 * w
-                u2 += p2 * w
+            # radial: the distance's own pose term d|p|/dt (its rotation term is zero)
+            w = rad * (1.0 - val) / max(rho, 1e-300)
+            u0 += p0 * w
+            u1 += p1 * w
+            u2 += p2 * w
             jc[8, m] = -(u0 * r00 + u1 * r01 + u2 * r02)
             jc[9, m] = -(u0 * r10 + u1 * r11 + u2 * r12)
             jc[10, m] = -(u0 * r20 + u1 * r21 + u2 * r22)
@@ -297,9 +302,10 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
     r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
     d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
     zf = 1.0 if code == 0 else (-0.5 * e if code == 3 else e)
-    radial = code == 3
-    scaled = code == 2
-    s = s3 if scaled else 1.0
+    rad = 1.0 if code == 3 else 0.0
+    lin = 1.0 if code == 1 or code == 2 else 0.0
+    s = s3 if code == 2 else 1.0
+    qs = 0.25 * s if code == 2 else 0.0  # EOF3's d r / d ln a_i term, per unit residual
     x0 = xt[0]
     x1 = xt[1]
     for i in range(lo, hi):
@@ -315,7 +321,7 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
         exy = vexp(-abs(dxy))
         lf = max(lx, ly) + vlog(1.0 + exy)
         rho = math.sqrt(p0 * p0 + p1 * p1)
-        val, res, outer, add_e = _outer(code, zf, e, lf, rho)
+        val, res, outer, add_e = _outer(zf, rad, lin, e, lf, rho)
         r[i] = res * s
         if want:
             ixy = 1.0 / (1.0 + exy)
@@ -327,7 +333,7 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
             g0 = pd0 / math.copysign(a0, p0)
             g1 = pd1 / math.copysign(a1, p1)
             so = s * outer
-            q = 0.25 * s * res if scaled else 0.0
+            q = qs * res
             m = i - lo
             jc[0, m] = q - pd0 * so
             jc[1, m] = q - pd1 * so
@@ -337,10 +343,9 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
             jc[3, m] = (q0 * g0 + q1 * g1) * so
             u0 = g0 * so
             u1 = g1 * so
-            if radial:
-                w = (1.0 - val) / max(rho, 1e-300)
-                u0 += p0 * w
-                u1 += p1 * w
+            w = rad * (1.0 - val) / max(rho, 1e-300)
+            u0 += p0 * w
+            u1 += p1 * w
             jc[4, m] = -(u0 * r00 + u1 * r01)
             jc[5, m] = -(u0 * r10 + u1 * r11)
 
@@ -536,62 +541,46 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     return theta, cost, nfev, status
 
 
-@_jit
+# Entry points below are plain Python over the two compiled ones (residuals_jacobian, lm):
+# numba re-optimises every compiled caller together with the point loops it links in, so
+# each extra compiled entry point cost another ~10 s of first-run compilation.
+_EMPTY = np.empty(0)
+
+
 def lm_many(xt, thetas0, r0s, code, lower, upper, iters, lam0):  # type: ignore[no-untyped-def]
     """:func:`lm` in batch mode for K starts on the same points; ``(thetas, costs, nfev)``."""
     kk, n = thetas0.shape
     out = np.empty((kk, n))
-    costs = np.empty(kk)
-    sw = np.empty(0)
+    costs_out = np.empty(kk)
     nfev = 0
     for k in range(kk):
-        th, c, nf, _ = lm(xt, sw, thetas0[k], r0s[k], code, lower, upper, iters, lam0, -1.0,
+        th, c, nf, _ = lm(xt, _EMPTY, thetas0[k], r0s[k], code, lower, upper, iters, lam0, -1.0,
                           True)
         out[k] = th
-        costs[k] = c
+        costs_out[k] = c
         nfev = max(nfev, nf)
-    return out, costs, nfev
+    return out, costs_out, nfev
 
 
-@_jit
 def costs(xt, thetas, r0, code, out):  # type: ignore[no-untyped-def]
     """``sum r^2`` (unit weights) of each of the K parameter vectors ``thetas`` into ``out``."""
-    d, n_pts = xt.shape
-    kk = thetas.shape[0]
-    rot = np.zeros((d, d))
-    aux = np.zeros((3, 3))
-    r = np.empty(n_pts)
-    jc = np.empty((thetas.shape[1], 0))
-    for k in range(kk):
-        s3 = _prepare(d, thetas[k], r0, rot, aux)
-        _columns(xt, 0, n_pts, thetas[k], rot, aux, code, s3, False, r, jc)
-        c = 0.0
-        for i in range(n_pts):
-            c += r[i] * r[i]
-        out[k] = c
+    r = np.empty(xt.shape[1])
+    jac = np.empty((thetas.shape[1], 0))
+    for k in range(thetas.shape[0]):
+        residuals_jacobian(xt, _EMPTY, np.ascontiguousarray(thetas[k]), r0, code, False, r, jac)
+        out[k] = r @ r
 
 
-@_jit
 def radial_distance(xt, size, eps, rot, t, out):  # type: ignore[no-untyped-def]
     """Signed radial distances (N,) of points ``xt`` (d, N) to a model in world pose."""
     d = xt.shape[0]
     if d == 3:
-        theta = np.zeros(11)
-        theta[5:8] = 0.0  # rotation = rot @ exp(0)
-        theta[8:11] = t
-        r0 = np.ascontiguousarray(rot)
+        theta = np.concatenate([np.log(size), eps, np.zeros(3), t])  # rotation = rot @ exp(0)
+        r0 = np.array(rot, dtype=float, order="C")
     else:
-        theta = np.zeros(6)
-        theta[3] = math.atan2(rot[1, 0], rot[0, 0])
-        theta[4:6] = t
+        theta = np.concatenate([np.log(size), eps, [math.atan2(rot[1, 0], rot[0, 0])], t])
         r0 = np.eye(3)
-    for m in range(d):
-        theta[m] = math.log(size[m])
-    theta[d:d + eps.shape[0]] = eps
-    rr = np.zeros((d, d))
-    aux = np.zeros((3, 3))
-    _prepare(d, theta, r0, rr, aux)
-    _columns(xt, 0, xt.shape[1], theta, rr, aux, 3, 1.0, False, out, np.empty((theta.shape[0], 0)))
+    residuals_jacobian(xt, _EMPTY, theta, r0, 3, False, out, np.empty((len(theta), 0)))
 
 
 def warmup() -> float:
@@ -620,8 +609,4 @@ def warmup() -> float:
         residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, np.empty((n, 0)))
         lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
         lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
-        lm_many(xt, theta[None, :].copy(), r0[None].copy(), 2, lo, hi, 1, 1e-3)
-        costs(xt, theta[None, :].copy(), r0, 2, np.empty(1))
-        radial_distance(xt, np.ones(d), np.ones(2 if d == 3 else 1), np.eye(d), np.zeros(d),
-                        np.empty(16))
     return time.perf_counter() - t0

@@ -210,6 +210,11 @@ def demo_cmd(n: int, per_class: int, seed: int, no_library: bool, db_path: str |
     """
     from shapelib.metrics import surface_distance
 
+    # Compile the fitting kernels before the first timed fit (a fresh install compiles them
+    # once, tens of seconds; numba caches them for every later run).
+    if not as_json:
+        click.echo("preparing the fitting kernels (compiled on the first run only)...", err=True)
+    shapelib.warmup()
     rng = np.random.default_rng(seed)
     rows = []
     for i in range(n):
