@@ -5,7 +5,7 @@ Run from the repository root::
     python tests/bench/bench_index.py [--quick]
 
 Prints a table and writes ``tests/bench/results/index.json``.  Targets: ingest >= 20 scans/s
-on 2 cores (4,000-point clouds, plain superquadric); query p50 <= 2 ms in process at 100,000
+on 2 cores (4,000-point meshes, plain superquadric); query p50 <= 2 ms in process at 100,000
 stored fits; precision@5 >= 0.9 on the synthetic 6-class library; every real scan in
 ``../shared/data/scans`` finds itself first from a rotated, resampled copy.
 
@@ -46,6 +46,7 @@ from index.db import write_session  # noqa: E402
 from index.demo import build_library  # noqa: E402
 from index.models import Experiment, Scan, Specimen, utcnow  # noqa: E402
 from index.sync import bump_state  # noqa: E402
+from shapelib.fit import versions as fit_versions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "index.json"
 DATA = REPO.parent / "shared" / "data"
@@ -57,25 +58,64 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     return q if np.linalg.det(q) > 0 else -q
 
 
-def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
-    rng = np.random.default_rng(0)
-    d = tmp / "ingest"
-    d.mkdir()
+#: Ingest benchmark input (issue 5: "4,000-point meshes, plain superquadric"): closed
+#: superquadric meshes of 3,962 vertices (latitude resolution 45), stored as binary PLY, each
+#: sampled at 4,000 surface points by the loader.
+MESH_RESOLUTION = 45
+INGEST_SAMPLES = 4000
+
+
+def write_meshes(d: Path, n_scans: int, seed: int = 0) -> dict[str, Any]:
+    """``n_scans`` random superquadric meshes (sizes 0.5-2, exponents 0.3-1.5, random pose)."""
+    from shapelib.superquadric import mesh
+
+    rng = np.random.default_rng(seed)
+    d.mkdir(parents=True)
+    m = None
     for i in range(n_scans):
-        pts = shapelib.generate(model="superquadric", size=tuple(rng.uniform(0.5, 2, 3)),
-                                eps=tuple(rng.uniform(0.3, 1.5, 2)), n=4000, pose="random",
-                                seed=i)
-        np.save(d / f"scan{i:04d}.npy", pts)
-    with ShapeDB(tmp / "ingest.db") as db:
-        t0 = time.perf_counter()
-        rep = db.ingest([d], jobs=jobs)
-        wall = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        again = db.ingest([d], jobs=jobs)
-        wall_again = time.perf_counter() - t1
+        _, truth = shapelib.generate_with_truth(
+            model="superquadric", size=tuple(rng.uniform(0.5, 2, 3)),
+            eps=tuple(rng.uniform(0.3, 1.5, 2)), n=1, pose="random", seed=seed + i)
+        m = mesh(truth, MESH_RESOLUTION)
+        m.export(d / f"scan{i:04d}.ply")
+    assert m is not None
+    return {"format": "ply (binary)", "vertices": len(m.vertices), "faces": len(m.faces),
+            "n_samples": INGEST_SAMPLES, "seed": seed}
+
+
+def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
+    """Wall time of ``db.ingest`` of a directory of meshes into an existing empty database,
+    from opening it to closing it (every specimen committed, the FAISS index synced and
+    written), then the same again (every scan already stored)."""
+    d = tmp / "ingest"
+    inputs = write_meshes(d, n_scans)
+    path = tmp / "ingest.db"
+    ShapeDB(path).close()  # schema created beforehand: not part of the batch
+    load_before = os.getloadavg()
+    done: list[float] = []
+    t0 = time.perf_counter()
+    with ShapeDB(path) as db:
+        rep = db.ingest([d], jobs=jobs, n_samples=INGEST_SAMPLES,
+                        progress=lambda _item: done.append(time.perf_counter() - t0))
+    wall = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    with ShapeDB(path) as db:
+        again = db.ingest([d], jobs=jobs, n_samples=INGEST_SAMPLES)
+    wall_again = time.perf_counter() - t1
+    load_after = os.getloadavg()
     assert rep["stored"] == n_scans, rep["items"][:3]
-    return {"scans": n_scans, "jobs": jobs, "seconds": wall, "scans_per_s": n_scans / wall,
-            "reingest_exists": again["exists"], "reingest_seconds": wall_again}
+    assert again["exists"] == n_scans, again["items"][:3]
+    with ShapeDB(path) as db:  # the index file written at close holds every fit
+        assert db.index.files is not None
+        on_disk = {sp: db.index.files.read_sidecar(sp) for sp in db.index.files.spaces_on_disk()}
+    n_indexed = sum(int(sc["count"]) for sc in on_disk.values() if sc)
+    assert n_indexed == n_scans, on_disk
+    return {"scans": n_scans, "jobs": jobs, "inputs": inputs, "seconds": wall,
+            "scans_per_s": n_scans / wall, "first_stored_s": done[0],
+            "steady_scans_per_s": (len(done) - 1) / (done[-1] - done[0]),
+            "reingest_exists": again["exists"],
+            "reingest_seconds": wall_again, "loadavg_before": load_before,
+            "loadavg_after": load_after}
 
 
 def bench_query(tmp: Path, n_fits: int, n_queries: int) -> dict[str, Any]:
@@ -214,10 +254,28 @@ def _only_query() -> None:  # python tests/bench/bench_index.py --only-query
         print(json.dumps(bench_query(Path(t), 100_000, 1000), indent=1))
 
 
+def _only_ingest(n_scans: int) -> None:  # python tests/bench/bench_index.py --only-ingest
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _common import write_json
+
+    with tempfile.TemporaryDirectory(prefix="bench-index-") as t:
+        r = bench_ingest(Path(t), n_scans, jobs=2)
+    r["versions"] = fit_versions()
+    print(json.dumps(r, indent=1))
+    print(f"ingest (2 jobs, 4,000-pt meshes): {r['scans_per_s']:.1f} scans/s (target >= 20: "
+          f"{'met' if r['scans_per_s'] >= 20 else 'NOT met'}); load "
+          f"{r['loadavg_before'][0]:.2f} before, {r['loadavg_after'][0]:.2f} after")
+    path = write_json("index_ingest", {
+        "command": "python tests/bench/bench_index.py --only-ingest", "ingest": r})
+    print(f"wrote {path}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller sizes (smoke run)")
     ap.add_argument("--only-query", action="store_true", help="only the 100k query benchmark")
+    ap.add_argument("--only-ingest", action="store_true",
+                    help="only the ingest benchmark (uses both cores; results/index_ingest.json)")
     ap.add_argument("--scale", action="store_true",
                     help="index at scale: auto index per size -> results/index_scale.json")
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
@@ -231,12 +289,15 @@ def main() -> None:
     if args.only_query:
         _only_query()
         return
+    if args.only_ingest:
+        _only_ingest(40 if args.quick else 120)
+        return
     n_fits = 10_000 if args.quick else 100_000
     with tempfile.TemporaryDirectory(prefix="bench-index-") as t:
         tmp = Path(t)
         res: dict[str, Any] = {
             "host": platform.node(), "cpus": os.cpu_count(), "python": platform.python_version(),
-            "shapelib": shapelib.__version__,
+            "shapelib": shapelib.__version__, "versions": fit_versions(),
         }
         res["ingest"] = bench_ingest(tmp, 40 if args.quick else 120, jobs=2)
         res["query"] = bench_query(tmp, n_fits, 200 if args.quick else 1000)
@@ -244,7 +305,7 @@ def main() -> None:
         res["real_scans"] = bench_real_scans(tmp)
     q, ing, lib, real = res["query"], res["ingest"], res["library"], res["real_scans"]
     rows = [
-        ("ingest (2 jobs, 4,000-pt clouds)", f"{ing['scans_per_s']:.1f} scans/s", ">= 20",
+        ("ingest (2 jobs, 4,000-pt meshes)", f"{ing['scans_per_s']:.1f} scans/s", ">= 20",
          ing["scans_per_s"] >= 20),
         (f"query p50 flat @ {q['fits']:,} fits", f"{q['flat_p50_ms']:.3f} ms", "<= 2 ms",
          q["flat_p50_ms"] <= 2),
