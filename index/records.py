@@ -83,20 +83,26 @@ class FitRecord:
     uid: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
-    def to_experiment(self, *, scan_id: int, rerun_of: int | None = None) -> Experiment:
-        """A new ORM row for this record."""
+    def row(self, *, scan_id: int, rerun_of: int | None = None) -> dict[str, Any]:
+        """The column values of a new ``experiments`` row for this record (``id`` and
+        ``created_at`` are left to the database and the column default)."""
         import uuid
 
-        return Experiment(
-            uid=self.uid or uuid.uuid4().hex, scan_id=scan_id, rerun_of=rerun_of,
-            model=self.model, dedup_key=self.dedup_key, fit_kwargs=self.fit_kwargs,
-            config=self.config, seed=self.seed, versions=self.versions, host=self.host,
-            started_at=self.started_at, finished_at=self.finished_at, runtime_s=self.runtime_s,
-            nfev=self.nfev, status=self.status, success=self.success, message=self.message,
-            params=self.params, eof=self.eof, metrics=self.metrics, signature=self.signature,
-            signature_space=self.signature_space, signature_version=self.signature_version,
-            signature_dim=self.signature_dim,
-        )
+        return {
+            "uid": self.uid or uuid.uuid4().hex, "scan_id": scan_id, "rerun_of": rerun_of,
+            "model": self.model, "dedup_key": self.dedup_key, "fit_kwargs": self.fit_kwargs,
+            "config": self.config, "seed": self.seed, "versions": self.versions,
+            "host": self.host, "started_at": self.started_at, "finished_at": self.finished_at,
+            "runtime_s": self.runtime_s, "nfev": self.nfev, "status": self.status,
+            "success": self.success, "message": self.message, "params": self.params,
+            "eof": self.eof, "metrics": self.metrics, "signature": self.signature,
+            "signature_space": self.signature_space,
+            "signature_version": self.signature_version, "signature_dim": self.signature_dim,
+        }
+
+    def to_experiment(self, *, scan_id: int, rerun_of: int | None = None) -> Experiment:
+        """A new ORM row for this record."""
+        return Experiment(**self.row(scan_id=scan_id, rerun_of=rerun_of))
 
 
 def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],

@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import CursorResult, bindparam, insert, select
 from sqlalchemy.exc import DatabaseError, IntegrityError, OperationalError
+from sqlalchemy.orm import Session
 
 from . import catalog, exchange, executors, maintenance, query
 from .codec import POINTS_CODEC, compress_points
@@ -25,7 +26,7 @@ from .errors import BadRequest, Conflict, StoreError
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
 from .settings import StoreSettings, load_settings
-from .sync import IndexManager, bump_state
+from .sync import IndexManager, bump_states
 from .vectors import IndexFiles
 from .worker import FileTask, Prepared
 
@@ -34,6 +35,15 @@ SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts",
                  ".txt", ".xyz")
 
 ProgressFn = Callable[[dict[str, Any]], None]
+
+# Statements of the ingest writer, built once (values are bound per call).
+_SCAN_BY_SHA = (select(Scan.id, Scan.specimen_id, Specimen.name)
+                .join(Specimen, Scan.specimen_id == Specimen.id)
+                .where(Scan.sha256 == bindparam("sha")))
+_SPECIMEN_BY_NAME = select(Specimen.id, Specimen.label).where(Specimen.name == bindparam("name"))
+_KEYS_OF_SCAN = select(Experiment.dedup_key, Experiment.id).where(
+    Experiment.scan_id == bindparam("scan_id"), Experiment.dedup_key.is_not(None))
+_SPACE_DIM = select(IndexState.dim).where(IndexState.space == bindparam("space"))
 
 
 def expand_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
@@ -140,8 +150,9 @@ class ShapeDB:
         n_samples : int
             Surface samples drawn from meshes.
         jobs : int
-            Worker processes (1 = in process); with ``executor="dask"`` and no scheduler, the
-            workers of the LocalCluster started (at least 2).
+            Fits at a time: 1 = in process; ``n > 1`` = this process and ``n - 1`` worker
+            processes (see :mod:`index.executors`); with ``executor="dask"`` and no
+            scheduler, the workers of the LocalCluster started (at least 2).
         save_every : int
             Write the index files after this many stored specimens (and at the end).
         progress : callable, optional
@@ -261,48 +272,58 @@ class ShapeDB:
         self.index.touch({r.signature_space for r in prep.records})
         return item
 
-    def _write(self, s: Any, prep: Prepared, item: dict[str, Any], *, name: str,
+    def _write(self, s: Session, prep: Prepared, item: dict[str, Any], *, name: str,
                label: str | None, meta: dict[str, Any] | None) -> None:
+        """Store one prepared input in the session's transaction, with prebuilt Core
+        statements on its connection (the ORM's unit of work and statement building cost
+        more than the SQL itself here, for rows that are only ever inserted)."""
         assert prep.points is not None
         pts = prep.points
-        scan = s.scalar(select(Scan).where(Scan.sha256 == prep.sha256))
+        c = s.connection()
+        scan = c.execute(_SCAN_BY_SHA, {"sha": prep.sha256}).first()
         if scan is None:
-            spec = s.scalar(select(Specimen).where(Specimen.name == name))
+            spec = c.execute(_SPECIMEN_BY_NAME, {"name": name}).first()
             if spec is None:
-                spec = Specimen(name=name, label=label, meta=dict(meta or {}))
-                s.add(spec)
+                spec_id = _new_id(c.execute(insert(Specimen), {
+                    "name": name, "label": label, "meta": dict(meta or {})}))
             elif label is not None and spec.label != label:
                 raise Conflict(f"specimen {name!r} exists with label {spec.label!r}, "
                                f"not {label!r}")
+            else:
+                spec_id = spec.id
             info = prep.info
-            scan = Scan(specimen=spec, sha256=prep.sha256, n_points=int(pts.shape[0]),
-                        dim=int(pts.shape[1]),
-                        source_name=_source_name(info.get("source") or prep.task.path),
-                        source_format=info.get("format"), sampling=prep.sampling,
-                        info=info, points_codec=POINTS_CODEC,
-                        points=prep.blob or compress_points(pts))
-            s.add(scan)
-            s.flush()
-        existing = dict(s.execute(select(Experiment.dedup_key, Experiment.id).where(
-            Experiment.scan_id == scan.id, Experiment.dedup_key.is_not(None))).all())
-        new = []
+            scan_id = _new_id(c.execute(insert(Scan), {
+                "specimen_id": spec_id, "sha256": prep.sha256, "n_points": int(pts.shape[0]),
+                "dim": int(pts.shape[1]),
+                "source_name": _source_name(info.get("source") or prep.task.path),
+                "source_format": info.get("format"), "sampling": prep.sampling, "info": info,
+                "points_codec": POINTS_CODEC, "points": prep.blob or compress_points(pts)}))
+            spec_name = name
+        else:
+            scan_id, spec_id, spec_name = scan
+        existing = dict(c.execute(_KEYS_OF_SCAN, {"scan_id": scan_id}).all())
+        new: list[int] = []
+        changes: dict[str, tuple[int, int, int]] = {}
         for rec in prep.records:
             if rec.dedup_key in existing:
                 continue
-            st = s.get(IndexState, rec.signature_space)
-            if st is not None and st.dim != rec.signature_dim:
-                raise Conflict(f"signature space {rec.signature_space!r} has dimension "
-                               f"{st.dim}, this fit gives {rec.signature_dim}")
-            e = rec.to_experiment(scan_id=scan.id)
-            s.add(e)
-            new.append(e)
-            bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
-                       version=rec.signature_version)
-        s.flush()
-        ids = [e.id for e in new] + [existing[k] for k in prep.keys if k in existing]
+            sp = rec.signature_space
+            if sp not in changes:
+                dim = c.scalar(_SPACE_DIM, {"space": sp})
+                if dim is not None and dim != rec.signature_dim:
+                    raise Conflict(f"signature space {sp!r} has dimension {dim}, this fit "
+                                   f"gives {rec.signature_dim}")
+                changes[sp] = (rec.signature_dim, rec.signature_version, 0)
+            elif changes[sp][0] != rec.signature_dim:
+                raise Conflict(f"signature space {sp!r} has dimension {changes[sp][0]}, "
+                               f"this fit gives {rec.signature_dim}")
+            new.append(_new_id(c.execute(insert(Experiment), rec.row(scan_id=scan_id))))
+            d, v, n = changes[sp]
+            changes[sp] = (d, v, n + 1)
+        bump_states(c, changes)
+        ids = new + [existing[k] for k in prep.keys if k in existing]
         item.update(status="stored" if new else "exists", fit_ids=sorted(set(ids)),
-                    specimen_id=scan.specimen_id, scan_id=scan.id, error=None,
-                    name=scan.specimen.name)
+                    specimen_id=spec_id, scan_id=scan_id, error=None, name=spec_name)
 
     # -- delegated services ----------------------------------------------------------------
     def query(self, **kwargs: Any) -> dict[str, Any]:
@@ -362,6 +383,13 @@ class ShapeDB:
 def _hidden(rel: Path) -> bool:
     """Hidden files and directories, and index directories, are not scans."""
     return any(part.startswith(".") or part.endswith(".faiss") for part in rel.parts)
+
+
+def _new_id(res: CursorResult[Any]) -> int:
+    """Primary key of the row a Core ``INSERT`` just wrote."""
+    key = res.inserted_primary_key
+    assert key is not None
+    return int(key[0])
 
 
 def _source_name(src: Any) -> str | None:

@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Engine, func, select, update
+from sqlalchemy import Connection, Engine, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from .codec import signature_array
@@ -48,6 +48,22 @@ def bump_state(session: Session, *, space: str, dim: int, version: int, deleted:
     if deleted:
         values["delete_seq"] = IndexState.delete_seq + count
     session.execute(update(IndexState).where(IndexState.space == space).values(**values))
+
+
+_BUMP = (update(IndexState).where(IndexState.space == bindparam("sp"))
+         .values(seq=IndexState.seq + bindparam("n"), updated_at=bindparam("now")))
+
+
+def bump_states(conn: Connection, changes: dict[str, tuple[int, int, int]]) -> None:
+    """:func:`bump_state` on a Core connection for several spaces at once:
+    ``changes[space] = (dim, version, count)`` (additions only; the ingest writer)."""
+    now = utcnow()
+    for space, (dim, version, count) in changes.items():
+        if conn.execute(_BUMP, {"sp": space, "n": count, "now": now}).rowcount == 0:
+            conn.execute(insert(IndexState), {
+                "space": space, "uid": uuid.uuid4().hex, "dim": dim, "version": version,
+                "seq": count, "delete_seq": 0, "index_type": AUTO, "index_options": {},
+                "updated_at": now})
 
 
 def _vectors(session: Session, space: str, dim: int, where: Any) -> tuple[np.ndarray, np.ndarray]:
