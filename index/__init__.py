@@ -10,9 +10,24 @@ Use :class:`ShapeDB`::
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from .errors import BadRequest, Conflict, IndexCorrupt, NotFound, SchemaOutdated, StoreError
 from .settings import StoreSettings, load_settings
-from .store import ShapeDB, expand_paths
+
+if TYPE_CHECKING:
+    from .store import ShapeDB, expand_paths
+
+
+def __getattr__(name: str) -> Any:
+    """PEP 562: the store (Alembic, FAISS, every service module) is imported on first use,
+    so that ingest worker processes, which only need :mod:`index.worker`, start lighter."""
+    if name in ("ShapeDB", "expand_paths"):
+        from . import store
+
+        return getattr(store, name)
+    raise AttributeError(f"module 'index' has no attribute {name!r}")
+
 
 __all__ = [
     "BadRequest",

@@ -3,14 +3,20 @@
 Every executor only *prepares* inputs (load, hash, fit: :func:`index.worker.prepare`) and
 hands the picklable :class:`~index.worker.Prepared` results back in input order; the
 coordinating process writes them (one transaction per specimen), so workers never need write
-access to the database.  At most ``4 x workers`` inputs are in flight, which bounds the memory
-of loaded point clouds waiting to be written.
+access to the database.  At most ``4 x workers`` inputs are in flight (plus
+:data:`LOCAL_AHEAD` prepared here), which bounds the memory of loaded point clouds waiting to
+be written.
 
 Executors
 ---------
 ``local`` (default)
-    ``jobs == 1``: in process.  ``jobs > 1``: a ``ProcessPoolExecutor`` of ``jobs`` workers
-    (``forkserver`` start method on POSIX).
+    ``jobs == 1``: in process.  ``jobs > 1``: ``jobs`` fits at a time, this process and a
+    ``ProcessPoolExecutor`` of ``jobs - 1`` workers (``forkserver`` start method on POSIX,
+    so no worker inherits this process's threads, locks or database connections).  This
+    process fits whatever the workers have not taken yet when it has nothing to write: it
+    works from the first input on, while the forkserver starts (importing numpy, scipy,
+    trimesh and the store takes ~1 s of CPU, once: the forkserver preloads them and every
+    worker forks from it warm), and the two cores stay busy without a third process.
 ``dask``
     A ``distributed`` cluster: the scheduler at ``scheduler`` (``tcp://host:8786``), or, when
     no address is given, a ``LocalCluster`` of ``max(jobs, 2)`` single-threaded worker
@@ -24,10 +30,12 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import ExitStack
 from multiprocessing import get_context
+from multiprocessing.context import BaseContext
 from typing import Any
 
 from sqlalchemy import Engine
@@ -44,6 +52,17 @@ DASK_CONNECT_TIMEOUT_S = 20
 #: No dashboard; the scheduler's small HTTP server (health, metrics) on a free loopback port
 #: instead of 8787 (``dashboard_address=None`` alone still binds 127.0.0.1:8787).
 SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+
+#: Modules the forkserver imports before it forks any worker.  Python 3.11's forkserver does
+#: not preload ``__main__`` (it looks for a preparation key that is never set), so without this
+#: list every worker imported the store and the core itself: ~0.5-1.2 s of CPU per worker.
+#: Modules that cannot be imported are skipped by the forkserver.
+WORKER_PRELOAD = ("index.worker",)
+#: Modules a core imports on first use, preloaded too when it is the core.
+CORE_PRELOAD = {"shapelib": ("shapelib.fit", "shapelib.io", "shapelib.signature",
+                             "shapelib.canonical", "trimesh")}
+#: Prepared inputs this process may hold while it waits for an earlier one from a worker.
+LOCAL_AHEAD = 16
 
 Stream = Iterator[tuple[Prepared, str]]
 
@@ -66,15 +85,82 @@ def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: i
         for t, n in zip(tasks, names, strict=True):
             yield prepare(t, engine), n
     else:
-        yield from _pool(tasks, names, jobs=jobs)
+        yield from _pool(tasks, names, jobs=jobs, engine=engine)
 
 
-def _pool(tasks: list[FileTask], names: list[str], *, jobs: int) -> Stream:
-    ctx = get_context("forkserver" if os.name == "posix" else "spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+def _context(core: str) -> BaseContext:
+    if os.name != "posix":
+        return get_context("spawn")
+    ctx = get_context("forkserver")
+    # only takes effect when the forkserver starts (once per process)
+    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
+    return ctx
+
+
+def _ready(_: int) -> int:
+    return os.getpid()
+
+
+def _pool(tasks: list[FileTask], names: list[str], *, jobs: int, engine: Engine) -> Stream:
+    """``jobs - 1`` worker processes plus this one; results in input order."""
+    n_workers = jobs - 1
+    ctx = _context(tasks[0].core)
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx,
                              initializer=init_worker) as pool:
-        yield from _windowed(lambda t: pool.submit(prepare, t), lambda f, _t: f.result(),
-                             tasks, names, window=4 * jobs)
+        # Starting the workers blocks until the forkserver has imported everything; do it
+        # on a thread so that this one fits meanwhile.
+        started = threading.Event()
+        failed: list[BaseException] = []
+
+        def start() -> None:
+            try:
+                for f in [pool.submit(_ready, i) for i in range(n_workers)]:
+                    f.result()
+            except BaseException as exc:  # noqa: BLE001 - re-raised by the coordinator
+                failed.append(exc)
+            finally:
+                started.set()
+
+        starter = threading.Thread(target=start, name="shapelib-pool-start", daemon=True)
+        starter.start()
+        try:
+            yield from _shared(tasks, names, submit=lambda t: pool.submit(prepare, t),
+                               local=lambda t: prepare(t, engine), started=started,
+                               failed=failed, window=4 * n_workers)
+        finally:
+            starter.join()
+
+
+def _shared(tasks: list[FileTask], names: list[str], *,
+            submit: Callable[[FileTask], Future[Prepared]],
+            local: Callable[[FileTask], Prepared], started: threading.Event,
+            failed: list[BaseException], window: int) -> Stream:
+    """Yield ``(prepared, name)`` in input order; inputs are taken from the front by the
+    workers (``submit``, at most ``window`` in flight once ``started``) and by this process
+    (``local``) whenever the next result is not ready and it holds fewer than
+    :data:`LOCAL_AHEAD` prepared inputs."""
+    n = len(tasks)
+    claim = out = 0  # next input nobody has taken; next input to yield
+    futures: dict[int, Future[Prepared]] = {}
+    ahead: dict[int, Prepared] = {}
+    while out < n:
+        if started.is_set():
+            if failed:
+                raise failed[0]
+            while claim < n and len(futures) < window:
+                futures[claim] = submit(tasks[claim])
+                claim += 1
+        if out in ahead:
+            prep = ahead.pop(out)
+        elif out in futures and (futures[out].done() or claim == n
+                                 or len(ahead) >= LOCAL_AHEAD):
+            prep = futures.pop(out).result()
+        else:  # ``out`` is not taken yet (claim == out), or work ahead while it is fitted
+            ahead[claim] = local(tasks[claim])
+            claim += 1
+            continue
+        yield prep, names[out]
+        out += 1
 
 
 def _windowed(submit: Callable[[FileTask], Any], result: Callable[[Any, FileTask], Prepared],

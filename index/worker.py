@@ -7,18 +7,19 @@ to one thread per worker.
 
 from __future__ import annotations
 
+import gc
 import os
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine, bindparam, select
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import InterfaceError, OperationalError
 
 from .codec import canonical_points, compress_points, points_sha256
-from .db import make_engine, read_session
+from .db import make_engine, snapshot_reader
 from .models import Experiment, Scan
 from .records import FitRecord, dedup_key, default_model, load_core, run_fit
 from .settings import sqlite_file
@@ -58,12 +59,16 @@ class Prepared:
 
 
 def init_worker() -> None:
-    """Process-pool initializer: one BLAS/OpenMP thread per worker."""
+    """Process-pool initializer: one BLAS/OpenMP thread per worker; the modules the worker
+    started with (preloaded by the forkserver) are left out of garbage collection."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
+    # ~10^5 long-lived objects (numpy, scipy, trimesh, SQLAlchemy) that every full
+    # collection would otherwise walk again: measured ~2.5 ms of GC per 4,000-point scan
+    gc.freeze()
 
 
 @lru_cache(maxsize=4)
@@ -90,13 +95,14 @@ def _known_keys(engine: Engine | None, sha: str) -> set[str]:
         return set()
 
 
+_STORED_KEYS = (select(Experiment.dedup_key).join(Scan, Experiment.scan_id == Scan.id)
+                .where(Scan.sha256 == bindparam("sha"), Experiment.dedup_key.is_not(None)))
+
+
 def stored_keys(engine: Engine, sha: str) -> set[str]:
     """Dedup keys of the original fits already stored for the scan ``sha``."""
-    with read_session(engine) as s:
-        return set(s.scalars(
-            select(Experiment.dedup_key).join(Scan, Experiment.scan_id == Scan.id)
-            .where(Scan.sha256 == sha, Experiment.dedup_key.is_not(None))
-        ))
+    with snapshot_reader(engine).connect() as c:  # one Core statement, no ORM session
+        return set(c.scalars(_STORED_KEYS, {"sha": sha}))
 
 
 def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
@@ -117,7 +123,6 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
             raise ValueError("points contain NaN or infinite coordinates")
         out.points, out.info = a, dict(info)
         out.sha256 = points_sha256(a)
-        out.blob = compress_points(a)  # in the worker: keeps the single writer lean
         out.sampling = {"n_samples": task.n_samples, "seed": task.seed}
         if engine is None and task.url is not None:
             engine = _reader(task.url)
@@ -129,6 +134,10 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
                 continue
             kwargs = {**task.options, "model": model, "seed": task.seed}
             out.records.append(run_fit(core, a, kwargs=kwargs, key=key))
+        if out.records or not have:
+            # the scan may be new: compress here, which keeps the single writer lean
+            # (every key stored means the scan is stored, and its points are not written)
+            out.blob = compress_points(a)
     except clean as exc:
         out.error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     except Exception as exc:  # noqa: BLE001 - a bad file must not stop the batch

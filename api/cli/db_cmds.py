@@ -71,7 +71,8 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @click.option("--meta", multiple=True, metavar="KEY=VALUE", help="Metadata of new specimens.")
 @click.option("--model", "models", multiple=True, help="Model(s) to fit (default by dimension).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Worker processes (local pool, or the Dask LocalCluster: at least 2).")
+              help="Fits at a time (local: this process plus N-1 worker processes; the "
+                   "Dask LocalCluster: N workers, at least 2).")
 @click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
               show_default=True,
               help="Where fits run: local processes or a Dask cluster (results are written "
