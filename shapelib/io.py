@@ -403,7 +403,10 @@ def _load_mesh(
         ):
             raise _garbled(name, "face indices out of range")
         # the vertices the faces use must be fine, else the sampled points would not be
-        used = vertices[np.unique(faces)]
+        # (a mask, not np.unique: the same rows in the same order, without the sort)
+        in_use = np.zeros(len(vertices), dtype=bool)
+        in_use[faces.ravel()] = True
+        used = vertices[in_use]
         _checked(used, f"{name} (mesh vertices)")
         areas = np.asarray(mesh.area_faces, dtype=np.float64)
         total = float(areas.sum())
