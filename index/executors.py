@@ -89,11 +89,29 @@ def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: i
 
 
 def _context(core: str) -> BaseContext:
+    """The start method of the local pool; on POSIX, starts the forkserver with the worker's
+    modules (and this process's main script, see :mod:`index._forkmain`) preloaded.  Only
+    the first start in a process chooses what is preloaded."""
     if os.name != "posix":
         return get_context("spawn")
+    from multiprocessing import forkserver, spawn
+
+    from ._forkmain import ENV
+
     ctx = get_context("forkserver")
-    # only takes effect when the forkserver starts (once per process)
-    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
+    main = spawn.get_preparation_data("ingest").get("init_main_from_path")
+    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ()),
+                                *(["index._forkmain"] if main else [])])
+    old = os.environ.get(ENV)
+    if main:
+        os.environ[ENV] = main
+    try:
+        forkserver.ensure_running()  # returns once started; the preloading goes on there
+    finally:
+        if old is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = old
     return ctx
 
 
