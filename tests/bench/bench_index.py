@@ -83,6 +83,31 @@ def write_meshes(d: Path, n_scans: int, seed: int = 0) -> dict[str, Any]:
             "n_samples": INGEST_SAMPLES, "seed": seed}
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process, its reaped children, and the multiprocessing forkserver
+    with the pool workers it reaped (Linux ``/proc``; the workers are its children)."""
+    import multiprocessing.forkserver as fs
+
+    t = os.times()
+    total = t.user + t.system + t.children_user + t.children_system
+    pid = getattr(getattr(fs, "_forkserver", None), "_forkserver_pid", None)
+    if pid:
+        for _ in range(50):  # until the forkserver has reaped the pool's workers
+            try:
+                kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+            except OSError:
+                break
+            if not kids:
+                break
+            time.sleep(0.05)
+        try:
+            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += sum(int(x) for x in f[11:15]) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
 def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
     """Wall time of ``db.ingest`` of a directory of meshes into an existing empty database,
     from opening it to closing it (every specimen committed, the FAISS index synced and
@@ -93,11 +118,13 @@ def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
     ShapeDB(path).close()  # schema created beforehand: not part of the batch
     load_before = os.getloadavg()
     done: list[float] = []
+    c0 = _cpu_seconds()
     t0 = time.perf_counter()
     with ShapeDB(path) as db:
         rep = db.ingest([d], jobs=jobs, n_samples=INGEST_SAMPLES,
                         progress=lambda _item: done.append(time.perf_counter() - t0))
     wall = time.perf_counter() - t0
+    cpu = _cpu_seconds() - c0
     t1 = time.perf_counter()
     with ShapeDB(path) as db:
         again = db.ingest([d], jobs=jobs, n_samples=INGEST_SAMPLES)
@@ -113,6 +140,10 @@ def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
     return {"scans": n_scans, "jobs": jobs, "inputs": inputs, "seconds": wall,
             "scans_per_s": n_scans / wall, "first_stored_s": done[0],
             "steady_scans_per_s": (len(done) - 1) / (done[-1] - done[0]),
+            # CPU of every process of the batch (this one, forkserver, workers): what a quiet
+            # machine would have to supply; under load it is inflated too (shared caches)
+            "cpu_s": cpu, "cpu_ms_per_scan": 1e3 * cpu / n_scans,
+            "cpu_share_of_2_cores": cpu / (2 * wall),
             "reingest_exists": again["exists"],
             "reingest_seconds": wall_again, "loadavg_before": load_before,
             "loadavg_after": load_after}
