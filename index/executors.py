@@ -15,8 +15,9 @@ Executors
     so no worker inherits this process's threads, locks or database connections).  This
     process fits whatever the workers have not taken yet when it has nothing to write: it
     works from the first input on, while the forkserver starts (importing numpy, scipy,
-    trimesh and the store takes ~1 s of CPU, once: the forkserver preloads them and every
-    worker forks from it warm), and the two cores stay busy without a third process.
+    numba, trimesh and the store and loading the compiled kernels takes ~2.5 s of CPU, once:
+    the forkserver preloads them and every worker forks from it warm), and the two cores stay
+    busy without a third process.
 ``dask``
     A ``distributed`` cluster: the scheduler at ``scheduler`` (``tcp://host:8786``), or, when
     no address is given, a ``LocalCluster`` of ``max(jobs, 2)`` single-threaded worker
@@ -53,10 +54,10 @@ DASK_CONNECT_TIMEOUT_S = 20
 #: instead of 8787 (``dashboard_address=None`` alone still binds 127.0.0.1:8787).
 SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
 
-#: Modules the forkserver imports before it forks any worker.  Python 3.11's forkserver does
-#: not preload ``__main__`` (it looks for a preparation key that is never set), so without this
-#: list every worker imported the store and the core itself: ~0.5-1.2 s of CPU per worker.
-#: Modules that cannot be imported are skipped by the forkserver.
+#: Modules the forkserver imports before it forks any worker (then :mod:`index._forkserver`
+#: warms the core and loads this process's main script there).  Without them every worker
+#: imported the store and the core itself: ~1.2 s of CPU per worker before the core's numba
+#: kernels, ~2.5 s with them.  Modules that cannot be imported are skipped by the forkserver.
 WORKER_PRELOAD = ("index.worker",)
 #: Modules a core imports on first use, preloaded too when it is the core.
 CORE_PRELOAD = {"shapelib": ("shapelib.fit", "shapelib.io", "shapelib.signature",
@@ -90,28 +91,29 @@ def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: i
 
 def _context(core: str) -> BaseContext:
     """The start method of the local pool; on POSIX, starts the forkserver with the worker's
-    modules (and this process's main script, see :mod:`index._forkmain`) preloaded.  Only
-    the first start in a process chooses what is preloaded."""
+    modules preloaded, the core warmed up and this process's main script loaded (see
+    :mod:`index._forkserver`).  Only the first start in a process decides what it holds."""
     if os.name != "posix":
         return get_context("spawn")
     from multiprocessing import forkserver, spawn
 
-    from ._forkmain import ENV
+    from ._forkserver import CORE_ENV, MAIN_ENV
 
     ctx = get_context("forkserver")
     main = spawn.get_preparation_data("ingest").get("init_main_from_path")
     ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ()),
-                                *(["index._forkmain"] if main else [])])
-    old = os.environ.get(ENV)
-    if main:
-        os.environ[ENV] = main
+                                "index._forkserver"])
+    env = {CORE_ENV: core, **({MAIN_ENV: main} if main else {})}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         forkserver.ensure_running()  # returns once started; the preloading goes on there
     finally:
-        if old is None:
-            os.environ.pop(ENV, None)
-        else:
-            os.environ[ENV] = old
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return ctx
 
 
