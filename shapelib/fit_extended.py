@@ -14,7 +14,13 @@ The pipeline (the method's progressive recovery, Table 1):
 
 EOFs are those of :mod:`shapelib.eof`, with the latitude exponent ``f`` at each point's own
 angle in the exponent correction (``1 - F^f``; the radial residual ``|p| (1 - F^(-f/2))`` is the
-exact distance along the ray for this model).
+exact distance along the ray for this model), and in 2D ``"orthogonal"`` (the default there):
+the signed distance to the nearest curve point (:mod:`shapelib.contour`).  An orthogonal fit
+runs its plain stage on ``eof2`` and then refines level 1 (still a plain superellipse) in the
+orthogonal distance before raising ``p``.  Measured on the Momocs outlines: every EOF along the
+ray overstates the error where the ray grazes the outline (the ends of elongated shapes,
+concavities), and the progression in ``eof2`` ended with 1.6x the contour error of the same
+progression in the orthogonal distance.
 
 Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3)]`` (rotation
 ``R0 exp(v)``); 2D: ``[ln a (2), c (p), phi, t (2)]``.
@@ -30,8 +36,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ._threads import single_threaded_blas
+from .contour import orthogonal_residuals
 from .defaults import TOL
-from .eof import check_eof
+from .eof import EOF_NAMES, check_eof
 from .errors import InvalidParameterError
 from .extended import ExtendedParams, log_implicit_ext
 from .params import SuperquadricParams
@@ -82,6 +89,28 @@ class ExtendedDefaults:
 
 
 EXT = ExtendedDefaults()
+
+
+#: EOFs of the extended fit: those of :mod:`shapelib.eof` and, in 2D, ``"orthogonal"``, the
+#: signed distance from each point to the nearest curve point (:mod:`shapelib.contour`).
+EXT_EOF_NAMES = (*EOF_NAMES, "orthogonal")
+
+
+def check_ext_eof(name: str | None, dim: int) -> str:
+    """Validate the EOF of an extended fit; ``None`` gives the default (3D ``"eof3"``, 2D
+    ``"orthogonal"``)."""
+    if name is None:
+        return "eof3" if dim == 3 else "orthogonal"
+    key = str(name).lower()
+    if key == "orthogonal":
+        if dim != 2:
+            raise InvalidParameterError("eof 'orthogonal' is defined for 2D (extended "
+                                        "superellipse) fits only")
+        return key
+    if key not in EXT_EOF_NAMES:
+        raise InvalidParameterError(f"eof must be one of {', '.join(EXT_EOF_NAMES)}; got "
+                                    f"{name!r}")
+    return check_eof(key)
 
 
 # ------------------------------------------------------------------------------ problem
@@ -195,9 +224,20 @@ class ExtendedProblem:
         rot = self.rotation(theta)
         y = self.x - theta[-d:]
         p = y @ rot
+        jac = np.empty((0, self.n))
+        if self.eof == "orthogonal":  # 2D only: signed distance to the nearest curve point
+            o = orthogonal_residuals(p, size, theta[sc[0]], derivatives=jacobian)
+            r = o.r
+            if jacobian:
+                d_rot, d_t = pose_derivatives(d, theta[sr], y, o.normal, rot, p)
+                jac = np.hstack([o.d_lnsize, o.d_c, d_rot, d_t])
+            if self.sqrt_w is not None:
+                r = r * self.sqrt_w
+                if jacobian:
+                    jac = jac * self.sqrt_w[:, None]
+            return r, jac
         li = log_implicit_ext(p, size, [theta[s] for s in sc], derivatives=jacobian)
         lf, e = li.lf, li.e
-        jac = np.empty((0, self.n))
         if self.eof == "eof1":
             f = np.exp(np.minimum(lf, 700.0))
             r = 1.0 - f
@@ -396,7 +436,7 @@ def _to_norm(pw: ExtendedParams, centre: np.ndarray, scale: float) -> ExtendedPa
 def ext_eof_value(params: ExtendedParams, x: np.ndarray, eof: str,
                   weights: np.ndarray | None = None) -> float:
     """EOF of an extended model on world points ``x`` (N, d): ``sum_i w_i r_i^2``."""
-    prob = ExtendedProblem(x=np.asarray(x, float), eof=check_eof(eof),
+    prob = ExtendedProblem(x=np.asarray(x, float), eof=check_ext_eof(eof, params.dim),
                            counts=tuple(len(c) for c in params.control_lists),
                            r0=params.rotation if params.dim == 3 else np.eye(3),
                            sqrt_w=None if weights is None else np.sqrt(weights))
@@ -416,7 +456,8 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     points : (N, 3) or (N, 2) array_like
     seed, eof, optimizer, robust, multistart, max_nfev
         As in :func:`shapelib.fit` (they drive the plain stage too; ``max_nfev`` is the LM
-        budget of each level, default 60).
+        budget of each level, default 60).  ``eof`` may also be ``"orthogonal"`` in 2D (the
+        2D default; see the module docstring); the 3D default is ``"eof3"``.
     control_points : int or (int, int)
         ``(min, max)`` control values per exponent function (an int means ``(1, max)``).
     rel_tol : float >= 0
@@ -454,7 +495,10 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
                                     f"{', '.join(sorted(unknown))}")
     x = check_points(points)
     dim = x.shape[1]
-    eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
+    eof_name = check_ext_eof(eof, dim)
+    # the plain stage knows the EOFs of shapelib.eof only; an orthogonal fit starts from the
+    # exponent-corrected one and refines level 1 in the orthogonal distance
+    plain_eof = "eof2" if eof_name == "orthogonal" else eof_name
     level_nfev = int(max_nfev) if max_nfev is not None else EXT.level_max_nfev
     if level_nfev < 1:
         raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
@@ -465,7 +509,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         ga_opts["generations"] = generations
     check_points(x, dim=dim, n_params=(9 if dim == 3 else 5) + 2 * pmin)
 
-    plain = plain_fit(x, model="superquadric", seed=seed, eof=eof_name, optimizer=opt,
+    plain = plain_fit(x, model="superquadric", seed=seed, eof=plain_eof, optimizer=opt,
                       robust=robust, multistart=multistart, max_nfev=max_nfev, **ga_opts)
     norm = plain.metrics["normalisation"]
     centre, scale = np.asarray(norm["centre"]), float(norm["scale"])
@@ -474,6 +518,11 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     rng = np.random.default_rng(seed)
     weights = np.asarray(plain.weights, float)
     use_weights = plain.metrics.get("robust_iters", 0) > 0
+    if use_weights and np.mean(weights >= TOL.robust_min_weight) < 0.5:
+        # Outliers are a minority by definition; a robust stage that rejected most points
+        # (seen on Momocs outlines, whose uneven spacing trips the sparse-point test) has
+        # no inlier model to refine.
+        use_weights, weights = False, np.ones(len(x))
     plain_n = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
     nfev = int(plain.nfev)
     lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev,
@@ -491,10 +540,22 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         rms = float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan")
         return ext_eof_value(pw, x, eof_name, w), rms
 
+    work = _subset(n, EXT.level_points, rng)
+    plain_time, plain_nfev = plain.runtime_s, int(plain.nfev)
+    if eof_name == "orthogonal":  # level 1 (still a plain superellipse) in the final metric
+        tl = time.perf_counter()
+        sw = np.sqrt(weights[work]) if use_weights else None
+        with single_threaded_blas():
+            ref, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
+                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev})
+        if use_weights:
+            weights = _em_weights(ref, xn, weights, eof_name)
+        plain_n, plain_nfev = ref, plain_nfev + k
+        nfev += k
+        plain_time += time.perf_counter() - tl
     ew, rms = world_eof(plain_n, weights)
     success = bool(plain.success)
-    plain_rec = _level_record(world(plain_n), 1, ew, rms, plain.nfev, plain.runtime_s, True)
-    work = _subset(n, EXT.level_points, rng)
+    plain_rec = _level_record(world(plain_n), 1, ew, rms, plain_nfev, plain_time, True)
     frames = _frames(plain_n) if multistart and pmax >= 2 else [plain_n]
     runs = []
     with single_threaded_blas():
@@ -515,7 +576,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
             nfev += k
             success, message = ok, msg
             if use_weights:
-                weights = _em_weights(pol, xn, weights)
+                weights = _em_weights(pol, xn, weights, eof_name)
             ew, rms = world_eof(pol, weights)
             i = next(j for j, h in enumerate(history) if h["control_points"] == p_best)
             history[i] = _level_record(world(pol), p_best, ew, rms, history[i]["nfev"] + k,
@@ -545,6 +606,11 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "residual_profile": residual_profile(representative(best), x).tolist(),
         "residual_profile_version": 1,
     }
+    if dim == 2:  # RMS distance to the nearest curve point, world units
+        od = orthogonal_residuals(best.to_object(x), best.size, best.controls,
+                                  derivatives=False).r
+        metrics["rms_orthogonal"] = (float(np.sqrt(np.mean(od[inl] ** 2))) if inl.any()
+                                     else float("nan"))
     w_ro = np.array(weights, copy=True)
     w_ro.setflags(write=False)
     inl.setflags(write=False)
@@ -573,7 +639,7 @@ def _progress(frame: ExtendedParams, plain: ExtendedParams, plain_eof: float, xn
         new, k, ok, msg = _fit_level(cur, xn[work], sw, eof, p, o)
         nfev += k
         if use_weights:
-            weights = _em_weights(new, xn, weights)
+            weights = _em_weights(new, xn, weights, eof)
         ew, rms = world_eof(new, weights)
         improved = (best_eof - ew) / max(best_eof, 1e-300) >= rel_tol
         history.append(_level_record(_scaled(new, o), p, ew, rms, k, time.perf_counter() - tl,
@@ -621,11 +687,17 @@ def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, 
     return prob.unpack(th), k, ok, msg
 
 
-def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """One EM update of the inlier probabilities from the current model's radial residuals."""
+def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
+                eof: str = "eof2") -> np.ndarray:
+    """One EM update of the inlier probabilities from the current model's residuals (the
+    orthogonal distance for an orthogonal fit, else the radial one)."""
     from .fit_lsq import mixture_weights
 
-    d = model.radial_distance(xn)
+    if eof == "orthogonal":
+        d = orthogonal_residuals(model.to_object(xn), model.size, model.controls,
+                                 derivatives=False).r
+    else:
+        d = model.radial_distance(xn)
     sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)
     pi_in = float(np.clip(weights.mean(), 0.05, 0.999))
     if model.dim == 3:

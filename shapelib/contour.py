@@ -1,0 +1,196 @@
+"""Orthogonal (geometric) distance from points to an extended superellipse, with derivatives.
+
+The algebraic EOFs of :mod:`shapelib.eof` and the radial distance all measure along the ray
+through the model's centre.  On outlines that are far from a superellipse (bottles, fish,
+mandibles) the ray meets the curve at a grazing angle near the ends and in concavities, so they
+overstate the error there and the fit trades a good match in one place for a poor one elsewhere.
+What a user sees, and what the 2D benchmark measures, is the distance to the nearest curve
+point.  This module computes that distance and its exact derivatives, for the ``"orthogonal"``
+EOF of the 2D extended fit.
+
+The curve in the object frame, at the polar angle ``t`` of the scaled point ``u = p / a`` (see
+:mod:`shapelib.extended`)::
+
+    q(t) = (cos t, sin t),  e = f(t)   (the exponent spline)
+    L(t) = log(|cos t|^(2/e) + |sin t|^(2/e)),   G(t) = exp(-e L / 2)
+    s(t) = a * q(t) * G(t)
+
+For a data point ``p`` the foot ``t*`` minimises ``|p - s(t)|``: the nearest vertex of a dense
+sampling, then Gauss-Newton steps on ``t``.  The residual is the signed distance along the
+outward normal ``n`` at the foot, ``r = n . (p - s(t*))``.  Because ``p - s(t*)`` is parallel to
+``n`` at the foot, the movement of the foot and of the normal drop out of the first derivative
+(the envelope theorem), so ``dr/dtheta = -n . ds/dtheta`` at fixed ``t`` for the shape
+parameters and ``n . dp/dtheta`` for the pose: the Jacobian is exact at converged feet, and it is
+tested against finite differences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .defaults import TOL
+from .extended import EPS_FLOOR
+from .spline import longitude_spline, positive
+
+#: Curve vertices of the foot search (equally spaced in the scaled polar angle).  With the
+#: Gauss-Newton refinement the feet are exact to rounding; 512 only has to put the start in the
+#: right basin of the nearest curve point (measured: 256 and 1024 give the same fits on the
+#: Momocs outlines).
+FOOT_GRID = 512
+
+#: Gauss-Newton steps refining each foot from its grid vertex.
+FOOT_STEPS = 3
+
+
+@dataclass(frozen=True)
+class CurvePoints:
+    """Curve points of a 2D extended model at scaled polar angles, and their derivatives.
+
+    Attributes
+    ----------
+    s : (N, 2) float
+        Object-frame curve points ``s(t)``.
+    ds_dt : (N, 2) float
+        Tangents ``ds/dt``.
+    dlng_de : (N,) float
+        ``d log G / d e`` (the control derivative is ``s * dlng_de * de_dc``).
+    de_dc : (N, p) float or empty
+        ``d e / d c`` at each angle (empty unless asked for).
+    """
+
+    s: np.ndarray
+    ds_dt: np.ndarray
+    dlng_de: np.ndarray
+    de_dc: np.ndarray
+
+
+def curve_points(size: np.ndarray, controls: np.ndarray, t: np.ndarray,
+                 control_derivatives: bool = False) -> CurvePoints:
+    """Object-frame points of the extended superellipse at scaled polar angles ``t`` (N,).
+
+    Parameters
+    ----------
+    size : (2,) float
+        Semi-axes.
+    controls : (p,) float
+        Control values of ``f(theta)``.
+    t : (N,) float
+        Polar angles (radians) of the scaled point ``p / a``.
+    control_derivatives : bool
+        Also return the spline basis ``de/dc``.
+    """
+    t = np.asarray(t, float).ravel()
+    c = np.asarray(controls, float)
+    spl = longitude_spline(len(c))
+    raw, raw_t = spl.values(c, t)
+    e, de_ds = positive(raw, EPS_FLOOR)
+    e_t = de_ds * raw_t
+    cos, sin = np.cos(t), np.sin(t)
+    ac = np.maximum(np.abs(cos), TOL.tiny)
+    as_ = np.maximum(np.abs(sin), TOL.tiny)
+    lc, ls = np.log(ac), np.log(as_)
+    a_ = 2.0 * lc / e
+    b_ = 2.0 * ls / e
+    lg = np.logaddexp(a_, b_)
+    sx = np.exp(a_ - lg)
+    sy = 1.0 - sx
+    # d log G / d e at fixed t; d L / d e = -(sx A + sy B) / e
+    dlng_de = 0.5 * (sx * a_ + sy * b_ - lg)
+    # sx tan t and sy cot t without dividing by a vanishing cosine or sine (2 / e > 1)
+    sx_tan = np.exp(a_ - lg - lc) * np.sign(cos) * sin
+    sy_cot = np.exp(b_ - lg - ls) * np.sign(sin) * cos
+    dlng_dt = sx_tan - sy_cot + dlng_de * e_t
+    g = np.exp(-0.5 * e * lg)
+    q = np.stack([cos, sin], axis=1)
+    dq = np.stack([-sin, cos], axis=1)
+    s = size * q * g[:, None]
+    ds_dt = size * (dq + q * dlng_dt[:, None]) * g[:, None]
+    if control_derivatives:
+        b, _ = spl.basis(t, derivative=False)
+        de_dc = de_ds[:, None] * b
+    else:
+        de_dc = np.empty((0, len(c)))
+    return CurvePoints(s=s, ds_dt=ds_dt, dlng_de=dlng_de, de_dc=de_dc)
+
+
+def foot_angles(size: np.ndarray, controls: np.ndarray, p: np.ndarray,
+                grid: int = FOOT_GRID, steps: int = FOOT_STEPS) -> np.ndarray:
+    """Scaled polar angles (N,) of the curve points nearest to object-frame points ``p``.
+
+    The nearest of ``grid`` curve vertices, then ``steps`` Gauss-Newton steps on
+    ``|p - s(t)|^2``, each kept within one grid spacing of the vertex.
+    """
+    from scipy.spatial import cKDTree
+
+    tg = np.linspace(-np.pi, np.pi, int(grid), endpoint=False)
+    verts = curve_points(size, controls, tg).s
+    _, k = cKDTree(verts).query(p)
+    t = tg[k]
+    h = 2.0 * np.pi / grid
+    lo, hi = t - h, t + h
+    n, dt = len(t), 1e-5
+    for _ in range(int(steps)):
+        # Newton on g(t) = (s - p) . s' with s'' by a central difference (one call for the
+        # three angle sets); Gauss-Newton (s'' dropped) where the curvature term would make
+        # the step go uphill
+        cp = curve_points(size, controls, np.concatenate([t, t + dt, t - dt]))
+        s, ds = cp.s[:n], cp.ds_dt[:n]
+        s2 = (cp.ds_dt[n:2 * n] - cp.ds_dt[2 * n:]) / (2.0 * dt)
+        d = s - p
+        num = np.sum(d * ds, axis=1)
+        gn = np.sum(ds**2, axis=1)
+        den = gn + np.sum(d * s2, axis=1)
+        den = np.where(den > 0.1 * gn, den, gn)
+        t = np.clip(t - num / np.maximum(den, 1e-300), lo, hi)
+    return t
+
+
+@dataclass(frozen=True)
+class OrthogonalResiduals:
+    """Signed orthogonal distances and what their derivatives need.
+
+    Attributes
+    ----------
+    r : (N,) float
+        ``n . (p - s)``: positive outside, object-frame units.
+    normal : (N, 2) float
+        Unit outward normals at the feet (``dr / dp``).
+    d_lnsize : (N, 2) float
+        ``dr / d log a``.
+    d_c : (N, p) float
+        ``dr / d c`` (empty unless asked for).
+    t : (N,) float
+        Foot angles.
+    """
+
+    r: np.ndarray
+    normal: np.ndarray
+    d_lnsize: np.ndarray
+    d_c: np.ndarray
+    t: np.ndarray
+
+
+def orthogonal_residuals(p: np.ndarray, size: np.ndarray, controls: np.ndarray,
+                         derivatives: bool = True) -> OrthogonalResiduals:
+    """Signed orthogonal distances (N,) of object-frame points ``p`` (N, 2) to the curve."""
+    p = np.asarray(p, float)
+    t = foot_angles(size, controls, p)
+    cp = curve_points(size, controls, t, control_derivatives=derivatives)
+    tan = cp.ds_dt
+    # outward normal of a counter-clockwise curve: the tangent turned clockwise
+    nrm = np.stack([tan[:, 1], -tan[:, 0]], axis=1)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    r = np.sum(nrm * (p - cp.s), axis=1)
+    if not derivatives:
+        z = np.empty((0, 2))
+        return OrthogonalResiduals(r, nrm, z, np.empty((0, len(controls))), t)
+    d_lnsize = -nrm * cp.s
+    ns = np.sum(nrm * cp.s, axis=1)
+    d_c = -(ns * cp.dlng_de)[:, None] * cp.de_dc
+    return OrthogonalResiduals(r, nrm, d_lnsize, d_c, t)
+
+
+__all__ = ["FOOT_GRID", "FOOT_STEPS", "CurvePoints", "OrthogonalResiduals", "curve_points",
+           "foot_angles", "orthogonal_residuals"]
