@@ -71,6 +71,10 @@ class ExtendedDefaults:
         so the surface passes through ``(+-a1, 0, 0)`` etc. and a good fit has every semi-axis
         within the cloud's reach; without the bound a poorly fitting cloud (several parts) can
         drift to slabs hundreds of times its size.
+    frame_levels : int
+        Levels that every starting frame (:func:`_frames`) runs before only the best one
+        goes on.  The wrong frame shows by then; measured on the 3D benchmark shapes: the same
+        errors as running every frame to the end at about half the time.
     level_points : int
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
@@ -85,6 +89,7 @@ class ExtendedDefaults:
     ga_generations: int = 40
     ga_points: int = 600
     level_points: int = 1000
+    frame_levels: int = 2
     size_max: float = 4.0
 
 
@@ -557,17 +562,14 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     success = bool(plain.success)
     plain_rec = _level_record(world(plain_n), 1, ew, rms, plain_nfev, plain_time, True)
     frames = _frames(plain_n) if multistart and pmax >= 2 else [plain_n]
-    runs = []
     with single_threaded_blas():
-        for fr in frames:  # every frame runs the whole progression; the best one wins
-            runs.append(_progress(fr, plain_n, ew, xn, work, weights, use_weights, eof_name,
-                                  pmin, pmax, rel_tol, patience, target, lm_opts, world_eof))
-        run = min(runs, key=lambda r: r["best"][1])
-        nfev += sum(r["nfev"] for r in runs)
-        history = [plain_rec, *run["history"]]
-        p_best, _, best_n = run["best"]
-        weights = run["weights"]
-        stopped, success, message = run["stopped"], run["success"] and success, run["message"]
+        run, k = _progress(frames, plain_n, ew, xn, work, weights, use_weights, eof_name, pmin,
+                           pmax, rel_tol, patience, target, lm_opts, world_eof)
+        nfev += k
+        history = [plain_rec, *run.history]
+        p_best, _, best_n = run.best
+        weights = run.weights
+        stopped, success, message = run.stopped, run.ok and success, run.msg
         if p_best > 1 and len(work) < n:  # final polish of the chosen level on every point
             tl = time.perf_counter()
             sw = np.sqrt(weights) if use_weights else None
@@ -622,40 +624,74 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     )
 
 
-def _progress(frame: ExtendedParams, plain: ExtendedParams, plain_eof: float, xn: np.ndarray,
-              work: np.ndarray, weights: np.ndarray, use_weights: bool, eof: str, pmin: int,
-              pmax: int, rel_tol: float, patience: int, target: float | None,
-              o: dict[str, Any], world_eof) -> dict[str, Any]:
-    """Levels ``max(2, pmin)..pmax`` from one starting frame, with the stopping rule."""
-    levels: list[tuple[int, float, ExtendedParams]] = [(1, plain_eof, plain)] if pmin == 1 else []
-    history: list[dict[str, Any]] = []
-    best_eof, cur = plain_eof, frame
-    stopped = "reached the maximum number of control points"
-    nfev, stall, ok, msg = 0, 0, True, ""
-    weights = weights.copy()
-    for p in range(max(2, pmin), pmax + 1):
+@dataclass
+class _Run:
+    """The progression from one starting frame: levels ``max(2, pmin)..`` one at a time, with
+    the stopping rule (see :func:`fit_extended`)."""
+
+    cur: ExtendedParams
+    best_eof: float
+    weights: np.ndarray
+    levels: list[tuple[int, float, ExtendedParams]]
+    history: list[dict[str, Any]] = field(default_factory=list)
+    nfev: int = 0
+    stall: int = 0
+    ok: bool = True
+    msg: str = ""
+    stopped: str = ""
+
+    def step(self, p: int, xn: np.ndarray, work: np.ndarray, use_weights: bool, eof: str,
+             rel_tol: float, patience: int, target: float | None, o: dict[str, Any],
+             world_eof) -> None:
         tl = time.perf_counter()
-        sw = np.sqrt(weights[work]) if use_weights else None
-        new, k, ok, msg = _fit_level(cur, xn[work], sw, eof, p, o)
-        nfev += k
+        sw = np.sqrt(self.weights[work]) if use_weights else None
+        new, k, self.ok, self.msg = _fit_level(self.cur, xn[work], sw, eof, p, o)
+        self.nfev += k
         if use_weights:
-            weights = _em_weights(new, xn, weights, eof)
-        ew, rms = world_eof(new, weights)
-        improved = (best_eof - ew) / max(best_eof, 1e-300) >= rel_tol
-        history.append(_level_record(_scaled(new, o), p, ew, rms, k, time.perf_counter() - tl,
-                                     improved))
-        levels.append((p, ew, new))
-        if ew < best_eof:  # warm-start the next level from the best model so far
-            cur, best_eof = new, ew
+            self.weights = _em_weights(new, xn, self.weights, eof)
+        ew, rms = world_eof(new, self.weights)
+        improved = (self.best_eof - ew) / max(self.best_eof, 1e-300) >= rel_tol
+        self.history.append(_level_record(_scaled(new, o), p, ew, rms, k,
+                                          time.perf_counter() - tl, improved))
+        self.levels.append((p, ew, new))
+        if ew < self.best_eof:  # warm-start the next level from the best model so far
+            self.cur, self.best_eof = new, ew
         if target is not None and ew <= target:
-            stopped = f"EOF reached the target {target:g}"
+            self.stopped = f"EOF reached the target {target:g}"
+            return
+        self.stall = 0 if improved else self.stall + 1
+        if self.stall >= patience:
+            self.stopped = (f"EOF improved by less than rel_tol={rel_tol:g} for {patience} "
+                            "level(s)")
+
+    @property
+    def best(self) -> tuple[int, float, ExtendedParams]:
+        return min(self.levels, key=lambda r: r[1])
+
+
+def _progress(frames: list[ExtendedParams], plain: ExtendedParams, plain_eof: float,
+              xn: np.ndarray, work: np.ndarray, weights: np.ndarray, use_weights: bool,
+              eof: str, pmin: int, pmax: int, rel_tol: float, patience: int,
+              target: float | None, o: dict[str, Any], world_eof) -> tuple[_Run, int]:
+    """Run the progression from every frame for ``EXT.frame_levels`` levels, then only the
+    best frame's on to ``pmax``; returns that run and the evaluations of all of them."""
+    runs = [_Run(cur=fr, best_eof=plain_eof, weights=weights.copy(),
+                 levels=[(1, plain_eof, plain)] if pmin == 1 else []) for fr in frames]
+    first, dropped = max(2, pmin), 0
+    for p in range(first, pmax + 1):
+        for r in runs:
+            if not r.stopped:
+                r.step(p, xn, work, use_weights, eof, rel_tol, patience, target, o, world_eof)
+        if p == first + EXT.frame_levels - 1 and len(runs) > 1:
+            keep = min(runs, key=lambda r: r.best[1])
+            dropped = sum(r.nfev for r in runs) - keep.nfev
+            runs = [keep]
+        if all(r.stopped for r in runs):
             break
-        stall = 0 if improved else stall + 1
-        if stall >= patience:
-            stopped = f"EOF improved by less than rel_tol={rel_tol:g} for {patience} level(s)"
-            break
-    return {"best": min(levels, key=lambda r: r[1]), "history": history, "nfev": nfev,
-            "weights": weights, "stopped": stopped, "success": ok, "message": msg}
+    run = min(runs, key=lambda r: r.best[1])
+    if not run.stopped:
+        run.stopped = "reached the maximum number of control points"
+    return run, dropped + sum(r.nfev for r in runs)
 
 
 def _scaled(pn: ExtendedParams, o: dict[str, Any]) -> ExtendedParams:
