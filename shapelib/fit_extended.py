@@ -72,9 +72,12 @@ class ExtendedDefaults:
         within the cloud's reach; without the bound a poorly fitting cloud (several parts) can
         drift to slabs hundreds of times its size.
     frame_levels : int
-        Levels that every starting frame (:func:`_frames`) runs before only the best one
+        3D: levels that every starting frame (:func:`_frames`) runs before only the best one
         goes on.  The wrong frame shows by then; measured on the 3D benchmark shapes: the same
-        errors as running every frame to the end at about half the time.
+        errors as running every frame to the end at about 0.65x the time.  2D frames differ
+        in the knots' phase, which matters at every level (pruning after two levels raised
+        the mean Momocs contour error at p = 10 from 0.051 to 0.052 and at p = 6 from 0.060
+        to 0.065), and 2D levels are cheap, so both run to the end.
     level_points : int
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
@@ -673,8 +676,9 @@ def _progress(frames: list[ExtendedParams], plain: ExtendedParams, plain_eof: fl
               xn: np.ndarray, work: np.ndarray, weights: np.ndarray, use_weights: bool,
               eof: str, pmin: int, pmax: int, rel_tol: float, patience: int,
               target: float | None, o: dict[str, Any], world_eof) -> tuple[_Run, int]:
-    """Run the progression from every frame for ``EXT.frame_levels`` levels, then only the
-    best frame's on to ``pmax``; returns that run and the evaluations of all of them."""
+    """Run the progression from every frame for ``EXT.frame_levels`` levels (3D; in 2D every
+    frame runs to the end), then only the best frame's on to ``pmax``; returns that run and
+    the evaluations of all of them."""
     runs = [_Run(cur=fr, best_eof=plain_eof, weights=weights.copy(),
                  levels=[(1, plain_eof, plain)] if pmin == 1 else []) for fr in frames]
     first, dropped = max(2, pmin), 0
@@ -682,7 +686,7 @@ def _progress(frames: list[ExtendedParams], plain: ExtendedParams, plain_eof: fl
         for r in runs:
             if not r.stopped:
                 r.step(p, xn, work, use_weights, eof, rel_tol, patience, target, o, world_eof)
-        if p == first + EXT.frame_levels - 1 and len(runs) > 1:
+        if xn.shape[1] == 3 and p == first + EXT.frame_levels - 1 and len(runs) > 1:
             keep = min(runs, key=lambda r: r.best[1])
             dropped = sum(r.nfev for r in runs) - keep.nfev
             runs = [keep]
