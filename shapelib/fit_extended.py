@@ -78,6 +78,9 @@ class ExtendedDefaults:
         in the knots' phase, which matters at every level (pruning after two levels raised
         the mean Momocs contour error at p = 10 from 0.051 to 0.052 and at p = 6 from 0.060
         to 0.065), and 2D levels are cheap, so both run to the end.
+    turn_ratio : float
+        3D: equatorial semi-axes closer than this ratio leave the frame's orientation about
+        its latitude axis ill-determined; :func:`_frames` then adds starts turned by +-pi/4.
     level_points : int
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
@@ -92,6 +95,7 @@ class ExtendedDefaults:
     ga_generations: int = 40
     ga_points: int = 600
     level_points: int = 1000
+    turn_ratio: float = 1.1
     frame_levels: int = 2
     size_max: float = 4.0
 
@@ -752,17 +756,28 @@ def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
 def _frames(plain: ExtendedParams) -> list[ExtendedParams]:
     """Starting frames that differ in which object axis carries the latitude (3D: each of the
     three axes as z, cyclically), or by a quarter turn (2D).  The plain model is symmetric under
-    these; the extended model is not, and the wrong choice is a local minimum."""
+    these; the extended model is not, and the wrong choice is a local minimum.
+
+    In 3D a frame whose two equatorial semi-axes are within ``EXT.turn_ratio`` of each other
+    also gets starts turned by +-pi/4 about its latitude axis: the plain fit's orientation in
+    that plane is then ill-determined, and the longitude spline's phase is a local minimum
+    (measured: a benchmark shape with semi-axes 0.80, 0.77, 0.87 ended at 1.1% of its size
+    from the 3 frames and at 0.03% with the turned starts)."""
     if plain.dim == 2:
         r = plain.rotation
         turn = np.array([[0.0, -1.0], [1.0, 0.0]])
         return [plain, plain.replace(size=plain.size[::-1], rotation=r @ turn)]
-    out = []
+    out, turned = [], []
     for perm in ([0, 1, 2], [1, 2, 0], [2, 0, 1]):
-        out.append(plain.replace(size=plain.size[perm], rotation=plain.rotation[:, perm],
-                                 controls_eta=[1.0], controls_omega=[1.0]) if perm != [0, 1, 2]
-                   else plain)
-    return out
+        fr = (plain.replace(size=plain.size[perm], rotation=plain.rotation[:, perm],
+                            controls_eta=[1.0], controls_omega=[1.0]) if perm != [0, 1, 2]
+              else plain)
+        out.append(fr)
+        a1, a2 = fr.size[0], fr.size[1]
+        if max(a1, a2) / min(a1, a2) < EXT.turn_ratio:
+            for ang in (np.pi / 4, -np.pi / 4):
+                turned.append(fr.replace(rotation=fr.rotation @ exp_so3(np.array([0, 0, ang]))))
+    return out + turned
 
 
 __all__ = ["EXT", "ExtendedDefaults", "ExtendedFitResult", "ExtendedProblem", "ext_eof_value",

@@ -126,3 +126,30 @@ def test_ga_and_hybrid_run(asym, optimizer):
 def test_argument_checks(asym, bad, match):
     with pytest.raises(InvalidParameterError, match=match):
         shapelib.fit(asym[0][:200], model="extended", **bad)
+
+
+def test_frames_turn_an_ill_determined_equator():
+    from shapelib.fit_extended import EXT, _frames
+
+    round_eq = ExtendedParams(size=[0.8, 0.78, 0.5], controls_eta=[1.0], controls_omega=[1.0])
+    frames = _frames(round_eq)
+    assert len(frames) == 5  # 3 latitude axes; the round equator (z) also turned by +-pi/4
+    for fr in frames[3:]:
+        rel = round_eq.rotation.T @ fr.rotation
+        np.testing.assert_allclose(rel[:, 2], [0, 0, 1], atol=1e-12)  # same latitude axis
+        assert abs(abs(rel[0, 0]) - np.cos(np.pi / 4)) < 1e-12
+    distinct = ExtendedParams(size=[1.0, 0.6, 0.3], controls_eta=[1.0], controls_omega=[1.0])
+    assert all(max(a, b) / min(a, b) >= EXT.turn_ratio
+               for a, b in ((1.0, 0.6), (0.6, 0.3), (0.3, 1.0)))
+    assert len(_frames(distinct)) == 3
+
+
+def test_near_spherical_shape_finds_the_longitude_phase():
+    # shape 15 of the benchmark: semi-axes within 14% of each other; from the three axis
+    # frames alone the fit ended at 1.1% of the largest semi-axis (a longitude-phase minimum)
+    pts, truth = generate_extended(
+        size=(0.79764768, 0.76616371, 0.8713442), controls_eta=(0.42522213, 1.47657942, 1.12269048),
+        controls_omega=(1.4519439, 0.98776216, 0.79958618, 0.56018313, 1.28499135), n=4000,
+        noise=0.005, pose="random", seed=15)
+    res = shapelib.fit(pts, model="extended", control_points=(1, 10), seed=0)
+    assert surface_distance(res.params, truth) / 0.8713442 < 0.008
