@@ -19,8 +19,8 @@ the signed distance to the nearest curve point (:mod:`shapelib.contour`).  An or
 runs its plain stage on ``eof2`` and then refines level 1 (still a plain superellipse) in the
 orthogonal distance before raising ``p``.  Measured on the Momocs outlines: every EOF along the
 ray overstates the error where the ray grazes the outline (the ends of elongated shapes,
-concavities), and the progression in ``eof2`` ended with 1.6x the contour error of the same
-progression in the orthogonal distance.
+concavities), and the progression in ``eof2`` ended with 1.2x the contour error of the same
+progression in the orthogonal distance (70 outlines; 1.35x on the quick benchmark's 21).
 
 Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3)]`` (rotation
 ``R0 exp(v)``); 2D: ``[ln a (2), c (p), phi, t (2)]``.
