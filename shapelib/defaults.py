@@ -71,6 +71,11 @@ class Tolerances:
         subsample lies in sparse neighbourhoods.
     robust_iters : int
         Maximum outer EM iterations of the robust (Gaussian + uniform mixture) fit.
+    robust_min_inliers, robust_collapse : float
+        Smallest inlier fraction a robust stage may end with before the unweighted fit is
+        reported instead: ``robust_min_inliers`` when only the heavy residual tail switched the
+        stage on (model misfit on real shapes looks like that too), ``robust_collapse`` when the
+        density test or ``robust=True`` did (the benchmark's 20% strays leave ~80%).
     robust_min_weight : float
         Points whose inlier probability is below this are reported as outliers.
     centre_margin : float
@@ -110,6 +115,8 @@ class Tolerances:
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5
+    robust_min_inliers: float = 0.6
+    robust_collapse: float = 0.2
     percentile: float = 97.5
     turn_ratio: float = 1.5
     centre_margin: float = 0.1

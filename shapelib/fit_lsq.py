@@ -442,6 +442,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     d = radial_distance(cur, x)
     use_robust = w0 is not None or (robust == "auto" and heavy_tailed(d))
     if use_robust:
+        plain = None if w0 is not None else (cur, ok, msg)  # the unweighted fit, if made
         cur, weights, robust_iters, k, ok, msg = _em(x, cur, eof, w0, dens_i, d, rng,
                                                      max_nfev)
         nfev += k
@@ -494,6 +495,22 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                     nfev += k
                     if _consensus(new, x, tol) >= base:
                         cur, weights, ok, msg = new, w_new, ok_new, msg_new
+        # A robust stage that rejects most of the points has explained a part of the shape,
+        # not removed strays (measured on real outlines: a heavy residual tail from model
+        # misfit switched EM on, and it kept 0-45% of the points).  Keep the unweighted fit
+        # then: below TOL.robust_min_inliers when only the residual tail called for EM, below
+        # TOL.robust_collapse when the density test (or robust=True) did.
+        kept = float(np.mean(weights >= TOL.robust_min_weight))
+        floor = TOL.robust_min_inliers if w0 is None else TOL.robust_collapse
+        if kept < floor or kept * n < 3 * len(bounds(x.shape[1])[0]):
+            if plain is None:
+                pc, k, ok_p, msg_p = staged_polish(x, finalists, eof, None, max_nfev, rng)
+                nfev += k
+                plain = (pc, ok_p, msg_p)
+            cur, ok, msg = plain
+            msg = (f"{msg}; the robust stage kept only {kept:.0%} of the points, so the "
+                   "unweighted fit is reported")
+            weights = np.ones(n)
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import shapelib
+from shapelib.defaults import TOL
 from shapelib.metrics import surface_distance
+from shapelib.superquadric import radial_distance
 
 SHAPES = [
     ((0.9, 0.6, 0.4), (0.5, 1.2), 1),
@@ -77,3 +79,39 @@ def test_robust_fit_is_deterministic() -> None:
     b = shapelib.fit(pts, seed=2)
     np.testing.assert_array_equal(a.params.size, b.params.size)
     np.testing.assert_array_equal(a.inliers, b.inliers)
+
+
+def _mandible_like(n: int = 64) -> np.ndarray:
+    """A closed, lobed outline no superellipse fits well (its residual tail is model misfit)."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = 1.0 + 0.35 * np.cos(3 * t) + 0.15 * np.sin(5 * t)
+    return np.c_[2.0 * r * np.cos(t), r * np.sin(t)]
+
+
+def test_model_misfit_does_not_make_the_robust_stage_discard_the_outline() -> None:
+    pts = _mandible_like()
+    res = shapelib.fit(pts, model="superellipse", seed=0)
+    assert res.metrics["inlier_fraction"] >= TOL.robust_min_inliers
+    assert np.isfinite(res.metrics["rms_radial"])
+    plain = shapelib.fit(pts, model="superellipse", seed=0, robust=False)
+    # whatever the robust stage did, the reported fit explains the outline as well as the
+    # unweighted one (within 10% RMS over every point)
+    rms_all = float(np.sqrt(np.mean(radial_distance(res.params, pts) ** 2)))
+    rms_plain = float(np.sqrt(np.mean(radial_distance(plain.params, pts) ** 2)))
+    assert rms_all <= 1.1 * rms_plain
+
+
+def test_real_outlines_keep_most_points(shared_data) -> None:
+    import json
+
+    worst = 1.0
+    for name in ("apodemus", "bot"):
+        with open(shared_data / "outlines" / f"{name}.jsonl") as fh:
+            for k, line in enumerate(fh):
+                if k >= 5:
+                    break
+                pts = np.asarray(json.loads(line)["points"], float)
+                res = shapelib.fit(pts, model="superellipse", seed=0)
+                worst = min(worst, res.metrics["inlier_fraction"])
+                assert np.isfinite(res.metrics["rms_radial"]), (name, k)
+    assert worst >= TOL.robust_min_inliers
