@@ -378,10 +378,14 @@ def residuals_jacobian(xt, sw, theta, r0, code, want, r_out, j_out):  # type: ig
     """Residuals (N,) into ``r_out`` and, when ``want``, the Jacobian (n, N) into ``j_out``.
 
     ``xt`` (d, N) holds the points one coordinate per row; ``j_out`` is the transposed
-    Jacobian, so ``j_out.T`` is the (N, n) matrix.
+    Jacobian, so ``j_out.T`` is the (N, n) matrix.  Pass an (n, N) array even when ``want``
+    is False (it is then not written): with an empty one, whose rows alias, LLVM's run-time
+    overlap checks send the loop down its scalar path (measured 3x slower).
     """
     d, n_pts = xt.shape
     n = theta.shape[0]
+    if j_out.shape[0] != n or j_out.shape[1] != n_pts or r_out.shape[0] != n_pts:
+        raise ValueError("residuals_jacobian: r_out must be (N,) and j_out (n, N)")
     rot = np.zeros((d, d))
     aux = np.zeros((3, 3))
     s3 = _prepare(d, theta, r0, rot, aux)
@@ -565,7 +569,7 @@ def lm_many(xt, thetas0, r0s, code, lower, upper, iters, lam0):  # type: ignore[
 def costs(xt, thetas, r0, code, out):  # type: ignore[no-untyped-def]
     """``sum r^2`` (unit weights) of each of the K parameter vectors ``thetas`` into ``out``."""
     r = np.empty(xt.shape[1])
-    jac = np.empty((thetas.shape[1], 0))
+    jac = np.empty((thetas.shape[1], xt.shape[1]))  # see residuals_jacobian: never written
     for k in range(thetas.shape[0]):
         residuals_jacobian(xt, _EMPTY, np.ascontiguousarray(thetas[k]), r0, code, False, r, jac)
         out[k] = r @ r
@@ -580,7 +584,7 @@ def radial_distance(xt, size, eps, rot, t, out):  # type: ignore[no-untyped-def]
     else:
         theta = np.concatenate([np.log(size), eps, [math.atan2(rot[1, 0], rot[0, 0])], t])
         r0 = np.eye(3)
-    residuals_jacobian(xt, _EMPTY, theta, r0, 3, False, out, np.empty((len(theta), 0)))
+    residuals_jacobian(xt, _EMPTY, theta, r0, 3, False, out, np.empty((len(theta), xt.shape[1])))
 
 
 def warmup() -> float:
@@ -606,7 +610,7 @@ def warmup() -> float:
         r = np.empty(16)
         jac = np.empty((n, 16))
         residuals_jacobian(xt, sw, theta, r0, 2, True, r, jac)
-        residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, np.empty((n, 0)))
+        residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, jac)
         lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
         lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
     return time.perf_counter() - t0

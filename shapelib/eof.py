@@ -50,7 +50,7 @@ from .superquadric import log_implicit
 
 EOF_NAMES = ("eof1", "eof2", "eof3", "radial")
 _EMPTY = np.empty(0)
-_EMPTY_JAC = {2: np.empty((6, 0)), 3: np.empty((11, 0))}
+_NO_JAC = {2: np.empty((0, 6)), 3: np.empty((0, 11))}
 
 
 def check_eof(name: str) -> str:
@@ -170,10 +170,10 @@ class Problem:
             return self.evaluate_numpy(theta, jacobian)
         theta = np.ascontiguousarray(theta, dtype=float)
         r = np.empty(len(self.x))
-        jac_t = np.empty((self.n, len(self.x))) if jacobian else _EMPTY_JAC[self.dim]
+        jac_t = np.empty((self.n, len(self.x)))  # written only when ``jacobian``
         _kernels.residuals_jacobian(self.xt, self.sw, theta, self.r0, self.code, jacobian, r,
                                     jac_t)
-        return r, jac_t.T
+        return r, (jac_t.T if jacobian else _NO_JAC[self.dim])
 
     def evaluate_numpy(self, theta: np.ndarray, jacobian: bool = True
                        ) -> tuple[np.ndarray, np.ndarray]:
