@@ -36,6 +36,10 @@ class StoreDefaults:
         efSearch=128) answers in well under 1 ms at recall@10 >= 0.95 up to 10^6 and beyond;
         past ~2M vectors HNSW needs > 700 MB and builds for many minutes, so IVF
         (nlist ~ 4 sqrt(n)) takes over.
+    row_cache : int
+        Summary rows of search hits kept in memory per signature space (about 350 bytes
+        each); they are dropped whenever a fit of the space is deleted (see
+        :mod:`index.fastread`).  0 turns the cache off.
     auto_hysteresis : float
         A space switches back to the smaller index type only when it shrinks below this
         fraction of the threshold, so deletes around a threshold do not rebuild repeatedly.
@@ -52,6 +56,7 @@ class StoreDefaults:
     auto_flat_max: int = 20_000
     auto_hnsw_max: int = 2_000_000
     auto_hysteresis: float = 0.8
+    row_cache: int = 100_000
 
 
 DEFAULTS = StoreDefaults()

@@ -7,6 +7,8 @@ comparable.  Filters (label, metadata) become a FAISS id selector built from SQL
 
 from __future__ import annotations
 
+import math
+import sys
 from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,6 +20,7 @@ from .codec import canonical_points, signature_array
 from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
+from .fastread import row_dict
 from .models import Experiment, IndexState, Scan, Specimen
 from .records import load_core
 
@@ -91,10 +94,43 @@ def _candidates(db: ShapeDB, *, space: str, label: str | None,
         return np.fromiter(s.scalars(stmt), np.int64)
 
 
-def describe(db: ShapeDB, ids: list[int]) -> dict[int, dict[str, Any]]:
-    """Summary rows of fits ``ids`` keyed by id (one query)."""
+def describe(db: ShapeDB, ids: list[int], *,
+             epoch: tuple[str, str, int] | None = None) -> dict[int, dict[str, Any]]:
+    """Summary rows of fits ``ids`` keyed by id (one query for those not cached).
+
+    ``epoch``: ``(space, uid, delete_seq)`` of the index state the ids come from; rows are
+    then served from and kept in ``db.rows`` (see :mod:`index.fastread`).
+    """
     if not ids:
         return {}
+    cached: dict[int, Any] = {}
+    if epoch is not None and db.rows.capacity > 0:
+        cached = db.rows.rows(epoch[0], (epoch[1], epoch[2]))
+    missing = [i for i in ids if i not in cached]
+    new = {r[0]: _compact(r) for r in _describe_rows(db, missing)} if missing else {}
+    if new and epoch is not None:
+        db.rows.put(cached, new)
+    out = {}
+    for i in ids:
+        r = cached.get(i) or new.get(i)
+        if r is not None:
+            out[i] = row_dict(r)
+    return out
+
+
+def _compact(r: Any) -> tuple[Any, ...]:
+    """A row to keep: repeated strings (model, space, label) shared, not copied per row."""
+    return (r[0], _intern(r[1]), _intern(r[2]), r[3], r[4], r[5], r[6], r[7], r[8],
+            _intern(r[9]))
+
+
+def _intern(v: Any) -> Any:
+    return sys.intern(v) if isinstance(v, str) else v
+
+
+def _describe_rows(db: ShapeDB, ids: list[int]) -> list[Any]:
+    if db.fast is not None:
+        return db.fast.describe(ids)
     stmt = (select(Experiment.id, Experiment.model, Experiment.signature_space, Experiment.eof,
                    Experiment.rerun_of, Scan.id, Scan.source_name, Specimen.id, Specimen.name,
                    Specimen.label)
@@ -102,10 +138,7 @@ def describe(db: ShapeDB, ids: list[int]) -> dict[int, dict[str, Any]]:
             .join(Specimen, Scan.specimen_id == Specimen.id)
             .where(Experiment.id.in_(ids)))
     with db.engine.connect() as c:
-        rows = c.execute(stmt).all()
-    return {r[0]: {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9],
-                   "scan_id": r[5], "source": r[6], "model": r[1], "signature_space": r[2],
-                   "eof": r[3], "rerun_of": r[4]} for r in rows}
+        return list(c.execute(stmt).all())
 
 
 def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
@@ -127,11 +160,11 @@ def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
     d2, ids = vi.search(sig[None, :], int(k) + len(excl), subset=subset)
     hits = [(int(i), float(d)) for i, d in zip(ids[0], d2[0], strict=True)
             if i >= 0 and int(i) not in excl][: int(k)]
-    info = describe(db, [i for i, _ in hits])
+    info = describe(db, [i for i, _ in hits], epoch=(space, vi.state_uid, vi.delete_seq))
     out = []
     for rank, (i, d) in enumerate(hits, start=1):
         if i in info:  # a fit deleted by another process since the index was synced
-            out.append({**info[i], "rank": rank, "distance": float(np.sqrt(max(d, 0.0)))})
+            out.append({**info[i], "rank": rank, "distance": math.sqrt(max(d, 0.0))})
     return out
 
 

@@ -23,6 +23,7 @@ from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, Conflict, StoreError
+from .fastread import FastReads, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
 from .settings import StoreSettings, load_settings
@@ -105,7 +106,11 @@ class ShapeDB:
             raise BadRequest(f"cannot open database {self.settings.url}: "
                              f"{str(exc.orig).splitlines()[0]}") from None
         files = IndexFiles(self.settings.index_dir) if self.settings.index_dir else None
-        self.index = IndexManager(self.engine, files)
+        #: Fixed-SQL reads of the query path (SQLite files only; ``None`` elsewhere).
+        self.fast = FastReads(path) if path is not None else None
+        #: Summary rows of search hits, kept per space epoch (see :mod:`index.fastread`).
+        self.rows = RowCache(DEFAULTS.row_cache)
+        self.index = IndexManager(self.engine, files, fast=self.fast)
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
@@ -113,6 +118,8 @@ class ShapeDB:
         try:
             self.index.save()
         finally:
+            if self.fast is not None:
+                self.fast.close()
             self.engine.dispose()
 
     def __enter__(self) -> ShapeDB:

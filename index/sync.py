@@ -27,6 +27,7 @@ from sqlalchemy.orm import Session
 from .codec import signature_array
 from .db import read_session
 from .errors import IndexCorrupt, NotFound
+from .fastread import FastReads
 from .models import Experiment, IndexState, utcnow
 from .vectors import AUTO, IndexFiles, VectorIndex, auto_index_type, index_options
 
@@ -101,9 +102,11 @@ def _type_matches(vi: VectorIndex, st: IndexState) -> bool:
 class IndexManager:
     """The per-space indexes of one database, loaded lazily, saved on :meth:`save`."""
 
-    def __init__(self, engine: Engine, files: IndexFiles | None) -> None:
+    def __init__(self, engine: Engine, files: IndexFiles | None,
+                 fast: FastReads | None = None) -> None:
         self.engine = engine
         self.files = files
+        self.fast = fast
         self._loaded: dict[str, VectorIndex] = {}
         self._dirty: set[str] = set()
         self._lock = threading.RLock()
@@ -115,6 +118,24 @@ class IndexManager:
         """All ``index_state`` rows (one per signature space seen)."""
         with read_session(self.engine) as s:
             return list(s.scalars(select(IndexState).order_by(IndexState.space)))
+
+    def sql_state(self, space: str) -> tuple[str, int, int] | None:
+        """``(uid, seq, delete_seq)`` of ``space`` as SQL has it now (``None``: no row)."""
+        if self.fast is not None:
+            return self.fast.state(space)
+        with self.engine.connect() as c:
+            row = c.execute(select(IndexState.uid, IndexState.seq, IndexState.delete_seq)
+                            .where(IndexState.space == space)).first()
+        return None if row is None else (row[0], int(row[1]), int(row[2]))
+
+    @staticmethod
+    def current(vi: VectorIndex, state: tuple[str, int, int] | None) -> bool:
+        """Does ``vi`` reflect ``state`` (from :meth:`sql_state`)?"""
+        return state is not None and (vi.state_uid, vi.seq, vi.delete_seq) == state
+
+    def loaded(self, space: str) -> VectorIndex | None:
+        """The in-memory index of ``space`` as it is (not synced; ``None`` if not loaded)."""
+        return self._loaded.get(space)
 
     def get(self, space: str, *, actions: list[str] | None = None) -> VectorIndex:
         """The index of ``space``, synced with SQL first.
@@ -132,12 +153,8 @@ class IndexManager:
 
     def _sync(self, space: str) -> list[str]:
         vi = self._loaded.get(space)
-        if vi is not None:  # fast path of every query: one small Core select
-            with self.engine.connect() as c:
-                row = c.execute(select(IndexState.uid, IndexState.seq, IndexState.delete_seq)
-                                .where(IndexState.space == space)).first()
-            if row is not None and (vi.state_uid, vi.seq, vi.delete_seq) == tuple(row):
-                return []
+        if vi is not None and self.current(vi, self.sql_state(space)):
+            return []  # the fast path of every query: one small select
         with read_session(self.engine) as s:
             st = s.get(IndexState, space)
             if st is None:

@@ -74,6 +74,11 @@ def _single_thread(active: bool) -> Iterator[None]:
         faiss.omp_set_num_threads(before)
 
 
+def id_selector(ids: np.ndarray) -> Any:
+    """A FAISS selector of ``ids`` (s,) int64 for :meth:`VectorIndex.search`."""
+    return faiss.IDSelectorBatch(np.ascontiguousarray(ids, np.int64))
+
+
 def auto_index_type(n: int, current: str | None = None) -> str:
     """The index type for ``n`` vectors under ``auto`` (the one rule, see the module doc).
 
@@ -225,7 +230,8 @@ class VectorIndex:
             np.zeros((0, self.dim), np.float32)
 
     def search(
-        self, queries: np.ndarray, k: int, *, subset: np.ndarray | None = None
+        self, queries: np.ndarray, k: int, *, subset: np.ndarray | None = None,
+        selector: Any = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """k nearest neighbours.
 
@@ -235,6 +241,9 @@ class VectorIndex:
         k : int
         subset : (s,) int64, optional
             Restrict the search to these ids (FAISS id selector).
+        selector : faiss.IDSelector, optional
+            A ready selector instead of ``subset`` (:func:`id_selector`; building one over
+            50,000 ids costs about a millisecond, so callers that reuse a subset keep it).
 
         Returns
         -------
@@ -246,8 +255,10 @@ class VectorIndex:
         q = np.ascontiguousarray(np.asarray(queries, np.float32).reshape(-1, self.dim))
         k = max(1, min(int(k), max(self.count, 1)))
         params: Any = None
-        if subset is not None:
-            sel = faiss.IDSelectorBatch(np.ascontiguousarray(subset, np.int64))
+        if subset is not None and selector is None:
+            selector = id_selector(subset)
+        if selector is not None:
+            sel = selector
             if self.index_type == "hnsw":
                 params = faiss.SearchParametersHNSW(  # type: ignore[attr-defined,call-arg]
                     sel=sel, efSearch=int(self.options["ef_search"]))
