@@ -88,6 +88,49 @@ def test_index_recovers(backend: Any, tmp_path: Path, damage: str) -> None:
         _agrees_with_brute_force(db, cloud(2, n=40).std(0).tolist() + [1.0])
 
 
+def test_cached_result_rows_follow_deletes_by_another_process(backend: Any) -> None:
+    """Summary rows of hits are cached per index epoch; a delete elsewhere drops them."""
+    from index.query import describe
+
+    a = backend.open("c")
+    b = backend.open("c")
+    try:
+        _fill(a, 6)
+        ids, vecs = _sql_vectors(a)
+        q = vecs[2] + 0.01
+        before = a.query_vector(q, space=SPACE, k=6)
+        assert {r["name"] for r in before} == {f"c{i}" for i in range(6)}
+        st = a.index.get(SPACE)
+        cached = a.rows.rows(SPACE, (st.state_uid, st.delete_seq))
+        assert set(cached) == set(ids.tolist())  # every hit's row is now cached
+        b.delete_specimen(name="c3")
+        b.ingest_points(cloud(50, n=40), name="new")
+        after = a.query_vector(q, space=SPACE, k=6)
+        names = {r["name"] for r in after}
+        assert "c3" not in names and "new" in names
+        fresh = describe(a, [r["fit_id"] for r in after])  # straight from SQL
+        for r in after:
+            assert {k: r[k] for k in fresh[r["fit_id"]]} == fresh[r["fit_id"]]
+        st = a.index.get(SPACE)
+        assert int(ids[3]) not in a.rows.rows(SPACE, (st.state_uid, st.delete_seq))
+    finally:
+        a.close()
+        b.close()
+
+
+def test_row_cache_drops_a_space_past_capacity() -> None:
+    from index.fastread import RowCache
+
+    c = RowCache(3)
+    rows = c.rows("s", ("u", 0))
+    c.put(rows, {1: "a", 2: "b"})
+    assert c.rows("s", ("u", 0)) == {1: "a", 2: "b"}
+    c.put(rows, {3: "c", 4: "d"})  # over capacity: start again from the new rows
+    assert c.rows("s", ("u", 0)) == {3: "c", 4: "d"}
+    assert c.rows("s", ("u", 1)) == {}  # another epoch: nothing cached
+    assert RowCache(0).put(rows, {5: "e"}) is None and 5 not in rows
+
+
 class IndexMachine(RuleBasedStateMachine):
     """Adds, deletes, restarts and corruptions; search must always match brute force."""
 
