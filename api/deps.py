@@ -81,7 +81,10 @@ class Services:
     cache: LRU = field(default_factory=lambda: LRU(64))
 
 
-def get_services(request: Request) -> Services:
+# The dependencies below are ``async def`` although they never await: FastAPI runs a plain
+# ``def`` dependency in a worker thread, and two thread hops per request made up most of the
+# cost of a search under 16 concurrent clients (threads queueing on the GIL).
+async def get_services(request: Request) -> Services:
     return request.app.state.services
 
 
@@ -100,14 +103,14 @@ def _check(settings: ApiSettings, given: str | None) -> None:
         raise Unauthorized("missing or wrong API key: send it in the X-API-Key header")
 
 
-def require_write(request: Request, key: str | None = Security(api_key_header)) -> None:
+async def require_write(request: Request, key: str | None = Security(api_key_header)) -> None:
     """Writes need the API key whenever one is configured."""
-    _check(get_services(request).settings, key)
+    _check(request.app.state.services.settings, key)
 
 
-def require_read(request: Request, key: str | None = Security(api_key_header)) -> None:
+async def require_read(request: Request, key: str | None = Security(api_key_header)) -> None:
     """Reads of stored data need the key only with ``api_key_reads``."""
-    settings = get_services(request).settings
+    settings = request.app.state.services.settings
     if settings.api_key_reads:
         _check(settings, key)
 

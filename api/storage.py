@@ -18,6 +18,7 @@ Also here: the few reads the HTTP API needs that :class:`~index.ShapeDB` does no
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -33,8 +34,17 @@ from index.defaults import DEFAULTS
 from index.errors import BadRequest
 from index.models import Experiment, Scan, Specimen
 from index.query import choose_space, describe, reference_config
+from index.vectors import id_selector
 
 from .settings import ApiSettings
+
+#: Largest ``k`` answered on the event loop (more hits cost more describe and JSON work).
+INLINE_MAX_K = 100
+#: Largest flat (exact) index searched on the event loop: ~0.1 ms per 10,000 vectors of one
+#: thread; HNSW and IVF indexes answer in well under 1 ms at any size the store builds.
+INLINE_MAX_FLAT = 50_000
+#: (space, label, state) id sets kept for label-filtered searches.
+SUBSET_CACHE = 16
 
 
 class RWLock:
@@ -61,6 +71,25 @@ class RWLock:
                     self._cond.notify_all()
 
     @contextmanager
+    def try_shared(self) -> Iterator[bool]:
+        """Like :meth:`shared` but never waits: yields ``False`` (holding nothing) when a
+        writer holds or wants the lock."""
+        with self._cond:
+            if self._writer or self._waiting:
+                ok = False
+            else:
+                self._readers += 1
+                ok = True
+        try:
+            yield ok
+        finally:
+            if ok:
+                with self._cond:
+                    self._readers -= 1
+                    if not self._readers:
+                        self._cond.notify_all()
+
+    @contextmanager
     def exclusive(self) -> Iterator[None]:
         with self._cond:
             self._waiting += 1
@@ -74,41 +103,6 @@ class RWLock:
             with self._cond:
                 self._writer = False
                 self._cond.notify_all()
-
-
-class FastReads:
-    """Hot-path reads straight on SQLite: one read-only ``sqlite3`` connection per thread and
-    fixed SQL (no ORM, no statement compilation).
-
-    Measured: building and compiling the SQLAlchemy statements of one search (signature,
-    index state, result rows) cost about 3 ms of the 3.7 ms a search took at 10,000 fits.
-    Only used for SQLite files; other databases take the SQLAlchemy path.
-    """
-
-    DESCRIBE = ("SELECT e.id, e.model, e.signature_space, e.eof, e.rerun_of, s.id, "
-                "s.source_name, sp.id, sp.name, sp.label FROM experiments e "
-                "JOIN scans s ON e.scan_id = s.id JOIN specimens sp ON s.specimen_id = sp.id "
-                "WHERE e.id IN ({})")
-
-    def __init__(self, path: Any) -> None:
-        self.uri = f"file:{path}?mode=ro"
-        self._local = threading.local()
-
-    def _conn(self) -> Any:
-        import sqlite3
-
-        c = getattr(self._local, "conn", None)
-        if c is None:
-            c = sqlite3.connect(self.uri, uri=True, check_same_thread=True, timeout=30.0)
-            c.execute("PRAGMA query_only = ON")
-            self._local.conn = c
-        return c
-
-    def one(self, sql: str, args: Sequence[Any]) -> Any:
-        return self._conn().execute(sql, tuple(args)).fetchone()
-
-    def all(self, sql: str, args: Sequence[Any]) -> list[Any]:
-        return self._conn().execute(sql, tuple(args)).fetchall()
 
 
 class Library:
@@ -129,10 +123,8 @@ class Library:
         self.url = store.url
         self._rw = RWLock()
         self._write = threading.Lock()
-        path = store.sqlite_path
-        self.fast = FastReads(path) if path is not None else None
-        self._synced: dict[str, tuple[Any, ...]] = {}  # space -> index state last synced
-        self._subsets: dict[tuple[Any, ...], np.ndarray] = {}
+        self._subsets: dict[tuple[Any, ...], tuple[np.ndarray, Any]] = {}
+        self._subset_lock = threading.Lock()
 
     def close(self) -> None:
         """Save the indexes and release both connections."""
@@ -231,9 +223,9 @@ class Library:
 
     def fit_signature(self, fit_id: int) -> tuple[str, np.ndarray]:
         """Signature space and vector of a stored fit."""
-        if self.fast is not None:
-            row = self.fast.one("SELECT signature_space, signature FROM experiments "
-                                "WHERE id = ?", (int(fit_id),))
+        fast = self.reader.fast
+        if fast is not None:
+            row = fast.signature(int(fit_id))
         else:
             with self.reader.engine.connect() as c:
                 row = c.execute(select(Experiment.signature_space, Experiment.signature)
@@ -259,75 +251,117 @@ class Library:
 
         Same contract as :meth:`index.ShapeDB.query_vector`, safe under concurrency.
         """
-        if not 1 <= int(k) <= DEFAULTS.max_k:
-            raise BadRequest(f"k must be between 1 and {DEFAULTS.max_k}, got {k}")
+        _check_k(k)
         vi, state = self._index(space)
+        subset = self._candidates(space, label, state)
+        with self._rw.shared():
+            return self._ranked(vi, state, signature, k=k, subset=subset, exclude=exclude)
+
+    def search_by_fit(self, fit_id: int, *, k: int = 10,
+                      label: str | None = None) -> dict[str, Any]:
+        """``{"space", "query": {"fit_id"}, "results"}``: the fits nearest to a stored fit
+        (itself left out)."""
+        space, sig = self.fit_signature(fit_id)
+        res = self.search(sig, space=space, k=k, label=label, exclude=[fit_id])
+        return {"space": space, "query": {"fit_id": int(fit_id)}, "results": res}
+
+    def search_by_fit_now(self, fit_id: int, *, k: int = 10,
+                          label: str | None = None) -> dict[str, Any] | None:
+        """:meth:`search_by_fit` if it can be answered without waiting, else ``None``.
+
+        The event loop calls this before handing the request to a thread: a search of a
+        current index costs ~0.1-0.3 ms, less than the hop to a worker thread, and 16
+        requests at once in threads queue on the GIL.  It declines (``None``) whenever it
+        could block or take long: the store is not a SQLite file (reads go over a network),
+        the index must first catch up with SQL, the ids of ``label`` are not cached, a sync
+        holds or waits for the index lock, ``k`` is large, or the index is a large flat one.
+        Errors (unknown fit) are raised as by :meth:`search_by_fit`.
+        """
+        fast = self.reader.fast
+        if fast is None or int(k) > INLINE_MAX_K:
+            return None
+        _check_k(k)
+        space, sig = self.fit_signature(fit_id)
+        state = fast.state(space)
+        vi = self.reader.index.loaded(space)
+        if vi is None or not self.reader.index.current(vi, state) or (
+                vi.index_type == "flat" and vi.count > INLINE_MAX_FLAT):
+            return None
+        assert state is not None
+        subset = None
+        if label is not None:
+            subset = self._subsets.get((space, label, state))
+            if subset is None:
+                return None
+        with self._rw.try_shared() as ok:
+            if not ok:
+                return None
+            res = self._ranked(vi, state, sig, k=k, subset=subset, exclude=[fit_id])
+        return {"space": space, "query": {"fit_id": int(fit_id)}, "results": res}
+
+    def _ranked(self, vi: Any, state: tuple[Any, ...], signature: np.ndarray, *, k: int,
+                subset: tuple[np.ndarray, Any] | None,
+                exclude: Sequence[int]) -> list[dict[str, Any]]:
+        """Search ``vi`` (index lock held) and describe the hits."""
+        space = vi.space
         sig = np.asarray(signature, np.float32).ravel()
         if sig.size != vi.dim or not np.all(np.isfinite(sig)):
             raise BadRequest(f"signature must be {vi.dim} finite numbers for space {space!r}")
-        subset = self._candidates(space, label, state)
         excl = {int(e) for e in exclude}
+        selector = None
         if subset is not None:
-            subset = subset[~np.isin(subset, list(excl))] if excl else subset
-            if subset.size == 0:
+            ids_in, selector = subset
+            if ids_in.size <= len(excl) and excl.issuperset(ids_in.tolist()):
                 return []
-        with self._rw.shared():
-            d2, ids = vi.search(sig[None, :], int(k) + len(excl), subset=subset)
-        hits = [(int(i), float(d)) for i, d in zip(ids[0], d2[0], strict=True)
-                if i >= 0 and int(i) not in excl][: int(k)]
-        info = self._describe([i for i, _ in hits])
+        d2, ids = vi.search(sig[None, :], int(k) + len(excl), selector=selector)
+        hits = [(i, d) for i, d in zip(ids[0].tolist(), d2[0].tolist(), strict=True)
+                if i >= 0 and i not in excl][: int(k)]
+        info = describe(self.reader, [i for i, _ in hits], epoch=(space, state[0], state[2]))
         out = []
         for rank, (i, d) in enumerate(hits, start=1):
             if i in info:  # deleted since the index was synced
-                out.append({**info[i], "rank": rank, "distance": float(np.sqrt(max(d, 0.0)))})
+                out.append({**info[i], "rank": rank, "distance": math.sqrt(max(d, 0.0))})
         return out
 
-    def _state(self, space: str) -> tuple[Any, ...] | None:
-        if self.fast is None:
-            return None
-        return self.fast.one("SELECT uid, seq, delete_seq FROM index_state WHERE space = ?",
-                             (space,))
-
-    def _index(self, space: str) -> tuple[Any, tuple[Any, ...] | None]:
+    def _index(self, space: str) -> tuple[Any, tuple[Any, ...]]:
         """The reader's index of ``space``, synced with SQL; and the state it reflects."""
-        state = self._state(space)
-        if state is not None and self._synced.get(space) == tuple(state):
-            vi = self.reader.index._loaded.get(space)
-            if vi is not None and (vi.state_uid, vi.seq, vi.delete_seq) == tuple(state):
-                return vi, tuple(state)
+        manager = self.reader.index
+        state = manager.sql_state(space)
+        vi = manager.loaded(space)
+        if vi is not None and manager.current(vi, state):
+            assert state is not None
+            return vi, state
         with self._rw.exclusive():
-            vi = self.reader.index.get(space)  # catch up with SQL (mutates the index)
-            st = (vi.state_uid, vi.seq, vi.delete_seq)
-            self._synced[space] = st
-        return vi, st
-
-    def _describe(self, ids: list[int]) -> dict[int, dict[str, Any]]:
-        if self.fast is None or not ids:
-            return describe(self.reader, ids)
-        rows = self.fast.all(FastReads.DESCRIBE.format(",".join("?" * len(ids))), ids)
-        return {r[0]: {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9],
-                       "scan_id": r[5], "source": r[6], "model": r[1], "signature_space": r[2],
-                       "eof": r[3], "rerun_of": r[4]} for r in rows}
+            vi = manager.get(space)  # catch up with SQL (mutates the index)
+            return vi, (vi.state_uid, vi.seq, vi.delete_seq)
 
     def _candidates(self, space: str, label: str | None,
-                    state: tuple[Any, ...] | None = None) -> np.ndarray | None:
+                    state: tuple[Any, ...]) -> tuple[np.ndarray, Any] | None:
+        """Ids of ``label``'s fits in ``space`` and their FAISS selector (``None``: all)."""
         if label is None:
             return None
         # Labels never change in place and every new or deleted fit bumps the space's state,
         # so the id set of (space, label) is valid for as long as the state is.
         key = (space, label, state)
-        if state is not None and key in self._subsets:
-            return self._subsets[key]
+        hit = self._subsets.get(key)
+        if hit is not None:
+            return hit
         stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
                 .join(Specimen, Scan.specimen_id == Specimen.id)
                 .where(Experiment.signature_space == space, Specimen.label == label))
         with self.reader.engine.connect() as c:
             ids = np.fromiter(c.execute(stmt).scalars(), np.int64)
-        if state is not None:
-            if len(self._subsets) >= 16:
+        out = (ids, id_selector(ids))
+        with self._subset_lock:
+            while len(self._subsets) >= SUBSET_CACHE:
                 self._subsets.pop(next(iter(self._subsets)))
-            self._subsets[key] = ids
-        return ids
+            self._subsets[key] = out
+        return out
+
+
+def _check_k(k: int) -> None:
+    if not 1 <= int(k) <= DEFAULTS.max_k:
+        raise BadRequest(f"k must be between 1 and {DEFAULTS.max_k}, got {k}")
 
 
 __all__ = ["Library", "RWLock"]

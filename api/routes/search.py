@@ -6,7 +6,6 @@ from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile
-from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 import shapelib
@@ -14,6 +13,7 @@ from index.errors import BadRequest
 
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
+from ..responses import FastJSONResponse
 
 router = APIRouter(prefix="/search", tags=["search"])
 
@@ -30,16 +30,18 @@ async def search_by_fit(
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
     k: Annotated[int, Query(ge=1, le=1000)] = 10,
     label: Annotated[str | None, Query(max_length=255)] = None,
-) -> JSONResponse:
+) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
     "label", "distance", "rank", ...}]}``; the query fit itself is left out."""
-    def work() -> dict[str, Any]:
-        space, sig = svc.library.fit_signature(fit_id)
-        res = svc.library.search(sig, space=space, k=k, label=label, exclude=[fit_id])
-        return {"space": space, "query": {"fit_id": fit_id}, "results": _decorate(res)}
-
-    # the hot path: plain JSON types already, so skip FastAPI's response encoding
-    return JSONResponse(await run_in_threadpool(work))
+    lib = svc.library
+    # The hot path: answered on the event loop when the index is current (a fraction of a
+    # millisecond), else in a thread (it may have to catch up with SQL first).
+    body = lib.search_by_fit_now(fit_id, k=k, label=label)
+    if body is None:
+        body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label)
+    _decorate(body["results"])
+    # plain JSON types already, so skip FastAPI's response encoding
+    return FastJSONResponse(body)
 
 
 def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,
