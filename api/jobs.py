@@ -7,12 +7,21 @@ the runner queues again every job left ``queued`` or ``running`` by a previous p
 are seeded, so a restarted job gives the result the interrupted one would have.
 
 Statuses: ``queued`` -> ``running`` -> ``done`` | ``failed``.
+
+Several server processes (``shapelib serve --workers N``) share one jobs file.  Each
+:class:`JobRunner` has a random id and, for as long as it lives, holds an exclusive ``flock`` on
+its own lock file ``<jobs file>.runners/<id>.lock``; every job row names the runner that owns
+it.  On start a runner resumes only the unfinished jobs whose owner is gone (no owner, or its
+lock can be taken), claiming each with a compare-and-set on the owner, so a job is never run
+by two live processes and an orphan is resumed by exactly one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
 import sqlite3
 import threading
 import time
@@ -29,6 +38,11 @@ from index.errors import StoreError
 from shapelib.errors import ShapelibError
 
 from .errors import NotFound
+
+try:  # POSIX advisory locks mark live runners; elsewhere every unfinished job is resumed
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
 
 log = logging.getLogger("shapelib.api.jobs")
 
@@ -48,7 +62,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     progress TEXT NOT NULL DEFAULT '{}',
     result TEXT,
     error TEXT,
-    attempts INTEGER NOT NULL DEFAULT 0
+    attempts INTEGER NOT NULL DEFAULT 0,
+    runner TEXT
 );
 CREATE INDEX IF NOT EXISTS ix_jobs_status ON jobs (status, created_at);
 """
@@ -79,22 +94,26 @@ class JobStore:
             if path is not None:
                 self._conn.execute("PRAGMA journal_mode = WAL")
             self._conn.executescript(_SCHEMA)
+            cols = {r[1] for r in self._conn.execute("PRAGMA table_info(jobs)")}
+            if "runner" not in cols:  # a jobs file written before runners had ids
+                self._conn.execute("ALTER TABLE jobs ADD COLUMN runner TEXT")
 
     def close(self) -> None:
         with self._lock:
             self._conn.close()
 
-    def create(self, kind: str, points: np.ndarray, request: dict[str, Any]) -> str:
-        """Insert a queued job; returns its id (random, unguessable)."""
+    def create(self, kind: str, points: np.ndarray, request: dict[str, Any],
+               runner: str | None = None) -> str:
+        """Insert a queued job owned by ``runner``; returns its id (random, unguessable)."""
         a = np.ascontiguousarray(points, dtype="<f8")
         job_id = uuid.uuid4().hex
         now = time.time()
         with self._lock:
             self._conn.execute(
                 "INSERT INTO jobs (id, kind, status, created_at, updated_at, request, n_points, "
-                "dim, points, progress) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
+                "dim, points, progress, runner) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?)",
                 (job_id, kind, now, now, json.dumps(request), int(a.shape[0]), int(a.shape[1]),
-                 zlib.compress(a.tobytes(), 1), json.dumps({"stage": "queued"})))
+                 zlib.compress(a.tobytes(), 1), json.dumps({"stage": "queued"}), runner))
         return job_id
 
     def get(self, job_id: str) -> dict[str, Any]:
@@ -138,12 +157,25 @@ class JobStore:
             self._conn.execute(f"UPDATE jobs SET {', '.join(cols)} WHERE id = ?",
                                (*vals, job_id))
 
-    def unfinished(self) -> list[str]:
-        """Ids of jobs a previous process left queued or running, oldest first."""
+    def unfinished(self) -> list[tuple[str, str | None]]:
+        """``(id, owning runner)`` of the jobs queued or running, oldest first."""
         with self._lock:
-            rows = self._conn.execute("SELECT id FROM jobs WHERE status IN ('queued', 'running')"
-                                      " ORDER BY created_at").fetchall()
-        return [r[0] for r in rows]
+            rows = self._conn.execute("SELECT id, runner FROM jobs WHERE status IN "
+                                      "('queued', 'running') ORDER BY created_at").fetchall()
+        return [(r[0], r[1]) for r in rows]
+
+    def claim(self, job_id: str, old: str | None, new: str) -> bool:
+        """Make ``new`` the owner of an unfinished job still owned by ``old`` (atomic)."""
+        with self._lock:
+            cur = self._conn.execute(
+                "UPDATE jobs SET runner = ?, updated_at = ? WHERE id = ? AND runner IS ? "
+                "AND status IN ('queued', 'running')", (new, time.time(), job_id, old))
+        return cur.rowcount == 1
+
+    @property
+    def runners_dir(self) -> Path | None:
+        """Directory of the runners' lock files (``None`` for an in-memory table)."""
+        return None if self.path is None else self.path.with_name(self.path.name + ".runners")
 
 
 class JobRunner:
@@ -164,21 +196,53 @@ class JobRunner:
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shapelib-job")
         self._futures: dict[str, Future[None]] = {}
         self._closed = False
+        self.id = uuid.uuid4().hex
+        self._lockfile: Any = None
+        d = store.runners_dir
+        if d is not None and fcntl is not None:
+            d.mkdir(parents=True, exist_ok=True)
+            self._lockfile = open(d / f"{self.id}.lock", "wb")  # held for the runner's life
+            fcntl.flock(self._lockfile.fileno(), fcntl.LOCK_EX)
 
     def start(self) -> int:
-        """Queue again the jobs an earlier process did not finish; returns how many."""
-        ids = self.store.unfinished()
-        for job_id in ids:
+        """Queue again the jobs whose runner is gone (a process that stopped or died);
+        returns how many."""
+        n = 0
+        for job_id, owner in self.store.unfinished():
+            if owner == self.id or not self._gone(owner):
+                continue
+            if not self.store.claim(job_id, owner, self.id):
+                continue  # another process claimed it first
             self.store.update(job_id, status="queued", progress={"stage": "queued",
                                                                  "resumed": True})
             self._queue(job_id)
-        return len(ids)
+            n += 1
+        return n
+
+    def _gone(self, owner: str | None) -> bool:
+        """Is runner ``owner`` no longer alive (its lock file free or absent)?"""
+        d = self.store.runners_dir
+        if owner is None or d is None or fcntl is None:
+            return True
+        path = d / f"{owner}.lock"
+        try:
+            fh = open(path, "rb")
+        except FileNotFoundError:
+            return True
+        with fh:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return False
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+            return True
 
     def submit(self, kind: str, points: np.ndarray, request: dict[str, Any]) -> str:
         """Create and queue a job; returns its id."""
         if kind not in self.handlers:
             raise ValueError(f"unknown job kind {kind!r}")
-        job_id = self.store.create(kind, points, request)
+        job_id = self.store.create(kind, points, request, runner=self.id)
         self._queue(job_id)
         return job_id
 
@@ -193,6 +257,11 @@ class JobRunner:
         """Stop taking work; running jobs finish (or are resumed by the next start)."""
         self._closed = True
         self._pool.shutdown(wait=wait, cancel_futures=True)
+        if self._lockfile is not None:  # unfinished jobs become resumable by the next start
+            lockfile, self._lockfile = self._lockfile, None
+            with contextlib.suppress(OSError):
+                os.unlink(lockfile.name)
+            lockfile.close()
 
     def _queue(self, job_id: str) -> None:
         fut = self._pool.submit(self._run, job_id)

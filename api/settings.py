@@ -18,6 +18,8 @@ Environment
     request (201).
 ``SHAPELIB_JOB_WORKERS``
     Background fit threads (default 1).
+``SHAPELIB_WORKERS``
+    Processes ``shapelib serve`` starts (default 1).
 ``SHAPELIB_JOBS_PATH``
     SQLite file of the job table (default ``<index dir>/jobs.sqlite``; in memory when the store
     is in memory).
@@ -61,6 +63,9 @@ class ApiSettings(BaseSettings):
         Data points sent back with a fit preview (a seeded subsample), for drawing.
     host, port : str, int
         Where ``shapelib serve`` listens (loopback by default).
+    workers : int
+        Server processes ``shapelib serve`` starts (each opens the store and loads the index
+        files; the database keeps them coherent).
     """
 
     model_config = SettingsConfigDict(env_prefix="SHAPELIB_", extra="ignore",
@@ -79,6 +84,7 @@ class ApiSettings(BaseSettings):
     preview_points: int = Field(2000, ge=10)
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
+    workers: int = Field(1, ge=1, le=64)
 
     @field_validator("api_key", mode="before")
     @classmethod

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import click
 
 from .common import cli
@@ -21,10 +23,15 @@ from .common import cli
               help="Key required in X-API-Key for writes.")
 @click.option("--max-upload-mb", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Largest request body in MB (default 100, SHAPELIB_MAX_UPLOAD_MB).")
+@click.option("--workers", type=click.IntRange(1, 64), default=None,
+              help="Server processes (default 1, SHAPELIB_WORKERS).  Each loads the index "
+                   "files and serves requests on its own core; 2 on a 2-core machine doubles "
+                   "the searches served (see the README's HTTP API benchmark).")
 @click.option("--log-level", type=click.Choice(["critical", "error", "warning", "info",
                                                 "debug"]), default="info", show_default=True)
 def serve(host: str | None, port: int | None, db_path: str | None, index_dir: str | None,
-          api_key: str | None, max_upload_mb: float | None, log_level: str) -> None:
+          api_key: str | None, max_upload_mb: float | None, workers: int | None,
+          log_level: str) -> None:
     """Serve the HTTP API (/docs) and the web interface (/ui)."""
     try:
         import uvicorn
@@ -39,11 +46,41 @@ def serve(host: str | None, port: int | None, db_path: str | None, index_dir: st
 
     try:
         settings = load_api_settings(host=host, port=port, db=db_path, index_dir=index_dir,
-                                     api_key=api_key, max_upload_mb=max_upload_mb)
-        app = create_app(settings)
+                                     api_key=api_key, max_upload_mb=max_upload_mb,
+                                     workers=workers)
+        if settings.workers == 1:
+            app: Any = create_app(settings)
+        else:
+            app = _worker_factory(settings)
     except (StoreError, ShapelibError, ValueError) as exc:
         raise click.ClickException(str(exc).splitlines()[0]) from None
     click.echo(f"shapelib serving http://{settings.host}:{settings.port}/ui "
-               f"(API docs at /docs)", err=True)
+               f"(API docs at /docs, {settings.workers} worker process"
+               f"{'es' if settings.workers > 1 else ''})", err=True)
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
-                access_log=log_level == "debug")
+                access_log=log_level == "debug", workers=settings.workers,
+                factory=settings.workers > 1)
+
+
+def _worker_factory(settings: Any) -> str:
+    """Prepare ``settings.workers`` processes: check and migrate the database once here (not
+    in every worker at the same moment), and hand the settings to the workers through the
+    environment they inherit.  Returns the import string of the app factory."""
+    import os
+
+    from index import BadRequest, ShapeDB, load_settings
+
+    store = load_settings(settings.db, index_dir=settings.index_dir)
+    if store.sqlite_path is None and store.url.startswith("sqlite"):
+        raise BadRequest("an in-memory database cannot be shared by several workers; "
+                         "use --workers 1 or a database file")
+    ShapeDB(settings=store).close()  # opens (and migrates) the database, or fails cleanly
+    env = {"SHAPELIB_DB": store.url, "SHAPELIB_INDEX_DIR": str(store.index_dir or ""),
+           "SHAPELIB_MAX_UPLOAD_MB": repr(settings.max_upload_mb)}
+    key = settings.key()
+    if key is not None:
+        env["SHAPELIB_API_KEY"] = key
+    if not env["SHAPELIB_INDEX_DIR"]:
+        del env["SHAPELIB_INDEX_DIR"]
+    os.environ.update(env)
+    return "api.app:create_app"

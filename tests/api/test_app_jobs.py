@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from api.jobs import JobRunner, JobStore
@@ -98,3 +100,48 @@ def test_runner_runs_handlers_and_records_progress(tmp_path):
     assert seen == [(5, 3)]
     runner.shutdown(wait=True)
     store.close()
+
+
+def test_runners_sharing_a_jobs_file_never_run_a_job_twice(tmp_path):
+    """Several server processes (``serve --workers N``) share one jobs file: a live runner's
+    job is left alone, and an orphan (its runner gone) is resumed by exactly one runner."""
+    path = tmp_path / "jobs.sqlite"
+    release = threading.Event()
+    runs: list[str] = []
+
+    def slow(points, req, report):
+        runs.append(req["name"])
+        assert release.wait(30)
+        return {"name": req["name"]}
+
+    def fast(points, req, report):
+        runs.append(req["name"])
+        return {"name": req["name"]}
+
+    stores = [JobStore(path) for _ in range(4)]
+    a = JobRunner(stores[0], {"k": slow})
+    live = a.submit("k", np.ones((4, 3)), {"name": "live"})
+    # a job of a runner that died (its id has no lock file), left running
+    orphan = stores[0].create("k", np.ones((4, 3)), {"name": "orphan"}, runner="0" * 32)
+    stores[0].update(orphan, status="running")
+    b, c, d = (JobRunner(s, {"k": fast}) for s in stores[1:])
+    assert b.start() + c.start() + d.start() == 1  # the orphan, once; not the live job
+    for r in (b, c, d):
+        if orphan in r._futures:
+            job = r.wait(orphan, 30)
+    assert job["status"] == "done" and job["attempts"] == 1
+    assert job["progress"].get("resumed") is True
+    release.set()
+    assert a.wait(live, 30)["status"] == "done"
+    assert sorted(runs) == ["live", "orphan"]
+    # a runner that shut down leaves its unfinished jobs to the next start
+    left = stores[0].create("k", np.ones((4, 3)), {"name": "left"}, runner=a.id)
+    e = JobRunner(stores[1], {"k": fast})
+    assert e.start() == 0  # a is alive
+    a.shutdown(wait=True)
+    f = JobRunner(stores[2], {"k": fast})
+    assert f.start() == 1 and f.wait(left, 30)["status"] == "done"
+    for r in (b, c, d, e, f):
+        r.shutdown(wait=True)
+    for s in stores:
+        s.close()
