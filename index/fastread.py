@@ -29,6 +29,7 @@ DESCRIBE_SQL = (
     "sp.name, sp.label FROM experiments e JOIN scans s ON e.scan_id = s.id "
     "JOIN specimens sp ON s.specimen_id = sp.id WHERE e.id IN ({})")
 STATE_SQL = "SELECT uid, seq, delete_seq FROM index_state WHERE space = ?"
+ALL_STATES_SQL = "SELECT space, uid, seq, delete_seq FROM index_state ORDER BY space"
 SIGNATURE_SQL = "SELECT signature_space, signature FROM experiments WHERE id = ?"
 
 
@@ -136,4 +137,29 @@ class RowCache:
         self._spaces.clear()
 
 
-__all__ = ["DESCRIBE_SQL", "FastReads", "RowCache", "row_dict"]
+class Memo:
+    """Answers of aggregate queries keyed by the index states they were computed under (the
+    key changes whenever a fit is added or deleted, so an answer is never stale).
+
+    Parameters
+    ----------
+    size : int
+        Entries kept; past it all are dropped (keys of old states are never asked again).
+    """
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = int(size)
+        self._d: dict[Any, Any] = {}
+        self._lock = threading.Lock()
+
+    def get(self, key: Any) -> Any:
+        return self._d.get(key)
+
+    def put(self, key: Any, value: Any) -> None:
+        with self._lock:
+            if len(self._d) >= self.size:
+                self._d.clear()
+            self._d[key] = value
+
+
+__all__ = ["ALL_STATES_SQL", "DESCRIBE_SQL", "FastReads", "Memo", "RowCache", "row_dict"]

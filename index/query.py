@@ -7,6 +7,7 @@ comparable.  Filters (label, metadata) become a FAISS id selector built from SQL
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from collections import Counter
@@ -20,7 +21,7 @@ from .codec import canonical_points, signature_array
 from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
-from .fastread import row_dict
+from .fastread import ALL_STATES_SQL, row_dict
 from .models import Experiment, IndexState, Scan, Specimen
 from .records import load_core
 
@@ -33,11 +34,26 @@ MAX_K = DEFAULTS.max_k
 def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
     """Fit kwargs and sampling used by most original fits of ``space``.
 
+    Aggregates every fit of the space (~0.1 s at 100,000 fits), so the answer is kept in
+    ``db.memo`` for as long as the space's index state (which every added or deleted fit
+    bumps) is unchanged.
+
     Returns
     -------
     dict
         ``{"fit_kwargs": {...}, "sampling": {...}, "dim": int}``.
     """
+    state = db.index.sql_state(space)
+    key = ("reference", space, state)
+    hit = db.memo.get(key) if state is not None else None
+    if hit is None:
+        hit = _reference_config(db, space)
+        if state is not None:
+            db.memo.put(key, hit)
+    return copy.deepcopy(hit)
+
+
+def _reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
     with read_session(db.engine) as s:
         row = s.execute(
             select(Experiment.dedup_key, func.count().label("n"), func.max(Experiment.id))
@@ -55,21 +71,41 @@ def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
                 "dim": scan.dim}
 
 
+def _all_states(db: ShapeDB) -> tuple[tuple[str, str, int, int], ...]:
+    """``(space, uid, seq, delete_seq)`` of every space, by name."""
+    if db.fast is not None:
+        rows = db.fast.all(ALL_STATES_SQL, ())
+    else:
+        with db.engine.connect() as c:
+            rows = list(c.execute(select(IndexState.space, IndexState.uid, IndexState.seq,
+                                         IndexState.delete_seq).order_by(IndexState.space)))
+    return tuple((r[0], r[1], int(r[2]), int(r[3])) for r in rows)
+
+
 def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> str:
-    """``space`` if given (checked), else the largest space matching the point dimension."""
-    with read_session(db.engine) as s:
-        names = list(s.scalars(select(IndexState.space)))
-        if space is not None:
-            if space not in names:
-                raise NotFound(f"no fits in signature space {space!r}")
-            return space
-        if not names:
-            raise NotFound("the database has no fits yet")
-        rows = s.execute(
-            select(Experiment.signature_space, Scan.dim, func.count())
-            .join(Scan, Experiment.scan_id == Scan.id)
-            .group_by(Experiment.signature_space, Scan.dim)
-        ).all()
+    """``space`` if given (checked), else the largest space matching the point dimension.
+
+    The fit counts per space and dimension (an aggregate over all fits) are kept in
+    ``db.memo`` while no space's index state changes.
+    """
+    states = _all_states(db)
+    names = [st[0] for st in states]
+    if space is not None:
+        if space not in names:
+            raise NotFound(f"no fits in signature space {space!r}")
+        return space
+    if not names:
+        raise NotFound("the database has no fits yet")
+    key = ("space_dims", states)
+    rows = db.memo.get(key)
+    if rows is None:
+        with read_session(db.engine) as s:
+            rows = tuple(tuple(r) for r in s.execute(
+                select(Experiment.signature_space, Scan.dim, func.count())
+                .join(Scan, Experiment.scan_id == Scan.id)
+                .group_by(Experiment.signature_space, Scan.dim)
+            ).all())
+        db.memo.put(key, rows)
     counts: Counter[str] = Counter()
     for sp, dim, n in rows:
         if point_dim is None or dim == point_dim:

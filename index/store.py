@@ -23,7 +23,7 @@ from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, Conflict, StoreError
-from .fastread import FastReads, RowCache
+from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
 from .settings import StoreSettings, load_settings
@@ -110,6 +110,8 @@ class ShapeDB:
         self.fast = FastReads(path) if path is not None else None
         #: Summary rows of search hits, kept per space epoch (see :mod:`index.fastread`).
         self.rows = RowCache(DEFAULTS.row_cache)
+        #: Aggregates of the query path (reference fit config, fits per space) by state.
+        self.memo = Memo()
         self.index = IndexManager(self.engine, files, fast=self.fast)
 
     # -- lifecycle -------------------------------------------------------------------------

@@ -118,6 +118,34 @@ def test_cached_result_rows_follow_deletes_by_another_process(backend: Any) -> N
         b.close()
 
 
+def test_query_config_follows_fits_added_by_another_process(backend: Any) -> None:
+    """The reference fit config and the space choice are memoised per index state: fits
+    stored by another process change the answer at once."""
+    from index.query import choose_space, reference_config
+
+    a = backend.open("m")
+    b = backend.open("m")
+    try:
+        for i in range(2):
+            a.ingest_points(cloud(i, n=40), name=f"s0-{i}", seed=0)
+        assert reference_config(a, SPACE)["fit_kwargs"]["seed"] == 0
+        got = reference_config(a, SPACE)
+        got["fit_kwargs"]["seed"] = 99  # the caller's copy, not the memo
+        assert reference_config(a, SPACE)["fit_kwargs"]["seed"] == 0
+        assert choose_space(a, space=None, point_dim=3) == SPACE
+        for i in range(3):
+            b.ingest_points(cloud(10 + i, n=40), name=f"s5-{i}", seed=5)
+        assert reference_config(a, SPACE)["fit_kwargs"]["seed"] == 5
+        b.ingest_points(cloud(20, n=40, dim=2), name="flat")  # a 2-D space appears
+        spaces = {st.space for st in a.index.spaces()}
+        space_2d = next(sp for sp in spaces if sp != SPACE)
+        assert choose_space(a, space=None, point_dim=2) == space_2d
+        assert choose_space(a, space=None, point_dim=None) == SPACE  # 5 fits against 1
+    finally:
+        a.close()
+        b.close()
+
+
 def test_row_cache_drops_a_space_past_capacity() -> None:
     from index.fastread import RowCache
 
