@@ -72,3 +72,28 @@ def test_2d_query_in_a_3d_library_uses_2d_fits(client, h, library):
     q = h.cloud(8, dim=2, size=(1, 0.5), eps=(1,))
     res = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(q))}).json()
     assert res["space"].startswith("superellipse") and res["results"][0]["name"] == "ell"
+
+
+def test_search_on_the_event_loop_matches_the_thread_path(client, h, library):
+    """GET /search answers on the event loop only when the index is current; the answer is
+    the same as the thread path's, and a write made meanwhile is seen, not a stale index."""
+    lib = client.app.state.services.library
+    fid = library["ball"]["fit_id"]
+    client.get("/search", params={"fit_id": fid})  # loads the index
+    now = lib.search_by_fit_now(fid, k=3)
+    assert now is not None and now == lib.search_by_fit(fid, k=3)
+    assert lib.search_by_fit_now(fid, k=3, label="round") is None  # label ids not cached
+    lib.search_by_fit(fid, k=3, label="round")
+    assert lib.search_by_fit_now(fid, k=3, label="round") == lib.search_by_fit(
+        fid, k=3, label="round")
+    assert lib.search_by_fit_now(fid, k=500) is None  # large k: in a thread
+    # a new fit stored by the writer: the reader's index is behind, so not on the loop
+    twin = h.upload(client, "ball3", h.cloud(107, size=(1, 1, 1), eps=(1, 1)), label="round")
+    assert lib.search_by_fit_now(fid, k=3) is None
+    res = client.get("/search", params={"fit_id": fid, "k": 3}).json()["results"]
+    assert twin["fit_id"] in [r["fit_id"] for r in res]
+    assert lib.search_by_fit_now(fid, k=3) is not None  # caught up
+    with pytest.raises(Exception, match="no fit with id 4242"):
+        lib.search_by_fit_now(4242)
+    with lib._rw.exclusive():  # a sync in progress: never wait on the loop
+        assert lib.search_by_fit_now(fid, k=3) is None
