@@ -87,8 +87,62 @@ def test_serve_command_is_registered_with_help():
 
     out = CliRunner().invoke(cli, ["serve", "--help"])
     assert out.exit_code == 0
-    for opt in ("--host", "--port", "--db"):
+    for opt in ("--host", "--port", "--db", "--workers"):
         assert opt in out.output
+
+
+def test_serve_workers_refuses_an_in_memory_database():
+    from click.testing import CliRunner
+
+    import api.cli  # noqa: F401
+    from api.cli.common import cli
+
+    out = CliRunner().invoke(cli, ["serve", "--db", "sqlite://", "--workers", "2"])
+    assert out.exit_code != 0 and "in-memory database" in out.output
+    assert "Traceback" not in out.output
+
+
+@pytest.mark.slow
+def test_serve_with_two_workers_answers(tmp_path):
+    """``shapelib serve --workers 2`` (a real subprocess on loopback) serves the API."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import httpx
+
+    repo = Path(__file__).resolve().parents[2]
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
+    env["PYTHONPATH"] = str(repo)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from api.cli import main; main()", "serve", "--db",
+         str(tmp_path / "w.db"), "--port", str(port), "--workers", "2",
+         "--log-level", "warning"], env=env, cwd=str(repo))
+    try:
+        deadline = time.monotonic() + 180  # three interpreters start (slow on busy cores)
+        while True:
+            assert proc.poll() is None, "the server exited"
+            try:
+                r = httpx.get(f"http://127.0.0.1:{port}/specimens", timeout=2)
+                if r.status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.2)
+        assert r.json()["specimens"] == []
+        workers = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+        if workers.exists():  # Linux: the supervisor and its two worker processes
+            assert len(workers.read_text().split()) >= 2
+    finally:
+        proc.terminate()
+        proc.wait(30)
 
 
 def test_internal_errors_are_500_in_the_error_shape(make_client, h, monkeypatch):

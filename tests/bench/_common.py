@@ -83,6 +83,36 @@ def start_server(db_path: Path, port: int) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-c", code], env=env, cwd=str(REPO))
 
 
+def start_serve(db_path: Path, port: int, workers: int = 1) -> subprocess.Popen[bytes]:
+    """``shapelib serve --db db_path --port port --workers N`` in a subprocess, clean env:
+    the server exactly as the command line starts it."""
+    code = "import sys; from api.cli import main; sys.argv[0] = 'shapelib'; main()"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    for var in ("SHAPELIB_API_KEY", "SHAPELIB_API_KEY_READS", "SHAPELIB_MAX_UPLOAD_MB",
+                "SHAPELIB_DB", "SHAPELIB_INDEX_DIR", "SHAPELIB_JOBS_PATH", "SHAPELIB_WORKERS"):
+        env.pop(var, None)
+    return subprocess.Popen([sys.executable, "-c", code, "serve", "--db", str(db_path),
+                             "--host", HOST, "--port", str(port), "--workers", str(workers),
+                             "--log-level", "warning"], env=env, cwd=str(REPO))
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` and its live children (Linux /proc)."""
+    try:
+        tick = os.sysconf("SC_CLK_TCK")
+        pids = [pid]
+        kids = Path(f"/proc/{pid}/task/{pid}/children")
+        if kids.exists():
+            pids += [int(p) for p in kids.read_text().split()]
+        total = 0
+        for p in pids:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])  # utime, stime
+        return total / tick
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def wait_up(base: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
     """Poll ``base``/health until it answers 200 (or the server exits, or time runs out)."""
     import httpx

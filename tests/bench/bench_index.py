@@ -46,6 +46,7 @@ from index.db import write_session  # noqa: E402
 from index.demo import build_library  # noqa: E402
 from index.models import Experiment, Scan, Specimen, utcnow  # noqa: E402
 from index.sync import bump_state  # noqa: E402
+from index.vectors import auto_index_type  # noqa: E402
 from shapelib.fit import versions as fit_versions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "index.json"
@@ -183,16 +184,19 @@ def bench_query(tmp: Path, n_fits: int, n_queries: int) -> dict[str, Any]:
         bump_state(s, space=space, dim=dim, version=version, count=n_fits)
     load_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    db.index.get(space)
+    # exact search first (the auto rule would build HNSW at this size; measured next)
+    db.reindex(space=space, index_type="flat")
     build_s = time.perf_counter() - t0
     out: dict[str, Any] = {"fits": n_fits, "dim": dim, "space": space,
-                           "sql_load_s": load_s, "index_build_s": build_s}
+                           "auto_index_type": auto_index_type(n_fits),
+                           "sql_load_s": load_s, "flat_build_s": build_s}
     queries = vecs[rng.choice(n_fits, n_queries, replace=False)] + 0.01
     for kind in ("flat", "hnsw"):
         if kind != "flat":
             rep = db.reindex(space=space, index_type=kind)[0]
             out[f"{kind}_recall_at_10"] = rep["recall_at_10"]
             out[f"{kind}_build_s"] = rep["build_s"]
+        assert db.index.get(space).index_type == kind
         for q in queries[:20]:  # warm up
             db.query_vector(q, space=space, k=5)
         ts = []
@@ -338,10 +342,10 @@ def main() -> None:
     rows = [
         ("ingest (2 jobs, 4,000-pt meshes)", f"{ing['scans_per_s']:.1f} scans/s", ">= 20",
          ing["scans_per_s"] >= 20),
-        (f"query p50 flat @ {q['fits']:,} fits", f"{q['flat_p50_ms']:.3f} ms", "<= 2 ms",
-         q["flat_p50_ms"] <= 2),
-        (f"query p50 hnsw @ {q['fits']:,} fits", f"{q['hnsw_p50_ms']:.3f} ms "
-         f"(recall@10 {q['hnsw_recall_at_10']:.3f})", "-", True),
+        (f"query p50 flat (exact) @ {q['fits']:,} fits", f"{q['flat_p50_ms']:.3f} ms",
+         "<= 2 ms", q["flat_p50_ms"] <= 2),
+        (f"query p50 hnsw (auto's choice) @ {q['fits']:,} fits", f"{q['hnsw_p50_ms']:.3f} ms "
+         f"(recall@10 {q['hnsw_recall_at_10']:.3f})", "<= 2 ms", q["hnsw_p50_ms"] <= 2),
         (f"precision@5, 6-class library ({lib['specimens']})", f"{lib['precision_at_5']:.3f}",
          ">= 0.9", lib["precision_at_5"] >= 0.9),
         ("real scans find themselves first",
