@@ -125,6 +125,7 @@ class Library:
         self._write = threading.Lock()
         self._subsets: dict[tuple[Any, ...], tuple[np.ndarray, Any]] = {}
         self._subset_lock = threading.Lock()
+        self._subset_fill = threading.Lock()
 
     def close(self) -> None:
         """Save the indexes and release both connections."""
@@ -346,17 +347,21 @@ class Library:
         hit = self._subsets.get(key)
         if hit is not None:
             return hit
-        stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
-                .join(Specimen, Scan.specimen_id == Specimen.id)
-                .where(Experiment.signature_space == space, Specimen.label == label))
-        with self.reader.engine.connect() as c:
-            ids = np.fromiter(c.execute(stmt).scalars(), np.int64)
-        out = (ids, id_selector(ids))
-        with self._subset_lock:
-            while len(self._subsets) >= SUBSET_CACHE:
-                self._subsets.pop(next(iter(self._subsets)))
-            self._subsets[key] = out
-        return out
+        with self._subset_fill:  # one thread builds it; the others then find it cached
+            hit = self._subsets.get(key)
+            if hit is not None:
+                return hit
+            stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
+                    .join(Specimen, Scan.specimen_id == Specimen.id)
+                    .where(Experiment.signature_space == space, Specimen.label == label))
+            with self.reader.engine.connect() as c:
+                ids = np.fromiter(c.execute(stmt).scalars(), np.int64)
+            out = (ids, id_selector(ids))
+            with self._subset_lock:
+                while len(self._subsets) >= SUBSET_CACHE:
+                    self._subsets.pop(next(iter(self._subsets)))
+                self._subsets[key] = out
+            return out
 
 
 def _check_k(k: int) -> None:

@@ -133,8 +133,8 @@ async def _exchange(reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
 
 
 async def load(make_request: Request, *, port: int, clients: int, max_requests: int,
-               seconds: float, interval: float = 0.0, cpu_pid: int | None = None
-               ) -> dict[str, Any]:
+               seconds: float, interval: float = 0.0, cpu_pid: int | None = None,
+               timeout: float = 30.0) -> dict[str, Any]:
     """``clients`` concurrent connections until ``max_requests`` or ``seconds``.
 
     ``interval`` > 0: each client starts a request every ``interval`` seconds (paced);
@@ -162,7 +162,8 @@ async def load(make_request: Request, *, port: int, clients: int, max_requests: 
                 req = make_request(rng)
                 t = time.perf_counter()
                 try:
-                    status, body = await asyncio.wait_for(_exchange(reader, writer, req), 30)
+                    status, body = await asyncio.wait_for(_exchange(reader, writer, req),
+                                                          timeout)
                     ok = status == 200 and body[:1] == b"{" and body[-1:] == b"}"
                 except (TimeoutError, OSError, asyncio.IncompleteReadError, ValueError):
                     ok = False
@@ -257,9 +258,10 @@ def main() -> None:
             get_label = get_request(n_fits, label="even")
 
             def phase(make: Request, clients: int, n: int, secs: float,
-                      interval: float = 0.0) -> dict[str, Any]:
+                      interval: float = 0.0, timeout: float = 30.0) -> dict[str, Any]:
                 return _run(load(make, port=port, clients=clients, max_requests=n,
-                                 seconds=secs, interval=interval, cpu_pid=proc.pid))
+                                 seconds=secs, interval=interval, cpu_pid=proc.pid,
+                                 timeout=timeout))
 
             res: dict[str, Any] = {}
             phase(get, 16, 400, 30)  # warm: every worker loads the index file
@@ -267,7 +269,10 @@ def main() -> None:
             res["get_search_16_paced_20rps"] = phase(get, args.clients, 50_000, seconds,
                                                      interval=0.05)
             res["get_search_1"] = phase(get, 1, 20_000, seconds / 2)
+            phase(get_label, 2, 4, 60, timeout=120)  # warm: each worker's label id set
             res["get_search_label_16"] = phase(get_label, args.clients, 100_000, seconds / 2)
+            # warm: each worker's first fit loads (or, after a change, compiles) the kernels
+            phase(post, 2, 6, 600, timeout=600)
             res["post_search_1"] = phase(post, 1, 300, seconds)
             res["post_search_16"] = phase(post, args.clients, 1_000, seconds)
         finally:
