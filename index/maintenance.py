@@ -91,8 +91,8 @@ def rerun(
             pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
             kwargs, old_params, old_sig, old_eof = (dict(e.fit_kwargs), e.params,
                                                     signature_array(e.signature), e.eof)
-            scan_id = scan.id
-        rec = run_fit(core, pts, kwargs=kwargs, key=None)
+            scan_id, old_space = scan.id, e.signature_space
+        rec = run_fit(core, pts, kwargs=kwargs, key=None, space=old_space)
         with write_session(db.engine) as s:
             new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
             s.add(new)

@@ -23,7 +23,7 @@ from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
 from .fastread import ALL_STATES_SQL, row_dict
 from .models import Experiment, IndexState, Scan, Specimen
-from .records import load_core
+from .records import load_core, signature_in
 
 if TYPE_CHECKING:
     from .store import ShapeDB
@@ -263,12 +263,12 @@ def query(
         res = core.fit(arr, **ref["fit_kwargs"])
     except clean as exc:
         raise BadRequest(str(exc).splitlines()[0]) from None
-    if str(res.signature_space) != space:
-        raise BadRequest(f"query fit gives signature space {res.signature_space!r}, "
-                         f"not {space!r}")
+    try:  # in the stored fits' space, which may be older than the core's default
+        qsig, _ = signature_in(core, res, space)
+    except (clean, ValueError) as exc:
+        raise BadRequest(f"query fit: {str(exc).splitlines()[0]}") from None
     q = {"source": info.get("source"), "fit_kwargs": ref["fit_kwargs"],
          "sampling": ref["sampling"], "eof": float(res.eof),
          "params": res.params.to_dict() if hasattr(res.params, "to_dict") else res.params}
-    results = query_vector(db, np.asarray(res.signature, np.float32), space=space, k=k,
-                           label=label, where=where)
+    results = query_vector(db, qsig, space=space, k=k, label=label, where=where)
     return {"space": space, "query": q, "results": results}

@@ -105,11 +105,31 @@ class FitRecord:
         return Experiment(**self.row(scan_id=scan_id, rerun_of=rerun_of))
 
 
+def signature_in(core: ModuleType, res: Any, space: str | None = None) -> tuple[np.ndarray, str]:
+    """(signature float32, space) of a fit result, in ``space`` or the result's own.
+
+    A stored space that is no longer the core's default (``superquadric-3d-v1`` after v2
+    became the default) is computed with ``core.signature_vector(res, space=...)``, so reruns
+    and queries of old fits stay in their space.  Raises ``ValueError`` when the core cannot
+    give that space (the core's own error, a ``ShapelibError``, when the fit cannot be
+    described in it).
+    """
+    native = str(res.signature_space)
+    if space is None or space == native:
+        return np.asarray(res.signature, dtype=np.float32).ravel(), native
+    fn = getattr(core, "signature_vector", None)
+    if fn is None:
+        raise ValueError(f"the fit gives signature space {native!r}, not {space!r}")
+    return np.asarray(fn(res, space=space), dtype=np.float32).ravel(), space
+
+
 def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
-            key: str | None) -> FitRecord:
+            key: str | None, space: str | None = None) -> FitRecord:
     """Fit ``points`` with ``core.fit(points, **kwargs)`` and describe the result.
 
-    Raises whatever the core raises (``ShapelibError`` for input it cannot fit).
+    ``space``: store the signature in this space instead of the fit's default one (reruns of
+    fits stored in an older space).  Raises whatever the core raises (``ShapelibError`` for
+    input it cannot fit).
     """
     started = utcnow()
     t0 = time.perf_counter()
@@ -119,7 +139,7 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
     d = jsonable(res.to_dict())
     config = d.get("config") or jsonable(getattr(res, "config", {}))
     fit_kwargs = jsonable(getattr(res, "fit_kwargs", None) or kwargs)
-    sig = np.asarray(res.signature, dtype=np.float32).ravel()
+    sig, space = signature_in(core, res, space)
     metrics = {k: v for k, v in d.items() if k not in _COLUMNS}
     inliers = getattr(res, "inliers", None)
     if inliers is not None:
@@ -129,7 +149,6 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
     metrics["wall_s"] = wall
     eof = d.get("eof", getattr(res, "eof", None))
     success = bool(getattr(res, "success", True))
-    space = str(res.signature_space)
     return FitRecord(
         model=str(d.get("model", kwargs.get("model"))), dedup_key=key, fit_kwargs=fit_kwargs,
         config=config, seed=fit_kwargs.get("seed", kwargs.get("seed")),

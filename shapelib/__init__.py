@@ -26,6 +26,7 @@ from .result import FitResult  # noqa: E402
 #: Names served lazily from modules that are heavier or arrive with later features.
 _LAZY = {
     "signature_spaces": ".signature",
+    "signature_vector": ".signature",
     "segment_fit": ".segment",
     "slice_fit": ".slices",
     "outline_from_image": ".image",
@@ -58,6 +59,7 @@ __all__ = [
     "outline_from_image",
     "segment_fit",
     "signature_spaces",
+    "signature_vector",
     "slice_fit",
     "load_points_bytes",
     "load_points_info",

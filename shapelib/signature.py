@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from scipy.special import gammaln
 
+from .descriptors import cloud_descriptors, descriptor_names
 from .errors import InvalidParameterError
 from .params import SuperquadricParams
 
@@ -80,6 +81,9 @@ class SignatureSpace:
         End offset of each level (``coarse``, [``model``,] ``fine``).
     offset, spread, weight : (dim,) float
         Standardisation ``weight * (raw - offset) / spread``.
+    projection : str, optional
+        Name of the fixed linear map that makes the raw ``data`` level from the cloud
+        descriptors (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`).
     """
 
     name: str
@@ -92,6 +96,7 @@ class SignatureSpace:
     offset: np.ndarray = field(repr=False)
     spread: np.ndarray = field(repr=False)
     weight: np.ndarray = field(repr=False)
+    projection: str | None = None
 
     @property
     def dim(self) -> int:
@@ -334,11 +339,15 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
 
     Returns
     -------
-    (len(RESIDUAL_QUANTILES) + 3 * R,) float
+    (len(RESIDUAL_QUANTILES) + 3 * R [+ n_descriptors()],) float
         Quantiles of the log radial ratio ``lr = log(|p| / r_model)`` (``= (e/2) log F``,
         ``e = e1`` in 3D); then for each of the ``R`` direction regions (7 in 3D, 6 in 2D, see
         :func:`_regions`) the fraction of points, the mean of ``lr`` and its RMS (blended
-        across frame ambiguities, see :func:`_blended_sums`).
+        across frame ambiguities, see :func:`_blended_sums`).  In 3D the pose-invariant
+        descriptors of the points themselves follow
+        (:func:`shapelib.descriptors.cloud_descriptors`, the raw data level of
+        ``superquadric-3d-v2``); profiles stored before they existed end after the residual
+        entries, and still serve the ``-v1`` spaces.
     """
     from .superquadric import log_implicit, to_object
 
@@ -348,7 +357,10 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
             f"points must be an (N, {params.dim}) array, got shape {x.shape}")
     p = to_object(params, x)
     lr = 0.5 * params.eps[0] * log_implicit(p, params.size, params.eps, derivatives=False).lf
-    return _profile_from(params, p, lr, np.ones(len(x)))
+    prof = _profile_from(params, p, lr, np.ones(len(x)))
+    if params.dim == 3:
+        prof = np.concatenate([prof, cloud_descriptors(x)])
+    return prof
 
 
 def _model_profile(params: SuperquadricParams) -> np.ndarray:
@@ -359,10 +371,11 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
     if params.dim == 3:
         m = mesh(canon, _MODEL_RESOLUTION)
         pts, wts = m.triangles_center, m.area_faces
-    else:
-        line = polyline(canon, 8 * _MODEL_RESOLUTION)
-        nxt = np.roll(line, -1, axis=0)
-        pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)
+        return np.concatenate([_profile_from(canon, pts, np.zeros(len(pts)), wts),
+                               cloud_descriptors(pts, wts)])
+    line = polyline(canon, 8 * _MODEL_RESOLUTION)
+    nxt = np.roll(line, -1, axis=0)
+    pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)
     return _profile_from(canon, pts, np.zeros(len(pts)), wts)
 
 
@@ -380,8 +393,14 @@ def _fine_names(dim: int) -> list[str]:
     """Names of every entry of :func:`residual_profile`, in order."""
     q = [f"lr_q{int(round(100 * t)):02d}" for t in RESIDUAL_QUANTILES]
     regs = _region_names(dim)
-    return q + [f"frac_{r}" for r in regs] + [f"lr_mean_{r}" for r in regs] + [
+    names = q + [f"frac_{r}" for r in regs] + [f"lr_mean_{r}" for r in regs] + [
         f"lr_rms_{r}" for r in regs]
+    return names + (descriptor_names() if dim == 3 else [])
+
+
+def _n_residual(dim: int) -> int:
+    """Entries of the profile before the cloud descriptors (all of it in 2D)."""
+    return len(RESIDUAL_QUANTILES) + 3 * _n_regions(dim)
 
 
 _COARSE_NAMES = {
@@ -487,10 +506,49 @@ def _build_spaces() -> dict[str, SignatureSpace]:
                                    spr[k0:]]),
             weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
         spaces[ext.name] = ext
+    v2 = _build_v2()
+    spaces[v2.name] = v2
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
             arr.setflags(write=False)
     return spaces
+
+
+#: Weight of the ``superquadric-3d-v2`` data level against its coarse level (whose components
+#: are the v1 coarse ones, unchanged).  The data components have unit within-shape variance
+#: at the calibration's noise level; the coarse ones vary across PSB models with a standard
+#: deviation of 1-2.4 and jump between fit basins on ill-fitting shapes.  3 was chosen by
+#: looking at PSB retrieval, the invariance benchmark and the real scans (in sample): at 1.5
+#: two molar scans stop finding themselves; at 6 the coarse level barely counts.
+DATA_WEIGHT = 3.0
+#: Length of the ``superquadric-3d-v2`` data level.
+_N_DATA = 25
+
+
+def _build_v2() -> SignatureSpace:
+    """``superquadric-3d-v2``: the v1 coarse level, then the projected cloud descriptors."""
+    cn = _COARSE_NAMES[3]
+    k0 = len(cn)
+    dn = [f"shape_{k:02d}" for k in range(_N_DATA)]
+    return SignatureSpace(
+        name="superquadric-3d-v2", version=2, model="superquadric", spatial_dim=3,
+        components=tuple(cn + dn),
+        description=(
+            f"Plain superquadric (3D). coarse: the {k0} rotation invariants of the fitted "
+            "model's solid moments, exactly as superquadric-3d-v1; data: "
+            f"{_N_DATA} linear combinations of 39 pose-invariant descriptors of the points "
+            "themselves (moment invariants of orders 2-4, spherical-harmonic energies of "
+            "the directions from the centroid, radial moments; shapelib.descriptors), "
+            "standardised and projected on the directions that best separate different "
+            "shapes from resampled copies of one shape (no labels used), ordered by that "
+            f"ratio and weighted {DATA_WEIGHT:g}. The residual profile is not used: on "
+            "real collections the fit's basin, hence the profile, moves with the input's "
+            "orientation and sampling."),
+        levels={"coarse": k0, "data": k0 + _N_DATA},
+        offset=np.concatenate([_COARSE_OFFSET[3], np.zeros(_N_DATA)]),
+        spread=np.concatenate([_COARSE_SPREAD[3], np.ones(_N_DATA)]),
+        weight=np.concatenate([np.ones(k0), np.full(_N_DATA, DATA_WEIGHT)]),
+        projection="superquadric-3d-v2")
 
 
 _SPACES: dict[str, SignatureSpace] | None = None
@@ -537,6 +595,11 @@ def _is_extended(params: Any) -> bool:
         getattr(params, "eps_eta", None))
 
 
+#: Default space of plain fits per dimension.  3D moved to v2 (better on PSB retrieval and on
+#: the real scans, equal on the invariance benchmark); stored v1 fits keep their space.
+DEFAULT_SPACES = {3: "superquadric-3d-v2", 2: "superellipse-2d-v1"}
+
+
 def space_for(obj: Any) -> str:
     """Name of the default signature space of a fit result or parameter set."""
     params, res = _unpack(obj)
@@ -544,7 +607,7 @@ def space_for(obj: Any) -> str:
     dim = int(params.dim)
     if extended:
         return f"extended-{dim}d-v1"
-    return "superquadric-3d-v1" if dim == 3 else "superellipse-2d-v1"
+    return DEFAULT_SPACES[dim]
 
 
 def representative(params: Any) -> SuperquadricParams:
@@ -592,17 +655,24 @@ def _model_level(params: Any) -> np.ndarray:
     return np.concatenate([np.asarray(fe, float), gs])
 
 
-def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None) -> np.ndarray:
+def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None,
+              need_data: bool = False) -> np.ndarray:
+    """The raw profile (residual entries, then in 3D the cloud descriptors).
+
+    A stored profile may end after the residual entries (fits stored before the descriptors
+    existed): enough for the ``-v1`` spaces; ``need_data`` asks for the descriptors too.
+    """
     if points is not None:
         return residual_profile(params, points)
     if res is not None:
         stored = res.metrics.get("residual_profile") if isinstance(res.metrics, dict) else None
         if stored is not None:
             prof = np.asarray(stored, float)
-            if prof.shape != (len(_fine_names(params.dim)),):
+            full, short = len(_fine_names(params.dim)), _n_residual(params.dim)
+            if prof.shape not in ((full,), (short,)) or (need_data and prof.size != full):
                 raise InvalidParameterError(
-                    f"metrics['residual_profile'] has {prof.size} entries; this shapelib "
-                    f"expects {len(_fine_names(params.dim))} (re-run attach_residuals)")
+                    f"metrics['residual_profile'] has {prof.size} entries; this space needs "
+                    f"{full if need_data else short} (re-run attach_residuals with the points)")
             return prof
     return _model_profile(params)
 
@@ -636,6 +706,10 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     rep = representative(params)
     dim = rep.dim
     coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
+    if spec.projection is not None:
+        prof = _fine_raw(rep, res, points, need_data=True)
+        raw = np.concatenate([coarse, _data_level(prof[_n_residual(dim):])])
+        return _finish(spec, raw, obj)
     fine = _fine_raw(rep, res, points)[_FINE_KEEP[dim]]
     parts = [coarse]
     if spec.model == "extended":
@@ -644,11 +718,26 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
         else:
             parts.append(np.zeros(spec.levels["model"] - spec.levels["coarse"]))
     parts.append(fine)
-    raw = np.concatenate(parts)
+    return _finish(spec, np.concatenate(parts), obj)
+
+
+def _data_level(desc: np.ndarray) -> np.ndarray:
+    """The ``superquadric-3d-v2`` data level (25,): projected standardised descriptors."""
+    from . import _signature_v2 as c
+
+    return ((desc - c.MEAN) / c.SPREAD) @ c.PROJECTION
+
+
+def _finish(spec: SignatureSpace, raw: np.ndarray, obj: Any) -> np.ndarray:
     vec = spec.weight * (raw - spec.offset) / spec.spread
     if not np.all(np.isfinite(vec)):
         raise InvalidParameterError(f"signature of {type(obj).__name__} is not finite")
     return vec.astype(np.float32)
+
+
+#: The public name of :func:`signature` at the package level (``shapelib.signature`` is this
+#: module): ``shapelib.signature_vector(result, space="superquadric-3d-v1")``.
+signature_vector = signature
 
 
 def attach_residuals(result: Any, points: Any) -> Any:
@@ -689,6 +778,7 @@ def coarse(sig: np.ndarray, space: str) -> np.ndarray:
 
 
 __all__ = [
+    "DEFAULT_SPACES",
     "RESIDUAL_QUANTILES",
     "SignatureSpace",
     "attach_residuals",
@@ -699,5 +789,6 @@ __all__ = [
     "scale_features",
     "signature",
     "signature_spaces",
+    "signature_vector",
     "space_for",
 ]

@@ -53,10 +53,13 @@ def test_real_fit_provenance(tmp_path: Path) -> None:
 
 @pytest.mark.shared_data
 @pytest.mark.slow
-@pytest.mark.xfail(reason="core: the fit of these open scans changes with resampling (the "
-                   "signature of a resampled copy can be farther than another tooth's); "
-                   "reported to the lead", strict=False)
 def test_real_scans_find_themselves(tmp_path: Path) -> None:
+    """Each real scan, resampled (another seed), rotated and moved, finds itself first.
+
+    The plain fits of these open scans move between basins with the orientation and the
+    sampling, so this rests on the default space's data level (superquadric-3d-v2); in
+    superquadric-3d-v1 only 2-3 of the 8 found themselves.
+    """
     scans = sorted((DATA / "scans").glob("*")) if (DATA / "scans").is_dir() else []
     if not scans:
         pytest.skip(f"{DATA / 'scans'} absent")
@@ -66,8 +69,13 @@ def test_real_scans_find_themselves(tmp_path: Path) -> None:
     with ShapeDB(tmp_path / "real.db") as db:
         rep = db.ingest(scans, jobs=2, n_samples=2048)
         assert rep["failed"] == 0, [i["error"] for i in rep["items"] if i["error"]]
+        missed = []
         for p in scans:
             pts, _ = shapelib.load_points_info(str(p), n_samples=2048, seed=123)
             moved = pts @ _rotation(rng).T + rng.uniform(-3, 3, 3)
-            top = db.query(points=moved, k=1)["results"][0]
-            assert top["name"] == p.stem, (p.name, top)
+            out = db.query(points=moved, k=2)
+            assert out["space"] == "superquadric-3d-v2"
+            top = out["results"]
+            if top[0]["name"] != p.stem:
+                missed.append((p.stem, [(t["name"], round(t["distance"], 2)) for t in top]))
+        assert not missed, f"{len(missed)} of {len(scans)} scans did not find themselves: {missed}"

@@ -30,7 +30,8 @@ from shapelib.signature import (
 FIT_SETTINGS = settings(max_examples=4, deadline=None, derandomize=True, database=None,
                         suppress_health_check=[HealthCheck.too_slow])
 FAST_SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
-NAMES = ["extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1", "superquadric-3d-v1"]
+NAMES = ["extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1", "superquadric-3d-v1",
+         "superquadric-3d-v2"]
 
 
 def random_params(rng: np.random.Generator, dim: int) -> SuperquadricParams:
@@ -48,8 +49,12 @@ def cloud(dim: int, seed: int, n: int = 1200, noise: float = 0.01):
     return pts
 
 
-def sig_of(points: np.ndarray) -> np.ndarray:
-    return attach_residuals(fit(points, seed=0), points).signature
+V1, V2 = "superquadric-3d-v1", "superquadric-3d-v2"
+
+
+def sig_of(points: np.ndarray, space: str | None = None) -> np.ndarray:
+    res = attach_residuals(fit(points, seed=0), points)
+    return res.signature if space is None else signature(res, space)
 
 
 # ---------------------------------------------------------------------------- spaces
@@ -66,7 +71,32 @@ def test_signature_spaces_listing():
         ends = list(s["levels"].values())
         assert ends == sorted(ends) and ends[-1] == s["dim"]
     assert spaces["superquadric-3d-v1"]["dim"] <= 32
+    assert spaces["superquadric-3d-v2"]["dim"] <= 32
     assert spaces["superellipse-2d-v1"]["dim"] <= 32
+
+
+def test_v2_shares_the_v1_coarse_level_and_is_the_3d_default():
+    s = signature_spaces()
+    k = s[V1]["levels"]["coarse"]
+    assert s[V2]["levels"]["coarse"] == k and s[V2]["components"][:k] == s[V1]["components"][:k]
+    p = random_params(np.random.default_rng(5), 3)
+    np.testing.assert_array_equal(coarse(signature(p, V1), V1), coarse(signature(p, V2), V2))
+    assert space_for(p) == V2 and space_for(random_params(np.random.default_rng(5), 2)) \
+        == "superellipse-2d-v1"
+
+
+def test_old_stored_profile_serves_v1_not_v2():
+    """A fit stored before the cloud descriptors existed keeps its v1 signature."""
+    from dataclasses import replace
+
+    x = cloud(3, 9)
+    res = fit(x, seed=0)
+    n_res = 5 + 3 * 7
+    old = replace(res, metrics={**res.metrics,
+                                "residual_profile": res.metrics["residual_profile"][:n_res]})
+    np.testing.assert_array_equal(signature(old, V1), signature(res, V1))
+    with pytest.raises(InvalidParameterError, match="residual_profile"):
+        signature(old, V2)
 
 
 def test_coarse_level_shared_between_plain_and_extended():
@@ -156,16 +186,24 @@ def test_fit_signature_sampling_density_and_discrimination(dim):
     q = p.replace(eps=np.clip(p.eps + 0.5, 0.1, 1.9))
     model = "superquadric" if dim == 3 else "superellipse"
 
-    def draw(par, n, seed):
+    def draw(par, n, seed, space):
         pts, _ = generate_with_truth(model, size=par.size, eps=par.eps, n=n, noise=0.01,
                                      seed=seed)
-        return sig_of(pts)
+        return sig_of(pts, space)
 
-    a, b, c = draw(p, 600, 1), draw(p, 3000, 2), draw(q, 1500, 3)
-    same = float(np.linalg.norm(a - b))
-    other = float(np.linalg.norm(a - c))
-    assert same < (1.0 if dim == 3 else 0.15)
-    assert other > 2 * same
+    for space in ([V1, V2] if dim == 3 else [None]):
+        a, b, c = draw(p, 600, 1, space), draw(p, 3000, 2, space), draw(q, 1500, 3, space)
+        same = float(np.linalg.norm(a - b))
+        other = float(np.linalg.norm(a - c))
+        if space == V2:
+            # v2's data level is an average over the points: 600 against 3,000 points of
+            # one clean superquadric measured 6.0, against 11.3 to exponents 0.5 away (v1,
+            # all from the precise fit: 0.4 against 5).  The trade for stability on real
+            # scans; the invariance benchmark's shapes are still all told apart.
+            assert other > 1.5 * same, (space, same, other)
+        else:
+            assert same < (1.0 if dim == 3 else 0.15)
+            assert other > 2 * same, (space, same, other)
 
 
 def test_determinism_bit_identical():
@@ -193,9 +231,14 @@ def test_equal_exponents_permutation_is_the_same_signature():
     p = SuperquadricParams(size=[1.0, 0.5, 0.3], eps=[0.4, 0.4])
     q = SuperquadricParams(size=[0.3, 1.0, 0.5], eps=[0.4, 0.4])
     k = get_space("superquadric-3d-v1").levels["coarse"]
-    np.testing.assert_allclose(signature(p)[:k], signature(q)[:k], atol=1e-4)
+    np.testing.assert_allclose(signature(p, V1)[:k], signature(q, V1)[:k], atol=1e-4)
     # the model-surface area fractions come from a mesh whose poles follow z: quadrature only
-    np.testing.assert_allclose(signature(p), signature(q), atol=0.05)
+    np.testing.assert_allclose(signature(p, V1), signature(q, V1), atol=0.05)
+    # v2's data level from the same mesh (48 x 48): quadrature too, measured 1.4 against 5.7
+    # for exponents 0.2 larger (it halves at twice the resolution, at 7x the time)
+    far = SuperquadricParams(size=[1.0, 0.5, 0.3], eps=[0.6, 0.6])
+    near = float(np.linalg.norm(signature(p, V2) - signature(q, V2)))
+    assert near < 0.35 * float(np.linalg.norm(signature(p, V2) - signature(far, V2)))
 
 
 def test_rectangle_and_rhombus_are_told_apart():
@@ -211,16 +254,21 @@ def test_rectangle_and_rhombus_are_told_apart():
 def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
-    assert res.signature_space == space_for(res) == "superquadric-3d-v1"
-    # fit() stores the data's residual profile, so res.signature needs no points
-    assert res.metrics["residual_profile_version"] == 1
-    np.testing.assert_array_equal(res.signature, signature(res, points=x))
+    assert res.signature_space == space_for(res) == V2
+    # fit() stores the data's profile (residuals and cloud descriptors), so res.signature
+    # needs no points, in either 3D space
+    assert len(res.metrics["residual_profile"]) == 5 + 3 * 7 + 39
+    for space in (V1, V2):
+        np.testing.assert_array_equal(signature(res, space), signature(res, space, points=x))
+    np.testing.assert_array_equal(res.signature, signature(res, V2))
+    np.testing.assert_array_equal(shapelib.signature_vector(res, space=V1), signature(res, V1))
     att = attach_residuals(res, x)
     np.testing.assert_array_equal(att.signature, res.signature)
-    bare = signature(res.params)  # no data: model surface, zero residual
-    assert not np.array_equal(res.signature, bare)
-    k = get_space("superquadric-3d-v1").levels["coarse"]
-    np.testing.assert_array_equal(res.signature[:k], bare[:k])
+    for space in (V1, V2):
+        bare = signature(res.params, space)  # no data: the model's own surface
+        assert not np.array_equal(signature(res, space), bare)
+        k = get_space(space).levels["coarse"]
+        np.testing.assert_array_equal(signature(res, space)[:k], bare[:k])
 
 
 def test_scale_features():
@@ -280,9 +328,9 @@ def test_extended_constant_functions_match_plain():
     v = signature(e3)
     spec = get_space("extended-3d-v1")
     k, km = spec.levels["coarse"], spec.levels["model"]
-    np.testing.assert_allclose(v[:k], signature(plain)[:k], atol=1e-5)
+    np.testing.assert_allclose(v[:k], signature(plain, V1)[:k], atol=1e-5)
     np.testing.assert_allclose(v[k:km], 0.0, atol=1e-5)
-    np.testing.assert_allclose(v[km:], signature(plain)[k:], atol=1e-5)
+    np.testing.assert_allclose(v[km:], signature(plain, V1)[k:], atol=1e-5)
     e2 = fake([1.0, 0.6], [0.4] * 6)
     assert space_for(e2) == "extended-2d-v1"
     np.testing.assert_allclose(signature(e2)[:4],

@@ -1,0 +1,154 @@
+"""Pose-invariant descriptors of a point set: the data level of the ``-v2`` signature spaces.
+
+Every quantity here is a function of the points alone (no fit, no frame choice): centred on the
+(weighted) centroid, scale-free, and invariant to rotation, translation and point order.  Each
+is a full contraction of frame-covariant tensors or a function of distances from the centroid,
+so none jumps when principal variances cross (the frame ambiguities of :mod:`shapelib.canonical`
+never enter).  Sampling noise is the only thing that moves them: each is an average over the
+points, with an error of order ``1 / sqrt(N)``.
+
+Blocks of :func:`cloud_descriptors` (3D), in order
+----------------------------------------------------
+``moments`` (7)
+    With ``L`` the covariance (eigenvalues ``l1 >= l2 >= l3``), ``z = L^(-1/2) x`` the whitened
+    points and ``W = E[z z^T |z|^2]``: ``0.5 log(l2/l1)``, ``0.5 log(l3/l1)``, ``k4 = tr W``
+    (Mardia's kurtosis), ``max`` and ``min`` of ``diag(V^T W V) / k4`` in the principal frame
+    (as the coarse level of :mod:`shapelib.signature`, but of the data), ``D : W : D`` and
+    ``tr(W D)`` with ``D`` the covariance deviator.
+``tensors`` (4)
+    ``sum_ijk T_ijk^2`` (Mardia's skewness, ``T = E[z z z]``), ``|E[z |z|^2]|^2``,
+    ``sum_ijkl Q_ijkl^2`` (``Q = E[z z z z]``) and ``tr W^2``.
+``harmonics`` (23)
+    Rotation-invariant spherical-harmonic energies of the directions ``u = x / |x|``:
+    for degree ``l = 1..8`` and radial weight ``g = (|x| / rms)^k``, ``k = 0, 1, 2``, less
+    ``(l, k) = (1, 1)`` (``sum_i |x_i| Y_1m(u_i)`` is the centroid, 0 by construction: what
+    would be left is the bias correction, a function of ``N`` alone),
+    ``E_lk = 4 pi sum_m |sum_i g_i Y_lm(u_i)|^2 / (sum g)^2`` with the ``i == j`` terms left
+    out (an unbiased estimate; 0 for isotropic directions whatever ``N``).  The harmonics come
+    from the associated-Legendre recurrences in Cartesian form,
+    ``P_l^m(cos t) e^(i m p) ~ Pbar_l^m(u_z) (u_x + i u_y)^m`` with ``Pbar`` a polynomial, so
+    the poles need no special care and no special-function library is called.
+``radial_moments`` (5)
+    ``log E[r^k] / k`` for ``k = -1, 0.5, 1, 3, 4`` with ``r = |x| / rms|x|``.
+
+2D clouds get no descriptors here (the 2D spaces have no data level).
+"""
+
+from __future__ import annotations
+
+from math import factorial
+
+import numpy as np
+
+#: Spherical-harmonic degrees and radial powers of the ``harmonics`` block.
+SH_DEGREES = tuple(range(1, 9))
+SH_POWERS = (0, 1, 2)
+#: Powers of the ``radial_moments`` block.
+RADIAL_POWERS = (-1.0, 0.5, 1.0, 3.0, 4.0)
+
+#: (degree, power) pairs of the ``harmonics`` block, power-major.
+_SH_PAIRS = [(deg, k) for k in SH_POWERS for deg in SH_DEGREES if (deg, k) != (1, 1)]
+_BLOCK_SIZES = {"moments": 7, "tensors": 4, "harmonics": len(_SH_PAIRS),
+                "radial_moments": len(RADIAL_POWERS)}
+
+
+def descriptor_names() -> list[str]:
+    """Names of the entries of :func:`cloud_descriptors`, in order."""
+    names = ["m_elong_21", "m_elong_31", "m_kurtosis", "m_kurtosis_axis_max",
+             "m_kurtosis_axis_min", "m_squareness_x_elong", "m_kurtosis_x_elong",
+             "t_skewness", "t_skew_vector", "t_kurtosis_tensor", "t_trace_w2"]
+    names += [f"sh_l{deg}_k{k}" for deg, k in _SH_PAIRS]
+    names += [f"rm_k{k:g}" for k in RADIAL_POWERS]
+    return names
+
+
+def n_descriptors() -> int:
+    """Length of :func:`cloud_descriptors`."""
+    return sum(_BLOCK_SIZES.values())
+
+
+def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
+    """Unbiased rotation-invariant energies (K, lmax) of weighted unit directions.
+
+    ``E_lk = 4 pi (sum_m |sum_i g_ik Y_lm(u_i)|^2 - sum_i g_ik^2 (2l+1) / (4 pi)) /
+    ((sum_i g_ik)^2 - sum_i g_ik^2)`` for ``l = 1..lmax``.
+
+    Parameters
+    ----------
+    u : (N, 3) float
+        Unit vectors.
+    g : (N, K) float
+        Non-negative weights, one column per energy family.
+    """
+    z = u[:, 2]
+    xy = u[:, 0] + 1j * u[:, 1]
+    g2 = np.sum(g * g, axis=0)
+    norm = g.sum(axis=0) ** 2 - g2
+    out = np.zeros((g.shape[1], lmax))
+    pmm = np.ones_like(z)        # reduced Legendre Pbar_m^m (sign dropped: only |.|^2 counts)
+    cm = np.ones_like(xy)        # (u_x + i u_y)^m
+    for m in range(lmax + 1):
+        if m > 0:
+            pmm = pmm * (2 * m - 1)
+            cm = cm * xy
+        prev, cur = np.zeros_like(z), pmm
+        for deg in range(m, lmax + 1):
+            if deg > m:  # Pbar_{m-1}^m = 0 makes the first step Pbar_{m+1}^m = (2m+1) z Pbar_m^m
+                prev, cur = cur, ((2 * deg - 1) * z * cur - (deg + m - 1) * prev) / (deg - m)
+            if deg == 0:
+                continue
+            nlm2 = (2 * deg + 1) / (4 * np.pi) * factorial(deg - m) / factorial(deg + m)
+            f = g.T @ (cur * cm)                     # (K,) complex
+            out[:, deg - 1] += (1 if m == 0 else 2) * nlm2 * (f * f.conj()).real
+    for deg in range(1, lmax + 1):
+        out[:, deg - 1] = 4 * np.pi * (out[:, deg - 1] - g2 * (2 * deg + 1) / (4 * np.pi)) / norm
+    return out
+
+
+def cloud_descriptors(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """The pose-invariant descriptors (see the module doc) of a 3D point set.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Any pose and scale; ``N >= 4`` and not coplanar (callers validate).
+    weights : (N,) float, optional
+        Non-negative weights (e.g. triangle areas of a mesh); default 1 each.
+
+    Returns
+    -------
+    (:func:`n_descriptors`,) float
+    """
+    x = np.asarray(points, dtype=float)
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    x = x - w @ x
+    cov = (x * w[:, None]).T @ x
+    lam, vec = np.linalg.eigh(cov)
+    lam, vec = np.maximum(lam[::-1], 1e-300), vec[:, ::-1]
+    z = (x @ vec) / np.sqrt(lam)
+    z2 = z * z
+    wmat = (z2 * w[:, None]).T @ z2          # E[z_i^2 z_j^2] in the principal frame
+    nvec = wmat.sum(axis=1)                   # diag of E[z z^T |z|^2]
+    k4 = float(nvec.sum())
+    dev = lam / lam.sum() - 1.0 / 3.0
+    moments = [0.5 * np.log(lam[1] / lam[0]), 0.5 * np.log(lam[2] / lam[0]), k4,
+               nvec.max() / k4, nvec.min() / k4, dev @ wmat @ dev, nvec @ dev]
+    zw = z * w[:, None]
+    t3 = np.einsum("ni,nj,nk->ijk", zw, z, z)
+    svec = np.einsum("ijj->i", t3)
+    t4 = np.einsum("ni,nj,nk,nl->ijkl", zw, z, z, z)
+    wfull = np.einsum("ijkk->ij", t4)
+    tensors = [float(np.sum(t3 * t3)), float(svec @ svec), float(np.sum(t4 * t4)),
+               float(np.trace(wfull @ wfull))]
+    r = np.linalg.norm(x, axis=1)
+    rn = r / np.sqrt(w @ (r * r))
+    u = x / np.where(r > 0, r, 1.0)[:, None]
+    g = np.stack([w * rn**k for k in SH_POWERS], axis=1)
+    sh = harmonic_energies(u, g, max(SH_DEGREES))
+    sh = np.array([sh[SH_POWERS.index(k), SH_DEGREES.index(deg)] for deg, k in _SH_PAIRS])
+    rmom = [np.log(w @ rn**k) / k for k in RADIAL_POWERS]
+    return np.concatenate([moments, tensors, sh, rmom])
+
+
+__all__ = ["cloud_descriptors", "descriptor_names", "harmonic_energies", "n_descriptors"]
