@@ -26,9 +26,17 @@ def load_core(name: str = "shapelib") -> ModuleType:
     return import_module(name)
 
 
-def dedup_key(*, model: str, seed: int | None, options: dict[str, Any]) -> str:
-    """Identity of a requested fit: same points + same key = already stored."""
-    return json_key({"model": model, "seed": seed, "options": options})
+def dedup_key(*, model: str, seed: int | None, options: dict[str, Any],
+              space: str | None = None) -> str:
+    """Identity of a requested fit: same points + same key = already stored.
+
+    ``space`` (a signature space asked for explicitly) enters only when given, so the keys of
+    fits stored in their default space are unchanged.
+    """
+    key: dict[str, Any] = {"model": model, "seed": seed, "options": options}
+    if space is not None:
+        key["space"] = space
+    return json_key(key)
 
 
 def default_model(dim: int) -> str:

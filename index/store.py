@@ -26,6 +26,7 @@ from .errors import BadRequest, Conflict, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
+from .records import load_core
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_states
 from .vectors import IndexFiles
@@ -140,7 +141,7 @@ class ShapeDB:
         options: dict[str, Any] | None = None, n_samples: int = DEFAULTS.n_samples,
         jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
         progress: ProgressFn | None = None, executor: str = "local",
-        scheduler: str | None = None,
+        scheduler: str | None = None, space: str | None = None,
     ) -> dict[str, Any]:
         """Fit and store files; idempotent; a bad file is reported and the rest goes on.
 
@@ -171,6 +172,9 @@ class ShapeDB:
             here, one transaction per specimen.
         scheduler : str, optional
             Address of a Dask scheduler (``executor="dask"``); default: a LocalCluster.
+        space : str, optional
+            Signature space to store (default: the fit's own, ``shapelib.signature_spaces``
+            lists them), e.g. ``"superquadric-3d-v2"``; part of the dedup key when given.
 
         Returns
         -------
@@ -185,9 +189,10 @@ class ShapeDB:
         files = expand_paths(paths)
         if names is not None and len(names) != len(files):
             raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
+        self._check_space(space)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
-                          url=self.settings.url) for p in files]
+                          url=self.settings.url, space=space) for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
         return self._run(tasks, item_names, label=label, meta=meta, jobs=jobs,
                          save_every=save_every, progress=progress, executor=executor,
@@ -197,9 +202,11 @@ class ShapeDB:
         self, points: Any, *, name: str, label: str | None = None,
         meta: dict[str, Any] | None = None, models: Sequence[str] | None = None,
         seed: int = 0, options: dict[str, Any] | None = None, source: str | None = None,
-        info: dict[str, Any] | None = None,
+        info: dict[str, Any] | None = None, space: str | None = None,
     ) -> dict[str, Any]:
         """Fit and store one in-memory point array ``(n, 2|3)``; returns the ingest item.
+
+        ``space`` as in :meth:`ingest`.
 
         Raises
         ------
@@ -212,15 +219,24 @@ class ShapeDB:
         arr = np.asarray(points, dtype=np.float64)
         inf = {"source": source, "format": "array", "kind": "points",
                "n_samples": int(arr.shape[0]) if arr.ndim else 0, "seed": seed, **(info or {})}
+        self._check_space(space)
         task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
                         options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
-                        points=arr, info=inf)
+                        points=arr, info=inf, space=space)
         rep = self._run([task], [name], label=label, meta=meta, jobs=1, save_every=1,
                         progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
             raise BadRequest(item["error"])
         return item
+
+    def _check_space(self, space: str | None) -> None:
+        if space is None:
+            return
+        spaces_fn = getattr(load_core(self.core), "signature_spaces", None)
+        known = sorted(spaces_fn()) if spaces_fn is not None else []
+        if space not in known:
+            raise BadRequest(f"space must be one of {', '.join(known)}; got {space!r}")
 
     @staticmethod
     def _check_fit_args(*, models: Sequence[str] | None, seed: int, n_samples: int,

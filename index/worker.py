@@ -41,6 +41,7 @@ class FileTask:
     url: str | None = None
     points: np.ndarray | None = None
     info: dict[str, Any] | None = None
+    space: str | None = None
 
 
 @dataclass
@@ -128,12 +129,12 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
             engine = _reader(task.url)
         have = _known_keys(engine, out.sha256)
         for model in task.models or (default_model(a.shape[1]),):
-            key = dedup_key(model=model, seed=task.seed, options=task.options)
+            key = dedup_key(model=model, seed=task.seed, options=task.options, space=task.space)
             out.keys.append(key)
             if key in have:
                 continue
             kwargs = {**task.options, "model": model, "seed": task.seed}
-            out.records.append(run_fit(core, a, kwargs=kwargs, key=key))
+            out.records.append(run_fit(core, a, kwargs=kwargs, key=key, space=task.space))
         if out.records or not have:
             # the scan may be new: compress here, which keeps the single writer lean
             # (every key stored means the scan is stored, and its points are not written)

@@ -15,9 +15,13 @@ Blocks of :func:`cloud_descriptors` (3D), in order
     (Mardia's kurtosis), ``max`` and ``min`` of ``diag(V^T W V) / k4`` in the principal frame
     (as the coarse level of :mod:`shapelib.signature`, but of the data), ``D : W : D`` and
     ``tr(W D)`` with ``D`` the covariance deviator.
-``tensors`` (4)
+``tensors`` (6)
     ``sum_ijk T_ijk^2`` (Mardia's skewness, ``T = E[z z z]``), ``|E[z |z|^2]|^2``,
-    ``sum_ijkl Q_ijkl^2`` (``Q = E[z z z z]``) and ``tr W^2``.
+    ``sum_ijkl Q_ijkl^2`` (``Q = E[z z z z]``), ``tr W^2``, and with ``H`` the harmonic
+    (fully traceless) part of ``Q`` read as a 9 x 9 matrix, ``tr H^2`` and ``tr H^3``.  The
+    last is the only odd invariant: it tells a cube (negative) from an octahedron (positive),
+    which every quadratic invariant here, the harmonic energies included, leaves nearly
+    equal.
 ``harmonics`` (23)
     Rotation-invariant spherical-harmonic energies of the directions ``u = x / |x|``:
     for degree ``l = 1..8`` and radial weight ``g = (|x| / rms)^k``, ``k = 0, 1, 2``, less
@@ -48,7 +52,7 @@ RADIAL_POWERS = (-1.0, 0.5, 1.0, 3.0, 4.0)
 
 #: (degree, power) pairs of the ``harmonics`` block, power-major.
 _SH_PAIRS = [(deg, k) for k in SH_POWERS for deg in SH_DEGREES if (deg, k) != (1, 1)]
-_BLOCK_SIZES = {"moments": 7, "tensors": 4, "harmonics": len(_SH_PAIRS),
+_BLOCK_SIZES = {"moments": 7, "tensors": 6, "harmonics": len(_SH_PAIRS),
                 "radial_moments": len(RADIAL_POWERS)}
 
 
@@ -56,7 +60,8 @@ def descriptor_names() -> list[str]:
     """Names of the entries of :func:`cloud_descriptors`, in order."""
     names = ["m_elong_21", "m_elong_31", "m_kurtosis", "m_kurtosis_axis_max",
              "m_kurtosis_axis_min", "m_squareness_x_elong", "m_kurtosis_x_elong",
-             "t_skewness", "t_skew_vector", "t_kurtosis_tensor", "t_trace_w2"]
+             "t_skewness", "t_skew_vector", "t_kurtosis_tensor", "t_trace_w2",
+             "t_harmonic4_sq", "t_harmonic4_cubic"]
     names += [f"sh_l{deg}_k{k}" for deg, k in _SH_PAIRS]
     names += [f"rm_k{k:g}" for k in RADIAL_POWERS]
     return names
@@ -105,6 +110,27 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
     return out
 
 
+_EYE = np.eye(3)
+
+
+def _sym_delta(a: np.ndarray) -> np.ndarray:
+    """Symmetrised ``delta (x) a`` of a symmetric (3, 3) ``a``: (3, 3, 3, 3)."""
+    e = np.einsum
+    return (e("ij,kl->ijkl", _EYE, a) + e("ik,jl->ijkl", _EYE, a) + e("il,jk->ijkl", _EYE, a)
+            + e("jk,il->ijkl", _EYE, a) + e("jl,ik->ijkl", _EYE, a)
+            + e("kl,ij->ijkl", _EYE, a)) / 6.0
+
+
+def _harmonic_part(q: np.ndarray) -> np.ndarray:
+    """Fully traceless part of a symmetric 4th-order tensor in 3D.
+
+    ``H = Q - 6/7 sym(delta Q') + 3/35 Q'' sym(delta delta)`` with ``Q' = Q_ijkk`` and
+    ``Q'' = Q_iikk``.
+    """
+    q2 = np.einsum("ijkk->ij", q)
+    return q - 6.0 / 7.0 * _sym_delta(q2) + 3.0 / 35.0 * np.trace(q2) * _sym_delta(_EYE)
+
+
 def cloud_descriptors(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """The pose-invariant descriptors (see the module doc) of a 3D point set.
 
@@ -139,8 +165,10 @@ def cloud_descriptors(points: np.ndarray, weights: np.ndarray | None = None) -> 
     svec = np.einsum("ijj->i", t3)
     t4 = np.einsum("ni,nj,nk,nl->ijkl", zw, z, z, z)
     wfull = np.einsum("ijkk->ij", t4)
+    h = _harmonic_part(t4).reshape(9, 9)
+    h2 = h @ h
     tensors = [float(np.sum(t3 * t3)), float(svec @ svec), float(np.sum(t4 * t4)),
-               float(np.trace(wfull @ wfull))]
+               float(np.trace(wfull @ wfull)), float(np.trace(h2)), float(np.sum(h2 * h.T))]
     r = np.linalg.norm(x, axis=1)
     rn = r / np.sqrt(w @ (r * r))
     u = x / np.where(r > 0, r, 1.0)[:, None]

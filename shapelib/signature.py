@@ -536,7 +536,7 @@ def _build_v2() -> SignatureSpace:
         description=(
             f"Plain superquadric (3D). coarse: the {k0} rotation invariants of the fitted "
             "model's solid moments, exactly as superquadric-3d-v1; data: "
-            f"{_N_DATA} linear combinations of 39 pose-invariant descriptors of the points "
+            f"{_N_DATA} linear combinations of 41 pose-invariant descriptors of the points "
             "themselves (moment invariants of orders 2-4, spherical-harmonic energies of "
             "the directions from the centroid, radial moments; shapelib.descriptors), "
             "standardised and projected on the directions that best separate different "
@@ -595,9 +595,12 @@ def _is_extended(params: Any) -> bool:
         getattr(params, "eps_eta", None))
 
 
-#: Default space of plain fits per dimension.  3D moved to v2 (better on PSB retrieval and on
-#: the real scans, equal on the invariance benchmark); stored v1 fits keep their space.
-DEFAULT_SPACES = {3: "superquadric-3d-v2", 2: "superellipse-2d-v1"}
+#: Default space of plain fits per dimension.  3D stays v1: v2 is better on PSB retrieval
+#: and on the real scans, equal on the invariance benchmark, but worse on the index's
+#: six-class synthetic library (precision@5 0.82 against 1.0: its cubes and octahedra
+#: differ in proportions by +-7 %, and v2 weights proportions above the fourth-order
+#: "squareness" that tells them apart), so it is not better everywhere.
+DEFAULT_SPACES = {3: "superquadric-3d-v1", 2: "superellipse-2d-v1"}
 
 
 def space_for(obj: Any) -> str:

@@ -49,7 +49,12 @@ if str(REPO) not in sys.path:
 import shapelib  # noqa: E402
 from shapelib.generate import generate_with_truth  # noqa: E402
 from shapelib.rotation import random_rotation  # noqa: E402
-from shapelib.signature import attach_residuals, signature, signature_spaces  # noqa: E402
+from shapelib.signature import (  # noqa: E402
+    attach_residuals,
+    signature,
+    signature_spaces,
+    space_for,
+)
 
 DATA = REPO.parent / "shared" / "data"
 RESULTS = Path(__file__).resolve().parent / "results" / "signature.json"
@@ -162,13 +167,17 @@ def synthetic_clouds(dim: int, n_shapes: int, n_poses: int, seed: int, noise: fl
 
 
 # ---------------------------------------------------------------------------- fitting
-def _fit_one(args: tuple[np.ndarray, int]) -> Any:
-    pts, seed = args
+def _fit_one(args: tuple[np.ndarray, int, str]) -> Any:
+    pts, seed, model = args
     try:
-        res = shapelib.fit(pts, seed=seed)
+        res = shapelib.fit(pts, model=model, seed=seed)
     except Exception as exc:  # noqa: BLE001 - a crashing fit is recorded and reported
         return f"{type(exc).__name__}: {exc}"
     return attach_residuals(res, pts)
+
+
+#: Directory of pickled fit lists (``--cache``); None: no cache.
+CACHE: Path | None = None
 
 
 def _ok(results: Sequence[Any]) -> np.ndarray:
@@ -180,17 +189,37 @@ def _crashes(results: Sequence[Any]) -> list[str]:
     return [r for r in results if isinstance(r, str)]
 
 
-def fit_all(clouds: Sequence[np.ndarray], jobs: int) -> list[Any]:
+def fit_all(clouds: Sequence[np.ndarray], jobs: int, model: str = "superquadric"
+            ) -> list[Any]:
     """Fit every cloud (seed 0), in ``jobs`` processes; results carry their residual profile.
 
     A fit that raises is returned as its error message; the sections leave it out of the
-    scores and report how many crashed.
+    scores and report how many crashed.  With ``--cache DIR`` the list is pickled under a
+    hash of the clouds and the model, and reused (the signature code reruns on it; delete
+    the directory after changing the fitter).
     """
-    work = [(np.asarray(c, float), 0) for c in clouds]
+    import hashlib
+    import pickle
+
+    work = [(np.asarray(c, float), 0, model) for c in clouds]
+    path = None
+    if CACHE is not None:
+        h = hashlib.sha256(model.encode())
+        for w in work:
+            h.update(np.ascontiguousarray(w[0]).tobytes())
+        path = CACHE / f"fits-{h.hexdigest()[:20]}.pkl"
+        if path.exists():
+            return [r if isinstance(r, str) else attach_residuals(r, w[0])
+                    for r, w in zip(pickle.loads(path.read_bytes()), work, strict=True)]
     if jobs <= 1:
-        return [_fit_one(w) for w in work]
-    with ProcessPoolExecutor(jobs) as ex:
-        return list(ex.map(_fit_one, work, chunksize=4))
+        out = [_fit_one(w) for w in work]
+    else:
+        with ProcessPoolExecutor(jobs) as ex:
+            out = list(ex.map(_fit_one, work, chunksize=4))
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(out))
+    return out
 
 
 # ---------------------------------------------------------------------------- retrieval scores
@@ -286,7 +315,12 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     crashes = _crashes(results)
     results = [results[i] for i in good]
     ids = ids[good]
-    name = _spaces_for(dim)[0]
+    name = space_for(results[0])
+    per_space = {}
+    for sp in _spaces_for(dim):
+        ds = pairwise(np.stack([signature(r, space=sp) for r in results]))
+        np.fill_diagonal(ds, np.inf)
+        per_space[sp] = float((ids[np.argmin(ds, axis=1)] == ids).mean())
     sig = np.stack([signature(r) for r in results])
     d = pairwise(sig)
     np.fill_diagonal(d, np.inf)
@@ -302,6 +336,7 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     inter = d[ids[:, None] != ids[None, :]]
     bad_fit = rel_rms > 1.5 * 0.01  # residual well above the 1 % noise: a wrong basin
     return {"space": name, "dim": dim, "n_clouds": len(ids), "loo_nn": float(ok.mean()),
+            "loo_nn_per_space": per_space,
             "fit_crashes": crashes,
             "failures": fails, "fit_s_total": t_fit,
             "n_bad_fits": int(bad_fit.sum()),
@@ -322,20 +357,15 @@ def bench_determinism(jobs: int) -> dict[str, Any]:
     return out
 
 
-def bench_psb(jobs: int, quick: bool) -> dict[str, Any]:
+def bench_psb(jobs: int, quick: bool, extended: str = "quick") -> dict[str, Any]:
     path = DATA / "psb-train.npz"
     if not path.exists():
         return {"skipped": f"{path} not found"}
     data = np.load(path)
     pts, labels = data["points"], data["labels"]
     idx = np.arange(len(labels))
-    if quick:  # classes with >= 6 members, first 4 of each: a fixed, balanced subset
-        keep: list[int] = []
-        for c in sorted(set(labels.tolist())):
-            m = np.flatnonzero(labels == c)
-            if len(m) >= 6:
-                keep.extend(m[:4].tolist())
-        idx = np.array(keep)
+    if quick:
+        idx = _quick_subset(labels)
     t0 = time.perf_counter()
     results = fit_all([pts[i].astype(float) for i in idx], jobs)
     t_fit = time.perf_counter() - t0
@@ -348,8 +378,63 @@ def bench_psb(jobs: int, quick: bool) -> dict[str, Any]:
     d2 = np.stack([d2_descriptor(pts[i].astype(float), seed=0) for i in idx])
     table["D2 (64 bins, L1)"] = retrieval_scores(pairwise(d2, "l1"), lab)
     table["D2 (64 bins, L2)"] = retrieval_scores(pairwise(d2, "l2"), lab)
-    return {"n": len(idx), "n_classes": len(set(lab.tolist())), "fit_s_total": t_fit,
-            "fit_crashes": crashes, "scores": table}
+    out: dict[str, Any] = {"n": len(idx), "n_classes": len(set(lab.tolist())),
+                           "fit_s_total": t_fit, "fit_crashes": crashes, "scores": table,
+                           "ablation": ablation(results, lab)}
+    if extended != "none":
+        out["extended"] = psb_extended(pts, labels, idx if extended == "full" else
+                                       _quick_subset(labels), jobs)
+    return out
+
+
+def _quick_subset(labels: np.ndarray) -> np.ndarray:
+    """Classes with >= 6 members, the first 4 of each: a fixed, balanced subset (244)."""
+    keep: list[int] = []
+    for c in sorted(set(labels.tolist())):
+        m = np.flatnonzero(labels == c)
+        if len(m) >= 6:
+            keep.extend(m[:4].tolist())
+    return np.array(keep)
+
+
+def ablation(results: Sequence[Any], lab: np.ndarray) -> dict[str, dict[str, float]]:
+    """Per-block ablation of the 3D plain spaces: each block alone and every block but it."""
+    out: dict[str, dict[str, float]] = {}
+    v1 = np.stack([signature(r, space="superquadric-3d-v1") for r in results])
+    blocks = {"coarse": range(0, 7), "lr quantiles": range(7, 11),
+              "region fractions": range(11, 18), "region mean lr": range(18, 25),
+              "region rms lr": range(25, 32)}
+    for b, rng in blocks.items():
+        only = list(rng)
+        rest = [i for i in range(v1.shape[1]) if i not in rng]
+        out[f"v1 {b} only"] = retrieval_scores(pairwise(v1[:, only]), lab)
+        out[f"v1 without {b}"] = retrieval_scores(pairwise(v1[:, rest]), lab)
+    v2 = np.stack([signature(r, space="superquadric-3d-v2") for r in results])
+    out["v2 data level only"] = retrieval_scores(pairwise(v2[:, 7:]), lab)
+    return out
+
+
+def psb_extended(pts: np.ndarray, labels: np.ndarray, idx: np.ndarray, jobs: int
+                 ) -> dict[str, Any]:
+    """Extended fits (``model="extended"``) of the models ``idx``: every 3D space on them."""
+    t0 = time.perf_counter()
+    results = fit_all([pts[i].astype(float) for i in idx], jobs, model="extended")
+    good = _ok(results)
+    res = [results[i] for i in good]
+    lab = labels[idx[good]]
+    table: dict[str, dict[str, float]] = {}
+    for name in [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3]:
+        sig = np.stack([signature(r, space=name) for r in res])
+        table[name + " (extended fit)"] = retrieval_scores(pairwise(sig), lab)
+    plain = fit_all([pts[i].astype(float) for i in idx[good]], jobs)
+    okp = _ok(plain)
+    for name in _spaces_for(3):
+        sig = np.stack([signature(plain[i], space=name) for i in okp])
+        table[name + " (plain fit, same models)"] = retrieval_scores(pairwise(sig), lab[okp])
+    d2 = np.stack([d2_descriptor(pts[i].astype(float), seed=0) for i in idx[good]])
+    table["D2 (64 bins, L1), same models"] = retrieval_scores(pairwise(d2, "l1"), lab)
+    return {"n": len(res), "n_classes": len(set(lab.tolist())), "fit_s_total":
+            time.perf_counter() - t0, "fit_crashes": _crashes(results), "scores": table}
 
 
 def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
@@ -381,17 +466,17 @@ def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
 # ---------------------------------------------------------------------------- report
 def _print_scores(title: str, scores: dict[str, dict[str, float]]) -> None:
     print(f"\n{title}")
-    print(f"  {'descriptor':34s} {'dim':>4s} {'NN':>6s} {'FT':>6s} {'ST':>6s}")
+    print(f"  {'descriptor':48s} {'dim':>4s} {'NN':>6s} {'FT':>6s} {'ST':>6s}")
     spaces = signature_spaces()
     for name, s in scores.items():
-        base = name.split(" [")[0]
+        base = name.split(" [")[0].split(" (")[0]
         if base in spaces:
             dim = spaces[base]["levels"]["coarse"] if "[coarse]" in name else spaces[base]["dim"]
         elif name.startswith("D2"):
             dim = 64
         else:
             dim = 37
-        print(f"  {name:34s} {dim:4d} {s['nn']:6.3f} {s['ft']:6.3f} {s['st']:6.3f}")
+        print(f"  {name:48s} {dim:4d} {s['nn']:6.3f} {s['ft']:6.3f} {s['st']:6.3f}")
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -400,7 +485,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes for the fits")
     ap.add_argument("--seed", type=int, default=2024, help="seed of the synthetic shapes")
     ap.add_argument("--only", default="", help="comma list of sections to run")
+    ap.add_argument("--extended", choices=("none", "quick", "full"), default="quick",
+                    help="extended fits of PSB: none, the 244-model subset, or every model")
+    ap.add_argument("--cache", default="", help="directory for pickled fits (reused)")
     args = ap.parse_args(argv)
+    global CACHE
+    CACHE = Path(args.cache) if args.cache else None
     only = set(filter(None, args.only.split(",")))
     t0 = time.perf_counter()
     report: dict[str, Any] = {
@@ -412,7 +502,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             f"{d}d": bench_invariance(d, 20 if args.quick else 40, 5, args.jobs, args.seed + d)
             for d in (3, 2)},
         "determinism": lambda: bench_determinism(args.jobs),
-        "psb": lambda: bench_psb(args.jobs, args.quick),
+        "psb": lambda: bench_psb(args.jobs, args.quick, args.extended),
         "outlines": lambda: bench_outlines(args.jobs, args.quick),
     }
     for name, fn in sections.items():
@@ -434,6 +524,7 @@ def _report(rep: dict[str, Any]) -> None:
     if "invariance" in rep:
         print("\nInvariance (LOO nearest neighbour finds the same shape; target >= 0.99)")
         for k, v in rep["invariance"].items():
+            print(f"  {k}: per space {v['loo_nn_per_space']}")
             print(f"  {k}: {v['space']:22s} LOO-NN {v['loo_nn']:.3f} over {v['n_clouds']} "
                   f"clouds; intra median {v['intra_median']:.3f} max {v['intra_max']:.3f}; "
                   f"inter 1% {v['inter_p01']:.3f} min {v['inter_min']:.3f}; "
@@ -459,6 +550,13 @@ def _report(rep: dict[str, Any]) -> None:
             if p["fit_crashes"]:
                 print(f"  {len(p['fit_crashes'])} fits raised and are left out "
                       f"(D2 too): {p['fit_crashes'][0]}")
+            print("\n  ablation (NN / FT / ST)")
+            for k, v in p["ablation"].items():
+                print(f"  {k:34s}      {v['nn']:6.3f} {v['ft']:6.3f} {v['st']:6.3f}")
+            if "extended" in p:
+                e = p["extended"]
+                _print_scores(f"PSB, extended fits ({e['n']} models, {e['n_classes']} "
+                              f"classes, {e['fit_s_total']:.0f} s)", e["scores"])
     if "outlines" in rep:
         o = rep["outlines"]
         if "skipped" in o:

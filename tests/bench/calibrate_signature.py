@@ -8,7 +8,7 @@ It writes ``shapelib/_signature_v2.py``; the result is deterministic (fixed seed
 
 What it computes
 ----------------
-The data level of ``superquadric-3d-v2`` is a linear map of the 39 pose-invariant cloud
+The data level of ``superquadric-3d-v2`` is a linear map of the 41 pose-invariant cloud
 descriptors of :mod:`shapelib.descriptors`: each descriptor is standardised by its mean and
 standard deviation over the 904 PSB training models, and the standardised vector is projected
 on the 25 directions that best separate *different shapes* from *the same shape resampled*:

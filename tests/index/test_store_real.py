@@ -10,6 +10,7 @@ from store_helpers import REPO, real_core_ready
 
 from index import ShapeDB
 from index.demo import build_library
+from index.errors import BadRequest
 
 pytestmark = pytest.mark.skipif(not real_core_ready(), reason="shapelib core incomplete")
 DATA = REPO.parent / "shared" / "data"
@@ -51,14 +52,40 @@ def test_real_fit_provenance(tmp_path: Path) -> None:
                               np.asarray(f["signature"], np.float32))
 
 
+def test_fits_stored_in_another_space_keep_it(tmp_path: Path) -> None:
+    """Fits stored in a space other than the core's default (superquadric-3d-v2 here, as
+    v1 fits will be once the default moves): queries and reruns stay in that space."""
+    import shapelib
+
+    gen = [shapelib.generate(model="superquadric", size=s, eps=e, n=1200, seed=i)
+           for i, (s, e) in enumerate([((1, .6, .4), (.4, 1.2)), ((1, 1, .3), (1.5, .3))])]
+    v2 = "superquadric-3d-v2"
+    with ShapeDB(tmp_path / "v2.db") as db:
+        ids = [db.ingest_points(p, name=f"s{i}", label="x", space=v2)["fit_ids"][0]
+               for i, p in enumerate(gen)]
+        assert shapelib.fit(gen[0]).signature_space != v2
+        assert db.get_fit(ids[0])["signature_space"] == v2
+        again = db.ingest_points(gen[0], name="s0", label="x", space=v2)
+        assert again["status"] == "exists"
+        rng = np.random.default_rng(2)
+        out = db.query(points=gen[1] @ _rotation(rng).T, k=2)
+        assert out["space"] == v2 and out["results"][0]["fit_id"] == ids[1]
+        rr = db.rerun(fit_id=ids[0])[0]
+        assert rr["match"], rr
+        assert db.get_fit(rr["new_fit_id"])["signature_space"] == v2
+        assert db.check()["ok"]
+        with pytest.raises(BadRequest, match="space"):
+            db.ingest_points(gen[0], name="s9", space="no-such-space")
+
+
 @pytest.mark.shared_data
 @pytest.mark.slow
 def test_real_scans_find_themselves(tmp_path: Path) -> None:
     """Each real scan, resampled (another seed), rotated and moved, finds itself first.
 
     The plain fits of these open scans move between basins with the orientation and the
-    sampling, so this rests on the default space's data level (superquadric-3d-v2); in
-    superquadric-3d-v1 only 2-3 of the 8 found themselves.
+    sampling, so this rests on superquadric-3d-v2's data level (stored here explicitly; v1,
+    still the default, found 2-3 of the 8).
     """
     scans = sorted((DATA / "scans").glob("*")) if (DATA / "scans").is_dir() else []
     if not scans:
@@ -67,7 +94,7 @@ def test_real_scans_find_themselves(tmp_path: Path) -> None:
 
     rng = np.random.default_rng(11)
     with ShapeDB(tmp_path / "real.db") as db:
-        rep = db.ingest(scans, jobs=2, n_samples=2048)
+        rep = db.ingest(scans, jobs=2, n_samples=2048, space="superquadric-3d-v2")
         assert rep["failed"] == 0, [i["error"] for i in rep["items"] if i["error"]]
         missed = []
         for p in scans:

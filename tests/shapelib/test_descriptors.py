@@ -93,3 +93,14 @@ def test_sampling_density_moves_them_little():
     other[:, 2] *= 1.6
     c = cloud_descriptors(other)
     assert np.linalg.norm((a - b) / SPREAD) < 0.25 * np.linalg.norm((a - c) / SPREAD)
+
+
+def test_cube_and_octahedron_told_apart_by_the_odd_invariant():
+    names = descriptor_names()
+    i = names.index("t_harmonic4_cubic")
+    vals = {}
+    for e in (0.2, 1.8):
+        pts, _ = generate_with_truth("superquadric", size=(1, 1, 1), eps=(e, e), n=2000,
+                                     seed=1)
+        vals[e] = cloud_descriptors(pts)[i]
+    assert vals[0.2] < -0.05 and vals[1.8] > 0.05, vals

@@ -75,13 +75,13 @@ def test_signature_spaces_listing():
     assert spaces["superellipse-2d-v1"]["dim"] <= 32
 
 
-def test_v2_shares_the_v1_coarse_level_and_is_the_3d_default():
+def test_v2_shares_the_v1_coarse_level_and_v1_stays_the_3d_default():
     s = signature_spaces()
     k = s[V1]["levels"]["coarse"]
     assert s[V2]["levels"]["coarse"] == k and s[V2]["components"][:k] == s[V1]["components"][:k]
     p = random_params(np.random.default_rng(5), 3)
     np.testing.assert_array_equal(coarse(signature(p, V1), V1), coarse(signature(p, V2), V2))
-    assert space_for(p) == V2 and space_for(random_params(np.random.default_rng(5), 2)) \
+    assert space_for(p) == V1 and space_for(random_params(np.random.default_rng(5), 2)) \
         == "superellipse-2d-v1"
 
 
@@ -254,13 +254,13 @@ def test_rectangle_and_rhombus_are_told_apart():
 def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
-    assert res.signature_space == space_for(res) == V2
+    assert res.signature_space == space_for(res) == V1
     # fit() stores the data's profile (residuals and cloud descriptors), so res.signature
     # needs no points, in either 3D space
-    assert len(res.metrics["residual_profile"]) == 5 + 3 * 7 + 39
+    assert len(res.metrics["residual_profile"]) == 5 + 3 * 7 + 41
     for space in (V1, V2):
         np.testing.assert_array_equal(signature(res, space), signature(res, space, points=x))
-    np.testing.assert_array_equal(res.signature, signature(res, V2))
+    np.testing.assert_array_equal(res.signature, signature(res, V1))
     np.testing.assert_array_equal(shapelib.signature_vector(res, space=V1), signature(res, V1))
     att = attach_residuals(res, x)
     np.testing.assert_array_equal(att.signature, res.signature)
