@@ -189,8 +189,8 @@ def _crashes(results: Sequence[Any]) -> list[str]:
     return [r for r in results if isinstance(r, str)]
 
 
-def fit_all(clouds: Sequence[np.ndarray], jobs: int, model: str = "superquadric"
-            ) -> list[Any]:
+def fit_all(clouds: Sequence[np.ndarray], jobs: int, model: str = "superquadric",
+            use_cache: bool = True) -> list[Any]:
     """Fit every cloud (seed 0), in ``jobs`` processes; results carry their residual profile.
 
     A fit that raises is returned as its error message; the sections leave it out of the
@@ -203,7 +203,7 @@ def fit_all(clouds: Sequence[np.ndarray], jobs: int, model: str = "superquadric"
 
     work = [(np.asarray(c, float), 0, model) for c in clouds]
     path = None
-    if CACHE is not None:
+    if CACHE is not None and use_cache:
         h = hashlib.sha256(model.encode())
         for w in work:
             h.update(np.ascontiguousarray(w[0]).tobytes())
@@ -351,7 +351,7 @@ def bench_determinism(jobs: int) -> dict[str, Any]:
         size = (1.0, 0.6, 0.4) if dim == 3 else (1.0, 0.5)
         eps = (0.4, 1.3) if dim == 3 else (0.5,)
         pts, _ = generate_with_truth(model, size=size, eps=eps, n=1500, noise=0.01, seed=7)
-        a, b = fit_all([pts, pts], jobs=1)
+        a, b = fit_all([pts, pts], jobs=1, use_cache=False)  # two real fits, never cached
         out[f"{dim}d_identical"] = bool(np.array_equal(signature(a).view(np.uint32),
                                                        signature(b).view(np.uint32)))
     return out
@@ -514,6 +514,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         print(f"[{name}: {report[name + '_s']:.1f} s]", flush=True)
     report["total_s"] = time.perf_counter() - t0
     _report(report)
+    if only and RESULTS.exists():  # sections not run this time: keep the last run's, marked
+        old = json.loads(RESULTS.read_text())
+        for name in sections:
+            if name not in report and name in old:
+                report[name] = old[name]
+                report[name + "_s"] = old.get(name + "_s")
+                report.setdefault("carried_over", []).append(name)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(report, indent=2, default=float))
     print(f"\nwrote {RESULTS.relative_to(REPO)} ({report['total_s']:.0f} s)")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.special import sph_harm_y
 
 from shapelib import generate_with_truth
 from shapelib.descriptors import (
@@ -40,6 +39,10 @@ def test_exactly_invariant_to_rigid_motion_scale_and_order(seed):
 
 
 def test_harmonic_energies_match_scipy():
+    special = pytest.importorskip("scipy.special")
+    if not hasattr(special, "sph_harm_y"):
+        pytest.skip("scipy < 1.15 has no sph_harm_y")
+    sph_harm_y = special.sph_harm_y
     rng = np.random.default_rng(3)
     u = rng.normal(size=(300, 3)) + [0.8, 0.0, 0.3]
     u /= np.linalg.norm(u, axis=1, keepdims=True)
