@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from starlette.concurrency import run_in_threadpool
 
 import shapelib
 from index.errors import BadRequest
+from index.records import signature_in
 
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
@@ -62,10 +62,11 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             n_samples=int(samp.get("n_samples", svc.settings.mesh_samples)),
             seed=int(samp.get("seed", 0)))
     res = shapelib.fit(pts, **ref["fit_kwargs"])
-    if str(res.signature_space) != chosen:
-        raise BadRequest(f"the query fit gives signature space {res.signature_space!r}, "
-                         f"not {chosen!r}")
-    results = lib.search(np.asarray(res.signature, np.float32), space=chosen, k=k, label=label)
+    try:  # in the stored fits' space, which need not be the core's default
+        qsig, _ = signature_in(shapelib, res, chosen)
+    except (shapelib.ShapelibError, ValueError) as exc:
+        raise BadRequest(f"the query fit: {str(exc).splitlines()[0]}") from None
+    results = lib.search(qsig, space=chosen, k=k, label=label)
     return {"space": chosen,
             "query": {"source": info.get("source"), "n_points": int(len(pts)),
                       "fit_kwargs": ref["fit_kwargs"], "eof": float(res.eof),
