@@ -371,6 +371,9 @@ def _columns(xt, lo, hi, theta, rot, aux, code, s3, want, r, jc):  # type: ignor
 
 
 _CHUNK = 512
+#: The non-batch Marquardt loop also stops when an accepted step moves no parameter by more
+#: than this fraction of (1 + |value|) (MINPACK's xtol test, in the same spirit).
+_XTOL = 1e-9
 
 
 @_jit
@@ -495,8 +498,9 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     caps the damping at 1e8 and goes on, no early stop); otherwise that of ``lm_probe``
     (stop when the relative decrease falls below ``rtol`` or the damping passes 1e8).
     Returns ``(theta, cost, nfev, status)``: status 1 when the relative decrease fell below
-    ``rtol``, 2 when no step lowered the cost any more (damping past 1e8), 0 when the
-    iteration budget ran out (always 0 in batch mode).
+    ``rtol`` or an accepted step moved every parameter by less than ``_XTOL`` of its size,
+    2 when no step lowered the cost any more (damping past 1e8), 0 when the iteration budget
+    ran out (always 0 in batch mode).
     """
     n = theta0.shape[0]
     theta = np.empty(n)
@@ -526,12 +530,17 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
         nfev += 1
         if math.isfinite(c_c) and c_c < cost:
             rel = (cost - c_c) / max(cost, 1e-300)
+            moved = 0.0  # largest accepted change relative to the parameter's size
+            for m in range(n):
+                moved = max(moved, abs(cand[m] - theta[m]) / (1.0 + abs(theta[m])))
             theta[:] = cand
             jtj[:, :] = jtj_c
             g[:] = g_c
             cost = c_c
             lam = max(lam / 10.0, 1e-9)
-            if not batch and rel < rtol:
+            # converged: the cost stopped falling, or (exact data, where the cost falls by
+            # a constant factor down to rounding) the parameters stopped moving
+            if not batch and (rel < rtol or moved < _XTOL):
                 status = 1
                 break
         else:

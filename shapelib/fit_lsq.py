@@ -73,7 +73,7 @@ def _probe_lo_hi(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.
 
 _POLISH_MESSAGES = {
     0: "iteration budget (max_nfev) reached before convergence",
-    1: "converged: relative EOF decrease below TOL.polish_rtol",
+    1: "converged: relative EOF decrease below TOL.polish_rtol, or parameters settled",
     2: "converged: no damped step lowers the EOF further",
 }
 
