@@ -14,7 +14,7 @@ from .defaults import TOL
 from .eof import Problem, check_eof, n_params
 from .errors import InvalidParameterError
 from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
-from .moments import moment_starts
+from .moments import canonical_axes, moment_starts
 from .params import SuperquadricParams
 from .result import FitResult
 from .superquadric import radial_distance
@@ -111,6 +111,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     centre = x.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((x - centre) ** 2, axis=1))))
     xn = (x - centre) / scale
+    # Fit in the cloud's own principal axes: the optimiser then sees the same numbers whatever
+    # the input's pose (its box bounds and start order are otherwise tied to the world axes;
+    # measured: 4 of 40 rotated partial scans fitted up to 11% apart without this).
+    # The coordinates are then snapped to a grid of 1e-9 (of the RMS radius, far below any
+    # scanner's precision): a rotated copy of a cloud differs from it only by rounding, and
+    # the multistart's near-ties (two basins of almost equal EOF) would otherwise turn those
+    # 1e-16 differences into different answers.
+    frame = canonical_axes(xn)
+    xn = np.round(xn @ frame, 9)
     config: dict[str, Any] = {
         "model": name, "eof": eof_name, "optimizer": opt, "seed": int(seed), "robust": robust,
         "multistart": bool(multistart), "max_nfev": nfev_budget, **options,
@@ -124,8 +133,11 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)
     p = out.params
-    world = SuperquadricParams(size=p.size * scale, eps=p.eps, rotation=p.rotation,
-                               translation=p.translation * scale + centre)
+    rot = frame @ p.rotation
+    if np.linalg.det(rot) < 0:  # a reflected frame: flip one object axis (the model is
+        rot[:, -1] *= -1.0      # symmetric under it), so the rotation stays proper
+    world = SuperquadricParams(size=p.size * scale, eps=p.eps, rotation=rot,
+                               translation=(frame @ p.translation) * scale + centre)
     w = out.weights
     rad = radial_distance(world, x)
     final = Problem(x=x, eof=eof_name, r0=world.rotation if dim == 3 else np.eye(3))

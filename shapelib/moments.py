@@ -36,6 +36,32 @@ def principal_frame(x: np.ndarray, weights: np.ndarray | None = None
     return c, proper(vec[:, order]), val[order]
 
 
+def canonical_axes(y: np.ndarray) -> np.ndarray:
+    """Principal axes of centred points with signs that follow the data, not the solver.
+
+    The columns are the covariance eigenvectors, largest variance first, each signed so the
+    third moment of the points along it is positive. Rotating the points rotates the axes with
+    them (where the variances and the third moments are distinct), so a fit done in these
+    coordinates does not depend on the input's pose: the same cloud in any orientation gives
+    the same numbers to the optimiser. The result may be a reflection (det = -1).
+
+    Parameters
+    ----------
+    y : (N, d) float
+        Centred points.
+
+    Returns
+    -------
+    (d, d) float
+        Orthonormal columns.
+    """
+    cov = y.T @ y / len(y)
+    val, vec = np.linalg.eigh(cov)
+    vec = vec[:, np.argsort(val)[::-1]]
+    skew = np.mean((y @ vec) ** 3, axis=0)
+    return vec * np.where(skew < 0, -1.0, 1.0)
+
+
 def _extent(y: np.ndarray, axes: np.ndarray, pct: float) -> np.ndarray:
     """``pct``-th percentile (numpy's default linear interpolation) of ``|y @ axes|`` per axis."""
     proj = np.abs(axes.T @ y.T)  # (d, N): one contiguous row per axis for the partition

@@ -118,10 +118,11 @@ def test_huge_coordinates_fit() -> None:
 
 
 def test_single_start_lm_can_land_in_a_local_minimum_that_multistart_escapes() -> None:
-    # a near-square section (a1 ~ a2, e2 = 0.23): the moment frame's x-y axes are arbitrary,
-    # and LM from the unturned frame settles on a wrong basin; multistart tries the pi/4 turn
-    pts, truth = shapelib.generate_with_truth(size=(0.8, 0.78, 0.3), eps=(1.0, 0.23), n=1500,
-                                              seed=2)
+    # a square section (a1 = a2, e2 = 0.2): the moment frame's x-y axes come from the sampling
+    # alone, and LM from the unturned frame settles on a wrong basin (this sample: 2.4% off,
+    # 1e6x the EOF); multistart tries the pi/4 turn
+    pts, truth = shapelib.generate_with_truth(size=(0.8, 0.8, 0.3), eps=(1.0, 0.2), n=1500,
+                                              seed=5)
     single = shapelib.fit(pts, multistart=False, seed=0)
     multi = shapelib.fit(pts, seed=0)
     assert rel_error(single.params, truth) > 0.015
@@ -321,3 +322,32 @@ def test_numpy_integer_seed_is_accepted(cloud) -> None:
     b = shapelib.fit(cloud[0], seed=3)
     np.testing.assert_array_equal(a.params.size, b.params.size)
     json.dumps(a.to_dict())
+
+
+@pytest.mark.parametrize("seed", [9, 14, 28, 39])
+def test_a_rotated_open_scan_fits_to_the_same_shape(seed) -> None:
+    # half-cut noisy views: several basins of nearly equal EOF, where the fit used to depend on
+    # the input's pose (seed 39: 11% apart); now it runs in the cloud's own principal axes
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    size, eps = rng.uniform(0.3, 1, 3), rng.uniform(0.2, 1.8, 2)
+    pts, _ = shapelib.generate_with_truth(size=size, eps=eps, n=2000, noise=0.01, partial=True,
+                                          seed=seed)
+    q = Rotation.random(random_state=seed + 100).as_matrix()
+    a, b = shapelib.fit(pts, seed=0), shapelib.fit(pts @ q.T, seed=0)
+    back = b.params.replace(rotation=q.T @ b.params.rotation,
+                            translation=q.T @ b.params.translation)
+    assert surface_distance(a.params, back, n=1000) < 1e-3 * size.max()
+    assert b.eof == pytest.approx(a.eof, rel=1e-6)
+
+
+def test_a_rotated_2d_outline_fits_to_the_same_shape() -> None:
+    pts, _ = shapelib.generate_with_truth("superellipse", size=(0.9, 0.5), eps=(0.4,), n=500,
+                                          noise=0.01, partial=True, seed=4)
+    c, s = np.cos(2.0), np.sin(2.0)
+    q = np.array([[c, -s], [s, c]])
+    a, b = shapelib.fit(pts, seed=0), shapelib.fit(pts @ q.T, seed=0)
+    back = b.params.replace(rotation=q.T @ b.params.rotation,
+                            translation=q.T @ b.params.translation)
+    assert surface_distance(a.params, back, n=1000) < 1e-3
