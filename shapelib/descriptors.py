@@ -91,20 +91,23 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
     norm = g.sum(axis=0) ** 2 - g2
     out = np.zeros((g.shape[1], lmax))
     pmm = np.ones_like(z)        # reduced Legendre Pbar_m^m (sign dropped: only |.|^2 counts)
-    cm = np.ones_like(xy)        # (u_x + i u_y)^m
+    gc = g.astype(complex)       # g * (u_x + i u_y)^m, one column per energy family
+    cols = np.empty((len(z), lmax + 1))
     for m in range(lmax + 1):
         if m > 0:
             pmm = pmm * (2 * m - 1)
-            cm = cm * xy
+            gc = gc * xy[:, None]
         prev, cur = np.zeros_like(z), pmm
         for deg in range(m, lmax + 1):
             if deg > m:  # Pbar_{m-1}^m = 0 makes the first step Pbar_{m+1}^m = (2m+1) z Pbar_m^m
                 prev, cur = cur, ((2 * deg - 1) * z * cur - (deg + m - 1) * prev) / (deg - m)
-            if deg == 0:
-                continue
-            nlm2 = (2 * deg + 1) / (4 * np.pi) * factorial(deg - m) / factorial(deg + m)
-            f = g.T @ (cur * cm)                     # (K,) complex
-            out[:, deg - 1] += (1 if m == 0 else 2) * nlm2 * (f * f.conj()).real
+            cols[:, deg] = cur
+        lo = max(m, 1)
+        f = gc.T @ cols[:, lo:]                   # (K, lmax + 1 - lo) complex, one matmul
+        degs = np.arange(lo, lmax + 1)
+        nlm2 = np.array([(2 * d + 1) / (4 * np.pi) * factorial(d - m) / factorial(d + m)
+                         for d in degs])
+        out[:, lo - 1:] += (1 if m == 0 else 2) * nlm2 * (f * f.conj()).real
     for deg in range(1, lmax + 1):
         out[:, deg - 1] = 4 * np.pi * (out[:, deg - 1] - g2 * (2 * deg + 1) / (4 * np.pi)) / norm
     return out
@@ -160,10 +163,11 @@ def cloud_descriptors(points: np.ndarray, weights: np.ndarray | None = None) -> 
     dev = lam / lam.sum() - 1.0 / 3.0
     moments = [0.5 * np.log(lam[1] / lam[0]), 0.5 * np.log(lam[2] / lam[0]), k4,
                nvec.max() / k4, nvec.min() / k4, dev @ wmat @ dev, nvec @ dev]
-    zw = z * w[:, None]
-    t3 = np.einsum("ni,nj,nk->ijk", zw, z, z)
+    zz = (z[:, :, None] * z[:, None, :]).reshape(len(z), 9)   # z_i z_j per point
+    zzw = zz * w[:, None]
+    t3 = (zzw.T @ z).reshape(3, 3, 3)         # E[z z z] (matmuls: einsum's loops are slow)
     svec = np.einsum("ijj->i", t3)
-    t4 = np.einsum("ni,nj,nk,nl->ijkl", zw, z, z, z)
+    t4 = (zzw.T @ zz).reshape(3, 3, 3, 3)      # E[z z z z]
     wfull = np.einsum("ijkk->ij", t4)
     h = _harmonic_part(t4).reshape(9, 9)
     h2 = h @ h
