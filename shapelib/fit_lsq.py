@@ -447,16 +447,23 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                                                      max_nfev)
         nfev += k
         if multistart and start is None and len(starts) > 1:
+            # Points the density test called strays stay out of the re-ranking and the
+            # escalation below, whatever EM made of them: an EM run from a wrong basin can
+            # widen its Gaussian until every point is an inlier (seen on one outlier cloud of
+            # 20, whose escalation then probed starts on the stray-filled box and found only
+            # boxes; with this it finds the shape's basin, though not yet the shape: 10% off).
+            dens_ok = np.ones(len(dens_i), bool) if w0 is None else w0 > 0
             # The first probe ran on density-filtered points that still hold some strays;
             # rank the starts again on the EM inliers and redo EM if another basin wins.
-            inl = dens_i[weights[dens_i] >= TOL.robust_min_weight]
+            inl = dens_i[(weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
             if len(inl) > 4 * len(starts):
                 sub = _subsample(inl, rng)
                 ranked, k = _probe(x[sub], moment_starts(x[inl]), eof)
                 nfev += k
                 if ranked[0][0] < 0.9 * eof_cost(cur, x[inl], eof):
                     d = radial_distance(ranked[0][1], x)
-                    em_out = _em(x, ranked[0][1], eof, (weights[dens_i] >= 0.5).astype(float),
+                    em_out = _em(x, ranked[0][1], eof,
+                                 ((weights[dens_i] >= 0.5) & dens_ok).astype(float),
                               dens_i, d, rng, max_nfev)
                     nfev += em_out[3]
                     w_in = em_out[1] >= TOL.robust_min_weight
@@ -474,12 +481,12 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 tol = 3.0 * noise
                 base = _consensus(cur, x, tol)
                 best: tuple = (base, cur, weights, ok, msg)
-                pool = dens_i[weights[dens_i] >= TOL.robust_min_weight]
+                pool = dens_i[(weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
                 more = wide_starts(x[pool])
                 ranked, k = _probe(x[_subsample(pool, rng)], more, eof,
                                    rounds=((99, 10), (6, 15), (3, 15)))
                 nfev += k
-                w_sub = (weights[dens_i] >= TOL.robust_min_weight).astype(float)
+                w_sub = ((weights[dens_i] >= TOL.robust_min_weight) & dens_ok).astype(float)
                 # candidates run EM on the subsample only; the winner is polished after
                 won = None
                 for _, cand, _ in ranked:
