@@ -56,8 +56,10 @@ MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--model", type=MODEL_CHOICES, default="superquadric", show_default=True,
               help="Model to fit (2-column files give the 2D superellipse).")
-@click.option("--eof", type=click.Choice(["eof1", "eof2", "eof3", "radial"]), default=None,
-              help="Error of fit (default eof3 in 3D, eof2 in 2D).")
+@click.option("--eof", type=click.Choice(["eof1", "eof2", "eof3", "radial", "orthogonal"]),
+              default=None,
+              help="Error of fit (default eof3 in 3D, eof2 in 2D; extended 2D fits: "
+                   "orthogonal, their default).")
 @click.option("--optimizer", type=click.Choice(["lm", "ga", "hybrid"]), default="lm",
               show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random choice.")

@@ -120,6 +120,18 @@ def test_fit_options_are_passed_on(cloud_file: Path, runner: CliRunner) -> None:
     assert cfg["eof"] == "radial" and cfg["robust"] is False and cfg["seed"] == 7
 
 
+def test_fit_orthogonal_eof_for_extended_outlines(tmp_path: Path, runner: CliRunner) -> None:
+    out = tmp_path / "o.csv"
+    pts = shapelib.generate("superellipse", size=(1.0, 0.5), eps=(0.7,), n=300, seed=4)
+    np.savetxt(out, pts, delimiter=",")
+    res = runner.invoke(cli, ["fit", str(out), "--model", "extended", "--eof", "orthogonal",
+                              "--control-points", "1", "3", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["config"]["eof"] == "orthogonal"
+    # a plain fit has no orthogonal EOF: one clean line, no traceback
+    _assert_clean_failure(runner.invoke(cli, ["fit", str(out), "--eof", "orthogonal"]))
+
+
 def _bad_files(tmp_path: Path) -> dict[str, Path]:
     files = {"missing": tmp_path / "nope.xyz"}
     files["empty"] = tmp_path / "empty.xyz"
