@@ -314,7 +314,7 @@ def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 1
         nb_pick = nb[idx, :k]
     nbr = x[nb_pick]
     nbr = nbr - nbr.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nbr, nbr) / nbr.shape[1]
+    cov = (nbr.transpose(0, 2, 1) @ nbr) / nbr.shape[1]  # (m, d, d); matmul, not einsum
     lam = np.linalg.eigvalsh(cov)[:, 0]
     return float(np.sqrt(np.median(np.maximum(lam, 0.0))))
 

@@ -6,6 +6,7 @@ pose convention everywhere is ``x_world = rotation @ x_object + translation``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,29 +44,31 @@ class SuperquadricParams:
     translation: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        size = np.asarray(self.size, dtype=float).ravel()
+        # Built many times per fit: one copy per field and the value checks on Python floats
+        # (numpy's reductions cost microseconds each on 3-element arrays); same checks.
+        size = np.array(self.size, dtype=float).ravel()
         d = size.size
         if d not in (2, 3):
             raise InvalidParameterError(f"size must have 2 or 3 entries, got {d}")
-        eps = np.atleast_1d(np.asarray(self.eps, dtype=float)).ravel()
+        eps = np.array(self.eps, dtype=float).ravel()
         if eps.size != (2 if d == 3 else 1):
             raise InvalidParameterError(
                 f"eps must have {2 if d == 3 else 1} entries for a {d}D model, got {eps.size}"
             )
-        rot = np.eye(d) if self.rotation is None else np.asarray(self.rotation, dtype=float)
-        tr = np.zeros(d) if self.translation is None else np.asarray(self.translation, float)
+        rot = np.eye(d) if self.rotation is None else np.array(self.rotation, dtype=float)
+        tr = np.zeros(d) if self.translation is None else np.array(self.translation, float)
         if rot.shape != (d, d):
             raise InvalidParameterError(f"rotation must be {d}x{d}, got {rot.shape}")
         if tr.shape != (d,):
             raise InvalidParameterError(f"translation must have {d} entries, got {tr.shape}")
-        if not (np.all(np.isfinite(size)) and np.all(size > 0)):
+        if not all(math.isfinite(v) and v > 0 for v in size.tolist()):
             raise InvalidParameterError(f"size must be finite and > 0, got {size.tolist()}")
-        if not (np.all(np.isfinite(eps)) and np.all(eps > 0)):
+        if not all(math.isfinite(v) and v > 0 for v in eps.tolist()):
             raise InvalidParameterError(f"eps must be finite and > 0, got {eps.tolist()}")
-        object.__setattr__(self, "size", _ro(size))
-        object.__setattr__(self, "eps", _ro(eps))
-        object.__setattr__(self, "rotation", _ro(rot))
-        object.__setattr__(self, "translation", _ro(tr))
+        for name, arr in (("size", size), ("eps", eps), ("rotation", rot),
+                          ("translation", tr)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
 
     @property
     def dim(self) -> int:
