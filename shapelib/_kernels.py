@@ -596,6 +596,51 @@ def radial_distance(xt, size, eps, rot, t, out):  # type: ignore[no-untyped-def]
     residuals_jacobian(xt, _EMPTY, theta, r0, 3, False, out, np.empty((len(theta), xt.shape[1])))
 
 
+@_jit
+def harmonic_power(u, g, lmax, weight, out):  # type: ignore[no-untyped-def]
+    """Spherical-harmonic power of weighted directions (the kernel of
+    :func:`shapelib.descriptors.harmonic_energies`).
+
+    ``out[k, l - 1] += sum_m weight[l, m] |sum_i g[i, k] Pbar_l^m(u_iz) (u_ix + i u_iy)^m|^2``
+    for ``l = 1..lmax``, ``m = 0..l``, with ``Pbar`` the sign-free associated-Legendre
+    polynomials of the numpy implementation (same recurrences), one pass over the points.
+    u (N, 3), g (N, K), weight (lmax + 1, lmax + 1), out (K, lmax).
+    """
+    n = u.shape[0]
+    nk = g.shape[1]
+    sre = np.zeros((nk, lmax + 1, lmax + 1))
+    sim = np.zeros((nk, lmax + 1, lmax + 1))
+    for i in range(n):
+        z = u[i, 2]
+        cx = u[i, 0]
+        cy = u[i, 1]
+        pmm = 1.0
+        cre = 1.0
+        cim = 0.0
+        for m in range(lmax + 1):
+            if m > 0:
+                pmm *= 2 * m - 1
+                cre, cim = cre * cx - cim * cy, cre * cy + cim * cx
+            prev = 0.0
+            cur = pmm
+            for deg in range(m, lmax + 1):
+                if deg > m:
+                    prev, cur = cur, ((2 * deg - 1) * z * cur - (deg + m - 1) * prev) / (deg - m)
+                if deg == 0:
+                    continue
+                vr = cur * cre
+                vi = cur * cim
+                for k in range(nk):
+                    sre[k, deg, m] += g[i, k] * vr
+                    sim[k, deg, m] += g[i, k] * vi
+    for k in range(nk):
+        for deg in range(1, lmax + 1):
+            acc = 0.0
+            for m in range(deg + 1):
+                acc += weight[deg, m] * (sre[k, deg, m] ** 2 + sim[k, deg, m] ** 2)
+            out[k, deg - 1] += acc
+
+
 def warmup() -> float:
     """Compile (or load from numba's cache) every kernel now; returns the seconds it took.
 
@@ -622,4 +667,7 @@ def warmup() -> float:
         residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, jac)
         lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
         lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
+    u = rng.normal(size=(16, 3))
+    harmonic_power(u / np.linalg.norm(u, axis=1)[:, None], np.ones((16, 3)), 8,
+                   np.ones((9, 9)), np.zeros((3, 8)))
     return time.perf_counter() - t0

@@ -85,11 +85,36 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
     g : (N, K) float
         Non-negative weights, one column per energy family.
     """
-    z = u[:, 2]
-    xy = u[:, 0] + 1j * u[:, 1]
+    from . import _kernels
+
     g2 = np.sum(g * g, axis=0)
     norm = g.sum(axis=0) ** 2 - g2
     out = np.zeros((g.shape[1], lmax))
+    if _kernels.enabled():  # one compiled pass over the points (~10x the numpy loop below)
+        _kernels.harmonic_power(np.ascontiguousarray(u, dtype=float),
+                                np.ascontiguousarray(g, dtype=float), lmax, _sh_weights(lmax),
+                                out)
+    else:
+        _harmonic_power_numpy(u, g, lmax, out)
+    for deg in range(1, lmax + 1):
+        out[:, deg - 1] = 4 * np.pi * (out[:, deg - 1] - g2 * (2 * deg + 1) / (4 * np.pi)) / norm
+    return out
+
+
+def _sh_weights(lmax: int) -> np.ndarray:
+    """``(1 if m == 0 else 2) (2l + 1) / (4 pi) (l - m)! / (l + m)!``, (lmax + 1, lmax + 1)."""
+    w = np.zeros((lmax + 1, lmax + 1))
+    for deg in range(1, lmax + 1):
+        for m in range(deg + 1):
+            w[deg, m] = ((1 if m == 0 else 2) * (2 * deg + 1) / (4 * np.pi)
+                         * factorial(deg - m) / factorial(deg + m))
+    return w
+
+
+def _harmonic_power_numpy(u: np.ndarray, g: np.ndarray, lmax: int, out: np.ndarray) -> None:
+    """The reference of :func:`shapelib._kernels.harmonic_power` (adds into ``out``)."""
+    z = u[:, 2]
+    xy = u[:, 0] + 1j * u[:, 1]
     pmm = np.ones_like(z)        # reduced Legendre Pbar_m^m (sign dropped: only |.|^2 counts)
     gc = g.astype(complex)       # g * (u_x + i u_y)^m, one column per energy family
     cols = np.empty((len(z), lmax + 1))
@@ -108,9 +133,6 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
         nlm2 = np.array([(2 * d + 1) / (4 * np.pi) * factorial(d - m) / factorial(d + m)
                          for d in degs])
         out[:, lo - 1:] += (1 if m == 0 else 2) * nlm2 * (f * f.conj()).real
-    for deg in range(1, lmax + 1):
-        out[:, deg - 1] = 4 * np.pi * (out[:, deg - 1] - g2 * (2 * deg + 1) / (4 * np.pi)) / norm
-    return out
 
 
 _EYE = np.eye(3)

@@ -426,8 +426,9 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if multistart and start is None and w0 is None:
         # A fit much worse than the local noise is a wrong basin: search harder.
         rms = float(np.sqrt(np.mean(radial_distance(cur, x) ** 2)))
-        noise = local_noise(x, rng, nb=None if knn is None else knn[1])
-        if rms > TOL.escalate_floor and rms > TOL.escalate_factor * noise + TOL.escalate_floor:
+        # (the noise estimate, ~1 ms, only when the floor alone does not settle it)
+        if rms > TOL.escalate_floor and rms > TOL.escalate_factor * local_noise(
+                x, rng, nb=None if knn is None else knn[1]) + TOL.escalate_floor:
             escalated = True
             more = wide_starts(x)
             ranked, k = _probe(x[pick], more, eof, rounds=((99, 10), (6, 15), (3, 15)))

@@ -57,6 +57,23 @@ def test_harmonic_energies_match_scipy():
         np.testing.assert_allclose(got[:, deg - 1], ref, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("lmax", [1, 4, 8])
+def test_compiled_harmonic_power_matches_the_numpy_reference(lmax):
+    from shapelib import _kernels
+    from shapelib.descriptors import _harmonic_power_numpy, _sh_weights
+
+    if not _kernels.enabled():
+        pytest.skip("numba kernels off (SHAPELIB_KERNELS=numpy or no numba)")
+    rng = np.random.default_rng(lmax)
+    u = rng.normal(size=(500, 3)) + [0.5, -0.2, 0.9]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    g = rng.uniform(0.1, 3.0, (500, 3))
+    got, ref = np.zeros((3, lmax)), np.zeros((3, lmax))
+    _kernels.harmonic_power(u, g, lmax, _sh_weights(lmax), got)
+    _harmonic_power_numpy(u, g, lmax, ref)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+
+
 def test_harmonic_energies_unbiased_for_isotropic_directions():
     rng = np.random.default_rng(4)
     vals = []
