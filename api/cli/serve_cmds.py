@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 from typing import Any
 
 import click
@@ -57,9 +59,26 @@ def serve(host: str | None, port: int | None, db_path: str | None, index_dir: st
     click.echo(f"shapelib serving http://{settings.host}:{settings.port}/ui "
                f"(API docs at /docs, {settings.workers} worker process"
                f"{'es' if settings.workers > 1 else ''})", err=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
-                access_log=log_level == "debug", workers=settings.workers,
-                factory=settings.workers > 1)
+    extra: dict[str, Any] = {}
+    board = None
+    if settings.workers > 1:  # spread keep-alive connections evenly (see api._accept)
+        import tempfile
+
+        from .._accept import BOARD_ENV, BalancedHttpToolsProtocol, create_board
+
+        fd, board = tempfile.mkstemp(prefix="shapelib-accept-", suffix=".board")
+        os.close(fd)
+        create_board(board)
+        os.environ[BOARD_ENV] = board  # the spawned workers inherit it
+        extra["http"] = BalancedHttpToolsProtocol
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
+                    access_log=log_level == "debug", workers=settings.workers,
+                    factory=settings.workers > 1, **extra)
+    finally:
+        if board is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(board)
 
 
 def _worker_factory(settings: Any) -> str:
