@@ -86,6 +86,12 @@ class Tolerances:
         ill-determined, so multi-start adds a start turned by pi/4 in that plane.
     percentile : float
         Percentile of |projection| used for the moment size estimate (robust to strays).
+    partial_offset : float
+        A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
+        semi-axis, along that axis, is taken to be of a partial view and gets a final polish
+        in the orthogonal distance (:mod:`shapelib.orthogonal`).  Area-weighted samples of a
+        whole surface have their centroid at the centre (measured on the benchmark's full
+        clouds, clean, noisy or with strays: at most 0.04); half-cut views measured 0.26-0.58.
     """
 
     eps_min: float = 0.1
@@ -120,6 +126,7 @@ class Tolerances:
     percentile: float = 97.5
     turn_ratio: float = 1.5
     centre_margin: float = 0.1
+    partial_offset: float = 0.15
 
 
 TOL = Tolerances()

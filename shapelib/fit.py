@@ -62,7 +62,13 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     seed : int
         Seed of every random choice (probe subsample, GA); stored in ``config``.
     eof : {"eof1", "eof2", "eof3", "radial"}, optional
-        Error of fit to minimise; default ``"eof3"`` in 3D and ``"eof2"`` in 2D.
+        Error of fit to minimise; default ``"eof3"`` in 3D and ``"eof2"`` in 2D.  With the
+        default in 3D, a fit detected as being of a partial view (its centre far from the
+        points' centroid, see :func:`shapelib.fit_lsq.partial_view`) is finished in the
+        orthogonal point-to-surface distance, the maximum-likelihood objective under Gaussian
+        noise, whose optimum EOF3's is biased away from on partial views
+        (:mod:`shapelib.orthogonal`); ``res.message`` says so.  Name an EOF to minimise it
+        alone.
     optimizer : {"lm", "ga", "hybrid"}
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
@@ -128,7 +134,8 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     with single_threaded_blas():
         if opt == "lm":
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
-                                       multistart=multistart, max_nfev=nfev_budget)
+                                       multistart=multistart, max_nfev=nfev_budget,
+                                       partial_polish=eof is None and dim == 3)
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)

@@ -367,7 +367,8 @@ def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
 
 def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bool,
                          multistart: bool, max_nfev: int,
-                         start: SuperquadricParams | None = None) -> LsqOutcome:
+                         start: SuperquadricParams | None = None,
+                         partial_polish: bool = False) -> LsqOutcome:
     """Fit a plain superquadric to normalised points ``x`` (N, d).
 
     Parameters
@@ -388,6 +389,10 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         Budget of each scipy polish.
     start : SuperquadricParams, optional
         Use this single start instead of the moment starts.
+    partial_polish : bool
+        In 3D, when the fit is of a partial view (:func:`partial_view`), finish with a polish
+        in the orthogonal distance (:mod:`shapelib.orthogonal`): the EOF's own optimum is
+        biased on partial views.  The result then no longer minimises ``eof`` exactly.
     """
     rng = np.random.default_rng(seed)
     n = len(x)
@@ -518,10 +523,42 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             msg = (f"{msg}; the robust stage kept only {kept:.0%} of the points, so the "
                    "unweighted fit is reported")
             weights = np.ones(n)
+    if partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights):
+        cur, k = _orthogonal_polish(x, cur, None if w0 is None and not use_robust else weights)
+        nfev += k
+        msg = f"{msg}; partial view: refined in the orthogonal distance"
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,
                       outlier_fraction=float(np.mean(weights < TOL.robust_min_weight)))
+
+
+def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray) -> bool:
+    """True when the fitted centre is far from the inliers' centroid: a partial view.
+
+    The centroid of area-weighted samples of a whole surface is the centre of the shape (it
+    is symmetric about it); a view of part of the surface has its centroid displaced towards
+    the visible part.  Measured in object coordinates relative to each semi-axis, against
+    ``TOL.partial_offset``.
+    """
+    inl = weights >= TOL.robust_min_weight
+    if not inl.any():
+        return False
+    u = (x[inl].mean(axis=0) - params.translation) @ params.rotation / params.size
+    return bool(np.max(np.abs(u)) > TOL.partial_offset)
+
+
+def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None
+                       ) -> tuple[SuperquadricParams, int]:
+    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian noise).
+
+    On a partial view the optimum of EOF3 (or any EOF of :mod:`shapelib.eof`) is biased away
+    from the true model, not only when the search is wrong (see :mod:`shapelib.orthogonal`).
+    """
+    from .orthogonal import orthogonal_polish
+
+    lo, hi = _probe_lo_hi(3, x)
+    return orthogonal_polish(x, cur, lo, hi, weights=weights)
 
 
 def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
