@@ -63,6 +63,12 @@ class Tolerances:
         Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
     em_tol : float
         EM stops when no inlier probability moved by more than this.
+    em_sigma_factor : float
+        EM's Gaussian spread (radial distance) is at most this multiple of the local surface
+        noise (:func:`~shapelib.fit_lsq.local_noise`): radial distance overstates the normal
+        one by up to 1.4x on pinched shapes (see ``escalate_factor``).  Measured: 1.5, 2, 3
+        and 5 all recover the 20 benchmark clouds with 20% strays (unbounded: 19), 2 also 60
+        others (unbounded: 59) and 14 of 30 with 40% strays (unbounded: none).
     density_points : int
         Seeded subsample on which stray points are detected (k-NN density) and the EM
         iterations run.
@@ -118,6 +124,7 @@ class Tolerances:
     robust_iters: int = 12
     em_steps: int = 5
     em_tol: float = 0.05
+    em_sigma_factor: float = 2.0
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5

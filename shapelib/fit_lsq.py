@@ -448,15 +448,21 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     use_robust = w0 is not None or (robust == "auto" and heavy_tailed(d))
     if use_robust:
         plain = None if w0 is not None else (cur, ok, msg)  # the unweighted fit, if made
+        # The surface noise, measured on the density subsample's dense points (every one of
+        # them: no draw from rng), bounds EM's Gaussian: started in a wrong basin, EM
+        # otherwise widens sigma until it explains most strays as surface points.
+        near = dens_i if w0 is None else dens_i[w0 > 0]
+        s_max = TOL.em_sigma_factor * local_noise(x[near], rng, m=len(near))
         cur, weights, robust_iters, k, ok, msg = _em(x, cur, eof, w0, dens_i, d, rng,
-                                                     max_nfev)
+                                                     max_nfev, sigma_max=s_max)
         nfev += k
         if multistart and start is None and len(starts) > 1:
             # Points the density test called strays stay out of the re-ranking and the
             # escalation below, whatever EM made of them: an EM run from a wrong basin can
             # widen its Gaussian until every point is an inlier (seen on one outlier cloud of
             # 20, whose escalation then probed starts on the stray-filled box and found only
-            # boxes; with this it finds the shape's basin, though not yet the shape: 10% off).
+            # boxes; with this it found the shape's basin, though not the shape, 10% off,
+            # until EM's spread was bounded by the surface noise).
             dens_ok = np.ones(len(dens_i), bool) if w0 is None else w0 > 0
             # The first probe ran on density-filtered points that still hold some strays;
             # rank the starts again on the EM inliers and redo EM if another basin wins.
@@ -469,7 +475,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                     d = radial_distance(ranked[0][1], x)
                     em_out = _em(x, ranked[0][1], eof,
                                  ((weights[dens_i] >= 0.5) & dens_ok).astype(float),
-                              dens_i, d, rng, max_nfev)
+                              dens_i, d, rng, max_nfev, sigma_max=s_max)
                     nfev += em_out[3]
                     w_in = em_out[1] >= TOL.robust_min_weight
                     if eof_cost(em_out[0], x[w_in], eof) <= eof_cost(cur, x[w_in], eof):
@@ -496,14 +502,15 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 won = None
                 for _, cand, _ in ranked:
                     em_out = _em(x, cand, eof, w_sub, dens_i, radial_distance(cand, x), rng,
-                                 max_nfev, finish=False)
+                                 max_nfev, finish=False, sigma_max=s_max)
                     nfev += em_out[3]
                     score = _consensus(em_out[0], x, tol)
                     if score > best[0]:
                         best = (score, em_out[0], em_out[1], em_out[4], em_out[5])
                         won = em_out
                 if won is not None:
-                    new, w_new, k, ok_new, msg_new = _em_finish(x, won[0], eof, won[1], max_nfev)
+                    new, w_new, k, ok_new, msg_new = _em_finish(x, won[0], eof, won[1], max_nfev,
+                                                                s_max)
                     nfev += k
                     if _consensus(new, x, tol) >= base:
                         cur, weights, ok, msg = new, w_new, ok_new, msg_new
@@ -563,13 +570,17 @@ def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarr
 
 def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
         dens_i: np.ndarray, d: np.ndarray, rng: np.random.Generator, max_nfev: int,
-        finish: bool = True) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
+        finish: bool = True, sigma_max: float = np.inf
+        ) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
     """EM over the Gaussian + uniform mixture: weights <-> weighted LM, until weights settle.
 
     The iterations run on the density subsample ``dens_i`` (generalised EM: a few Marquardt
     steps per M-step); the final weights and a polish then use every point
     (:func:`_em_finish`).  With ``finish=False`` the polish is skipped: the weights of every
     point are those of the subsample's model (for ranking candidates before polishing one).
+    The Gaussian's spread never exceeds ``sigma_max`` (a multiple of the measured surface
+    noise): measured on the benchmark's strays, an EM run from a wrong basin otherwise grew
+    it until 88-95% of the points (80% true) were inliers of a shape 10% off.
     """
     dim = x.shape[1]
     span = np.ptp(x, axis=0)
@@ -581,6 +592,7 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     else:
         inl = np.abs(ds) < 3 * 1.4826 * np.median(np.abs(ds))
     sigma = max(float(np.sqrt(np.mean(ds[inl] ** 2))) if inl.any() else 1e-2, 1e-4)
+    sigma = min(sigma, sigma_max)
     pi_in = float(np.clip(inl.mean(), 0.05, 0.99))
     w_prev = inl.astype(float)
     lo, hi = _probe_lo_hi(dim, xs)
@@ -588,7 +600,7 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     it = 0
     for it in range(1, TOL.robust_iters + 1):
         w = mixture_weights(ds, sigma, pi_in, _surface_area(cur), box)
-        sigma = max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4)
+        sigma = min(max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
         pi_in = float(np.clip(w.mean(), 0.05, 0.999))
         prob = Problem(x=xs, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
                        sqrt_w=np.sqrt(w))
@@ -604,12 +616,13 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     w = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
     if not finish:
         return cur, w, it, nfev, True, "EM on the density subsample (not polished)"
-    cur, w, k, ok, msg = _em_finish(x, cur, eof, w, max_nfev)
+    cur, w, k, ok, msg = _em_finish(x, cur, eof, w, max_nfev, sigma_max)
     return cur, w, it, nfev + k, ok, msg
 
 
 def _em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
-               max_nfev: int) -> tuple[SuperquadricParams, np.ndarray, int, bool, str]:
+               max_nfev: int, sigma_max: float = np.inf
+               ) -> tuple[SuperquadricParams, np.ndarray, int, bool, str]:
     """Weighted polish of an EM result on every point, then its final inlier weights."""
     dim = x.shape[1]
     box = float(np.prod(np.maximum(np.ptp(x, axis=0), 1e-6)))
@@ -617,6 +630,6 @@ def _em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
     cur = prob.unpack(th)
     d = radial_distance(cur, x)
-    sigma = max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4)
+    sigma = min(max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
     w = mixture_weights(d, sigma, float(np.clip(w.mean(), 0.05, 0.999)), _surface_area(cur), box)
     return cur, w, k, ok, msg

@@ -115,3 +115,18 @@ def test_real_outlines_keep_most_points(shared_data) -> None:
                 worst = min(worst, res.metrics["inlier_fraction"])
                 assert np.isfinite(res.metrics["rms_radial"]), (name, k)
     assert worst >= TOL.robust_min_inliers
+
+
+def test_em_from_a_wrong_basin_does_not_absorb_the_strays() -> None:
+    # shape 1 of tests/bench/bench_fit.py with 20% strays: EM run from the probe's wrong basin
+    # widened its Gaussian until 88-95% of the points were inliers of a shape 10% off; its
+    # spread is now bounded by a multiple of the measured surface noise
+    rng = np.random.default_rng(2026)
+    for _ in range(2):
+        size, eps = rng.uniform(0.3, 1.0, 3), rng.uniform(0.2, 1.8, 2)
+    pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=2000, noise=0.01,
+                                              outliers=0.2, seed=1001)
+    for seed in (0, 1):
+        res = shapelib.fit(pts, seed=seed)
+        assert surface_distance(res.params, truth, n=3000) < 0.01 * size.max()
+        assert 0.75 < res.metrics["inlier_fraction"] < 0.85
