@@ -63,6 +63,12 @@ class Tolerances:
         Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
     em_tol : float
         EM stops when no inlier probability moved by more than this.
+    em_sigma_factor : float
+        EM's Gaussian spread (radial distance) is at most this multiple of the local surface
+        noise (:func:`~shapelib.fit_lsq.local_noise`): radial distance overstates the normal
+        one by up to 1.4x on pinched shapes (see ``escalate_factor``).  Measured: 1.5, 2, 3
+        and 5 all recover the 20 benchmark clouds with 20% strays (unbounded: 19), 2 also 60
+        others (unbounded: 59) and 14 of 30 with 40% strays (unbounded: none).
     density_points : int
         Seeded subsample on which stray points are detected (k-NN density) and the EM
         iterations run.
@@ -86,6 +92,12 @@ class Tolerances:
         ill-determined, so multi-start adds a start turned by pi/4 in that plane.
     percentile : float
         Percentile of |projection| used for the moment size estimate (robust to strays).
+    partial_offset : float
+        A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
+        semi-axis, along that axis, is taken to be of a partial view and gets a final polish
+        in the orthogonal distance (:mod:`shapelib.orthogonal`).  Area-weighted samples of a
+        whole surface have their centroid at the centre (measured on the benchmark's full
+        clouds, clean, noisy or with strays: at most 0.04); half-cut views measured 0.26-0.58.
     """
 
     eps_min: float = 0.1
@@ -112,6 +124,7 @@ class Tolerances:
     robust_iters: int = 12
     em_steps: int = 5
     em_tol: float = 0.05
+    em_sigma_factor: float = 2.0
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5
@@ -120,6 +133,7 @@ class Tolerances:
     percentile: float = 97.5
     turn_ratio: float = 1.5
     centre_margin: float = 0.1
+    partial_offset: float = 0.15
 
 
 TOL = Tolerances()

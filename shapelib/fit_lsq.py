@@ -367,7 +367,8 @@ def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
 
 def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bool,
                          multistart: bool, max_nfev: int,
-                         start: SuperquadricParams | None = None) -> LsqOutcome:
+                         start: SuperquadricParams | None = None,
+                         partial_polish: bool = False) -> LsqOutcome:
     """Fit a plain superquadric to normalised points ``x`` (N, d).
 
     Parameters
@@ -388,6 +389,10 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         Budget of each scipy polish.
     start : SuperquadricParams, optional
         Use this single start instead of the moment starts.
+    partial_polish : bool
+        In 3D, when the fit is of a partial view (:func:`partial_view`), finish with a polish
+        in the orthogonal distance (:mod:`shapelib.orthogonal`): the EOF's own optimum is
+        biased on partial views.  The result then no longer minimises ``eof`` exactly.
     """
     rng = np.random.default_rng(seed)
     n = len(x)
@@ -444,15 +449,21 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     use_robust = w0 is not None or (robust == "auto" and heavy_tailed(d))
     if use_robust:
         plain = None if w0 is not None else (cur, ok, msg)  # the unweighted fit, if made
+        # The surface noise, measured on the density subsample's dense points (every one of
+        # them: no draw from rng), bounds EM's Gaussian: started in a wrong basin, EM
+        # otherwise widens sigma until it explains most strays as surface points.
+        near = dens_i if w0 is None else dens_i[w0 > 0]
+        s_max = TOL.em_sigma_factor * local_noise(x[near], rng, m=len(near))
         cur, weights, robust_iters, k, ok, msg = _em(x, cur, eof, w0, dens_i, d, rng,
-                                                     max_nfev)
+                                                     max_nfev, sigma_max=s_max)
         nfev += k
         if multistart and start is None and len(starts) > 1:
             # Points the density test called strays stay out of the re-ranking and the
             # escalation below, whatever EM made of them: an EM run from a wrong basin can
             # widen its Gaussian until every point is an inlier (seen on one outlier cloud of
             # 20, whose escalation then probed starts on the stray-filled box and found only
-            # boxes; with this it finds the shape's basin, though not yet the shape: 10% off).
+            # boxes; with this it found the shape's basin, though not the shape, 10% off,
+            # until EM's spread was bounded by the surface noise).
             dens_ok = np.ones(len(dens_i), bool) if w0 is None else w0 > 0
             # The first probe ran on density-filtered points that still hold some strays;
             # rank the starts again on the EM inliers and redo EM if another basin wins.
@@ -465,7 +476,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                     d = radial_distance(ranked[0][1], x)
                     em_out = _em(x, ranked[0][1], eof,
                                  ((weights[dens_i] >= 0.5) & dens_ok).astype(float),
-                              dens_i, d, rng, max_nfev)
+                              dens_i, d, rng, max_nfev, sigma_max=s_max)
                     nfev += em_out[3]
                     w_in = em_out[1] >= TOL.robust_min_weight
                     if eof_cost(em_out[0], x[w_in], eof) <= eof_cost(cur, x[w_in], eof):
@@ -492,14 +503,15 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                 won = None
                 for _, cand, _ in ranked:
                     em_out = _em(x, cand, eof, w_sub, dens_i, radial_distance(cand, x), rng,
-                                 max_nfev, finish=False)
+                                 max_nfev, finish=False, sigma_max=s_max)
                     nfev += em_out[3]
                     score = _consensus(em_out[0], x, tol)
                     if score > best[0]:
                         best = (score, em_out[0], em_out[1], em_out[4], em_out[5])
                         won = em_out
                 if won is not None:
-                    new, w_new, k, ok_new, msg_new = _em_finish(x, won[0], eof, won[1], max_nfev)
+                    new, w_new, k, ok_new, msg_new = _em_finish(x, won[0], eof, won[1], max_nfev,
+                                                                s_max)
                     nfev += k
                     if _consensus(new, x, tol) >= base:
                         cur, weights, ok, msg = new, w_new, ok_new, msg_new
@@ -519,21 +531,57 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
             msg = (f"{msg}; the robust stage kept only {kept:.0%} of the points, so the "
                    "unweighted fit is reported")
             weights = np.ones(n)
+    if partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights):
+        cur, k = _orthogonal_polish(x, cur, None if w0 is None and not use_robust else weights)
+        nfev += k
+        msg = f"{msg}; partial view: refined in the orthogonal distance"
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=len(starts) + (24 if escalated else 0),
                       robust_iters=robust_iters,
                       outlier_fraction=float(np.mean(weights < TOL.robust_min_weight)))
 
 
+def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray) -> bool:
+    """True when the fitted centre is far from the inliers' centroid: a partial view.
+
+    The centroid of area-weighted samples of a whole surface is the centre of the shape (it
+    is symmetric about it); a view of part of the surface has its centroid displaced towards
+    the visible part.  Measured in object coordinates relative to each semi-axis, against
+    ``TOL.partial_offset``.
+    """
+    inl = weights >= TOL.robust_min_weight
+    if not inl.any():
+        return False
+    u = (x[inl].mean(axis=0) - params.translation) @ params.rotation / params.size
+    return bool(np.max(np.abs(u)) > TOL.partial_offset)
+
+
+def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None
+                       ) -> tuple[SuperquadricParams, int]:
+    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian noise).
+
+    On a partial view the optimum of EOF3 (or any EOF of :mod:`shapelib.eof`) is biased away
+    from the true model, not only when the search is wrong (see :mod:`shapelib.orthogonal`).
+    """
+    from .orthogonal import orthogonal_polish
+
+    lo, hi = _probe_lo_hi(3, x)
+    return orthogonal_polish(x, cur, lo, hi, weights=weights)
+
+
 def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
         dens_i: np.ndarray, d: np.ndarray, rng: np.random.Generator, max_nfev: int,
-        finish: bool = True) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
+        finish: bool = True, sigma_max: float = np.inf
+        ) -> tuple[SuperquadricParams, np.ndarray, int, int, bool, str]:
     """EM over the Gaussian + uniform mixture: weights <-> weighted LM, until weights settle.
 
     The iterations run on the density subsample ``dens_i`` (generalised EM: a few Marquardt
     steps per M-step); the final weights and a polish then use every point
     (:func:`_em_finish`).  With ``finish=False`` the polish is skipped: the weights of every
     point are those of the subsample's model (for ranking candidates before polishing one).
+    The Gaussian's spread never exceeds ``sigma_max`` (a multiple of the measured surface
+    noise): measured on the benchmark's strays, an EM run from a wrong basin otherwise grew
+    it until 88-95% of the points (80% true) were inliers of a shape 10% off.
     """
     dim = x.shape[1]
     span = np.ptp(x, axis=0)
@@ -545,6 +593,7 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     else:
         inl = np.abs(ds) < 3 * 1.4826 * np.median(np.abs(ds))
     sigma = max(float(np.sqrt(np.mean(ds[inl] ** 2))) if inl.any() else 1e-2, 1e-4)
+    sigma = min(sigma, sigma_max)
     pi_in = float(np.clip(inl.mean(), 0.05, 0.99))
     w_prev = inl.astype(float)
     lo, hi = _probe_lo_hi(dim, xs)
@@ -552,7 +601,7 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     it = 0
     for it in range(1, TOL.robust_iters + 1):
         w = mixture_weights(ds, sigma, pi_in, _surface_area(cur), box)
-        sigma = max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4)
+        sigma = min(max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
         pi_in = float(np.clip(w.mean(), 0.05, 0.999))
         prob = Problem(x=xs, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
                        sqrt_w=np.sqrt(w))
@@ -568,12 +617,13 @@ def _em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     w = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
     if not finish:
         return cur, w, it, nfev, True, "EM on the density subsample (not polished)"
-    cur, w, k, ok, msg = _em_finish(x, cur, eof, w, max_nfev)
+    cur, w, k, ok, msg = _em_finish(x, cur, eof, w, max_nfev, sigma_max)
     return cur, w, it, nfev + k, ok, msg
 
 
 def _em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
-               max_nfev: int) -> tuple[SuperquadricParams, np.ndarray, int, bool, str]:
+               max_nfev: int, sigma_max: float = np.inf
+               ) -> tuple[SuperquadricParams, np.ndarray, int, bool, str]:
     """Weighted polish of an EM result on every point, then its final inlier weights."""
     dim = x.shape[1]
     box = float(np.prod(np.maximum(np.ptp(x, axis=0), 1e-6)))
@@ -581,6 +631,6 @@ def _em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
     cur = prob.unpack(th)
     d = radial_distance(cur, x)
-    sigma = max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4)
+    sigma = min(max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
     w = mixture_weights(d, sigma, float(np.clip(w.mean(), 0.05, 0.999)), _surface_area(cur), box)
     return cur, w, k, ok, msg
