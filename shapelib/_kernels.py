@@ -777,6 +777,11 @@ def warmup() -> float:
         residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, jac)
         lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
         lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
+    xt = np.ascontiguousarray(rng.normal(size=(3, 16)))
+    theta = np.zeros(11)
+    theta[3:5] = 1.0
+    for sw in (np.empty(0), np.ones(16)):  # the partial-view polish (shapelib.orthogonal)
+        orthogonal3(xt, sw, theta, np.eye(3), True, np.empty(16), np.empty((11, 16)))
     u = rng.normal(size=(16, 3))
     harmonic_power(u / np.linalg.norm(u, axis=1)[:, None], np.ones((16, 3)), 8,
                    np.ones((9, 9)), np.zeros((3, 8)))
