@@ -151,8 +151,9 @@ def lm_starts(x: np.ndarray, eof: str, thetas0: np.ndarray, r0s: np.ndarray | No
     if not _kernels.enabled():
         return lm_probe_batch(partial(evaluate_batch, x, eof, r0s=r0s), thetas0, lower, upper,
                               iters=iters, lam0=lam0)
-    if r0s is None:
-        r0s = np.broadcast_to(np.eye(3), (len(thetas0), 3, 3))
+    if r0s is None:  # a writable copy: a read-only one (broadcast_to of a single start is
+        # "contiguous" and passed through) compiled a second kernel signature inside a fit
+        r0s = np.tile(np.eye(3), (len(thetas0), 1, 1))
     if xt is None:
         xt = np.ascontiguousarray(np.asarray(x, dtype=float).T)
     th, costs, nfev = _kernels.lm_many(xt, thetas0,
