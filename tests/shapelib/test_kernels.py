@@ -145,3 +145,31 @@ def test_switching_kernels_off_gives_the_same_fit(monkeypatch):
     np.testing.assert_allclose(a.params.size, b.params.size, rtol=1e-5)
     np.testing.assert_allclose(a.params.eps, b.params.eps, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(a.params.translation, b.params.translation, atol=1e-6)
+
+
+def test_fits_use_only_the_kernel_signatures_warmup_compiles():
+    # A new argument type (a read-only array, another layout) makes numba compile another
+    # specialisation on first use: ~10 s inside somebody's first fit on a fresh install.
+    import numba
+
+    import shapelib
+    from shapelib import _kernels
+
+    if not _kernels.enabled():
+        pytest.skip("numba kernels off")
+    shapelib.warmup()
+    disp = {k: v for k, v in vars(_kernels).items()
+            if isinstance(v, numba.core.registry.CPUDispatcher)}
+    before = {k: set(v.signatures) for k, v in disp.items()}
+    rng = np.random.default_rng(5)
+    for kw in ({}, {"noise": 0.01, "outliers": 0.2}, {"noise": 0.01, "partial": True}):
+        pts = shapelib.generate(size=rng.uniform(0.3, 1, 3), eps=rng.uniform(0.2, 1.8, 2),
+                                n=800, seed=1, **kw)
+        _ = shapelib.fit(pts).signature
+    rng = np.random.default_rng(2026)
+    for i in range(20):  # 2D: some probes come down to a single start (the read-only case)
+        shapelib.fit(shapelib.generate("superellipse", size=rng.uniform(0.3, 1, 2),
+                                       eps=rng.uniform(0.2, 1.8, 1), n=500, noise=0.01,
+                                       seed=1000 + i))
+    new = {k: set(v.signatures) - before[k] for k, v in disp.items()}
+    assert not any(new.values()), new
