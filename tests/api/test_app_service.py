@@ -102,17 +102,14 @@ def test_serve_workers_refuses_an_in_memory_database():
     assert "Traceback" not in out.output
 
 
-@pytest.mark.slow
-def test_serve_with_two_workers_answers(tmp_path):
-    """``shapelib serve --workers 2`` (a real subprocess on loopback) serves the API."""
+def _serve_two_workers(tmp_path, **env_extra):
+    """``shapelib serve --workers 2`` as a real subprocess on a free loopback port, clean env:
+    ``(process, port)``."""
     import os
     import socket
     import subprocess
     import sys
-    import time
     from pathlib import Path
-
-    import httpx
 
     repo = Path(__file__).resolve().parents[2]
     with socket.socket() as sock:
@@ -120,10 +117,23 @@ def test_serve_with_two_workers_answers(tmp_path):
         port = sock.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
     env["PYTHONPATH"] = str(repo)
+    env.update(env_extra)
     proc = subprocess.Popen(
         [sys.executable, "-c", "from api.cli import main; main()", "serve", "--db",
          str(tmp_path / "w.db"), "--port", str(port), "--workers", "2",
          "--log-level", "warning"], env=env, cwd=str(repo))
+    return proc, port
+
+
+@pytest.mark.slow
+def test_serve_with_two_workers_answers(tmp_path):
+    """``shapelib serve --workers 2`` (a real subprocess on loopback) serves the API."""
+    import time
+    from pathlib import Path
+
+    import httpx
+
+    proc, port = _serve_two_workers(tmp_path)
     try:
         deadline = time.monotonic() + 180  # three interpreters start (slow on busy cores)
         while True:
@@ -172,24 +182,10 @@ def test_serve_workers_share_keep_alive_connections_evenly(tmp_path):
     import asyncio
     import collections
     import glob
-    import os
-    import socket
-    import subprocess
-    import sys
     import time
     from pathlib import Path
 
-    repo = Path(__file__).resolve().parents[2]
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
-    env["PYTHONPATH"] = str(repo)
-    env["TMPDIR"] = str(tmp_path)
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "from api.cli import main; main()", "serve", "--db",
-         str(tmp_path / "w.db"), "--port", str(port), "--workers", "2",
-         "--log-level", "warning"], env=env, cwd=str(repo))
+    proc, port = _serve_two_workers(tmp_path, TMPDIR=str(tmp_path))
     try:
         deadline = time.monotonic() + 180
         while True:  # both workers up, each holding the board
