@@ -124,11 +124,12 @@ def test_runners_sharing_a_jobs_file_never_run_a_job_twice(tmp_path):
     # a job of a runner that died (its id has no lock file), left running
     orphan = stores[0].create("k", np.ones((4, 3)), {"name": "orphan"}, runner="0" * 32)
     stores[0].update(orphan, status="running")
-    b, c, d = (JobRunner(s, {"k": fast}) for s in stores[1:])
-    assert b.start() + c.start() + d.start() == 1  # the orphan, once; not the live job
-    for r in (b, c, d):
-        if orphan in r._futures:
-            job = r.wait(orphan, 30)
+    others = [JobRunner(s, {"k": fast}) for s in stores[1:]]
+    started = [r.start() for r in others]
+    assert sum(started) == 1  # the orphan, once; not the live job
+    # (wait on the runner that took it: its future may be done, and gone, already; looking
+    # for it in the runners' futures failed once under load)
+    job = others[started.index(1)].wait(orphan, 30)
     assert job["status"] == "done" and job["attempts"] == 1
     assert job["progress"].get("resumed") is True
     release.set()
@@ -141,7 +142,7 @@ def test_runners_sharing_a_jobs_file_never_run_a_job_twice(tmp_path):
     a.shutdown(wait=True)
     f = JobRunner(stores[2], {"k": fast})
     assert f.start() == 1 and f.wait(left, 30)["status"] == "done"
-    for r in (b, c, d, e, f):
+    for r in (*others, e, f):
         r.shutdown(wait=True)
     for s in stores:
         s.close()
