@@ -40,6 +40,7 @@ Blocks of :func:`cloud_descriptors` (3D), in order
 
 from __future__ import annotations
 
+import functools
 from math import factorial
 
 import numpy as np
@@ -90,7 +91,7 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
     g2 = np.sum(g * g, axis=0)
     norm = g.sum(axis=0) ** 2 - g2
     out = np.zeros((g.shape[1], lmax))
-    if _kernels.enabled():  # one compiled pass over the points (~10x the numpy loop below)
+    if _kernels.enabled():  # one compiled pass over the points (2.3x the numpy loop below)
         _kernels.harmonic_power(np.ascontiguousarray(u, dtype=float),
                                 np.ascontiguousarray(g, dtype=float), lmax, _sh_weights(lmax),
                                 out)
@@ -101,14 +102,16 @@ def harmonic_energies(u: np.ndarray, g: np.ndarray, lmax: int) -> np.ndarray:
     return out
 
 
+@functools.cache
 def _sh_weights(lmax: int) -> np.ndarray:
-    """``(1 if m == 0 else 2) (2l + 1) / (4 pi) (l - m)! / (l + m)!``, (lmax + 1, lmax + 1)."""
+    """``(1 if m == 0 else 2) (2l + 1) / (4 pi) (l - m)! / (l + m)!``, (lmax + 1, lmax + 1);
+    built once per ``lmax`` (every fit computes the harmonics); callers must not write it."""
     w = np.zeros((lmax + 1, lmax + 1))
     for deg in range(1, lmax + 1):
         for m in range(deg + 1):
             w[deg, m] = ((1 if m == 0 else 2) * (2 * deg + 1) / (4 * np.pi)
                          * factorial(deg - m) / factorial(deg + m))
-    return w
+    return w  # writable on purpose: a read-only array would be another kernel signature
 
 
 def _harmonic_power_numpy(u: np.ndarray, g: np.ndarray, lmax: int, out: np.ndarray) -> None:

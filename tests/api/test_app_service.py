@@ -163,14 +163,13 @@ def _worker_pids(pid: int) -> list[int]:
 
 
 def _fd_targets(pid: int) -> list[str]:
+    import contextlib
     import os
 
     out = []
     for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
+        with contextlib.suppress(OSError):  # closed since the listing
             out.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
-        except OSError:
-            pass
     return out
 
 
