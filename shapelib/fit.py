@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import platform
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,7 @@ from .errors import InvalidParameterError
 from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
 from .moments import canonical_axes, moment_starts
 from .params import SuperquadricParams
-from .result import FitResult
+from .result import FitResult, Metrics
 from .superquadric import radial_distance
 
 MODELS = ("superquadric", "superellipsoid", "superellipse", "extended")
@@ -150,20 +151,20 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     final = Problem(x=x, eof=eof_name, r0=world.rotation if dim == 3 else np.eye(3))
     r_all = final.residuals(final.pack(world))  # EOF residuals in world units, unit weights
     inl = w >= TOL.robust_min_weight
-    from .signature import residual_profile
-
-    metrics = {
+    metrics = Metrics({
         "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
         "eof_unweighted": float(r_all @ r_all),
         "inlier_fraction": float(inl.mean()),
         "n_starts": out.n_starts,
         "robust_iters": out.robust_iters,
         "normalisation": {"centre": centre.tolist(), "scale": scale},
-        # the data's level of the signature (see shapelib.signature), so res.signature needs
-        # no points later
-        "residual_profile": residual_profile(world, x).tolist(),
         "residual_profile_version": 1,
-    }
+    }, deferred={
+        # the data's level of the signature (see shapelib.signature), so res.signature needs
+        # no points later; computed at the first read of the metrics (a quarter of a clean
+        # fit's time, wanted only for signatures and the fit's JSON), from a private copy
+        "residual_profile": partial(_profile_list, world, x.copy()),
+    })
     res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
@@ -174,6 +175,12 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
 
     freeze_once()  # after the first fit every lazy import is in (see shapelib._gc)
     return res
+
+
+def _profile_list(params: SuperquadricParams, x: np.ndarray) -> list[float]:
+    from .signature import residual_profile
+
+    return residual_profile(params, x).tolist()
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -146,6 +147,138 @@ class FitResult:
             "history": [_jsonable(h) for h in self.history],
             "config": _jsonable(self.config),
         }
+
+
+class Metrics(dict):
+    """A fit's ``metrics``: a plain dict whose costly entries are computed on first read.
+
+    ``Metrics(values, deferred={"key": thunk})`` behaves as ``dict(values, key=thunk())``
+    for every read (indexing, ``get``, ``in``, iteration, ``len``, ``items``, ``copy``,
+    ``json.dumps``, ``{**m}``, pickling, equality); the thunks run once, at the first read.
+    :func:`shapelib.fit` defers the residual profile this way (about 2.4 ms of a 10 ms 3D fit,
+    spent only when a signature or the JSON of the fit is asked for).  Copies and pickles are
+    plain dicts.
+    """
+
+    __slots__ = ("_deferred",)
+
+    def __init__(self, values: dict[str, Any] | None = None, *,
+                 deferred: dict[str, Callable[[], Any]] | None = None) -> None:
+        super().__init__(values or {})
+        self._deferred = dict(deferred or {})
+
+    def _realise(self) -> None:
+        todo = self._deferred
+        if todo:
+            # compute every entry before dropping the thunks: a second thread reading meanwhile
+            # then computes them again (the same values) rather than seeing them missing
+            done = {k: f() for k, f in todo.items()}
+            dict.update(self, done)
+            self._deferred = {}
+
+    @property
+    def pending(self) -> tuple[str, ...]:
+        """Keys not computed yet (reading this does not compute them)."""
+        return tuple(self._deferred)
+
+    def __getitem__(self, key: Any) -> Any:
+        self._realise()
+        return dict.__getitem__(self, key)
+
+    def __contains__(self, key: object) -> bool:
+        self._realise()
+        return dict.__contains__(self, key)
+
+    def __iter__(self) -> Iterator[Any]:
+        self._realise()
+        return dict.__iter__(self)
+
+    def __len__(self) -> int:
+        self._realise()
+        return dict.__len__(self)
+
+    def __repr__(self) -> str:
+        self._realise()
+        return dict.__repr__(self)
+
+    def __eq__(self, other: object) -> bool:
+        self._realise()
+        if isinstance(other, Metrics):
+            other._realise()
+        return dict.__eq__(self, other)
+
+    def __ne__(self, other: object) -> bool:
+        return not self == other
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __or__(self, other: Any) -> dict[str, Any]:
+        return self.copy() | other
+
+    def __ror__(self, other: Any) -> dict[str, Any]:
+        return dict(other) | self.copy()
+
+    def __reversed__(self) -> Iterator[Any]:
+        self._realise()
+        return dict.__reversed__(self)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (dict, (self.copy(),))
+
+    def __reduce_ex__(self, protocol: Any) -> tuple[Any, ...]:
+        return self.__reduce__()
+
+    def __copy__(self) -> dict[str, Any]:
+        return self.copy()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> dict[str, Any]:
+        import copy
+
+        return copy.deepcopy(self.copy(), memo)
+
+    def get(self, key: Any, default: Any = None) -> Any:
+        self._realise()
+        return dict.get(self, key, default)
+
+    def keys(self):  # type: ignore[override]
+        self._realise()
+        return dict.keys(self)
+
+    def values(self):  # type: ignore[override]
+        self._realise()
+        return dict.values(self)
+
+    def items(self):  # type: ignore[override]
+        self._realise()
+        return dict.items(self)
+
+    def copy(self) -> dict[str, Any]:  # type: ignore[override]
+        self._realise()
+        return dict(dict.items(self))
+
+    def setdefault(self, key: Any, default: Any = None) -> Any:
+        self._realise()
+        return dict.setdefault(self, key, default)
+
+    def pop(self, key: Any, *default: Any) -> Any:
+        self._realise()
+        return dict.pop(self, key, *default)
+
+    def popitem(self) -> tuple[Any, Any]:
+        self._realise()
+        return dict.popitem(self)
+
+    def update(self, *args: Any, **kw: Any) -> None:
+        self._realise()
+        dict.update(self, *args, **kw)
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self._realise()
+        dict.__setitem__(self, key, value)
+
+    def __delitem__(self, key: Any) -> None:
+        self._realise()
+        dict.__delitem__(self, key)
 
 
 def _jsonable(obj: Any) -> Any:
