@@ -246,13 +246,14 @@ def _distinct(th: np.ndarray, r0s: np.ndarray, order: np.ndarray, dim: int,
         c, s_ = np.cos(th[:, 3]), np.sin(th[:, 3])
         rot = np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2)
     shape = np.concatenate([th[:, :d + (2 if d == 3 else 1)], th[:, -d:]], axis=1)
-    eye = np.eye(dim)
+    # every pair at once (K is a few dozen at most), then the greedy pass over booleans
+    near = np.max(np.abs(shape[:, None, :] - shape[None, :, :]), axis=2) < tol
+    rel = np.abs(np.swapaxes(rot, 1, 2)[:, None] @ rot[None, :]) - np.eye(dim)
+    same = near & (np.sqrt(np.sum(rel * rel, axis=(2, 3))) < 5 * tol)
     kept: list[int] = []
-    for i in order:
-        if any(np.max(np.abs(shape[i] - shape[j])) < tol
-               and np.linalg.norm(np.abs(rot[i].T @ rot[j]) - eye) < 5 * tol for j in kept):
-            continue
-        kept.append(int(i))
+    for i in order.tolist():
+        if not any(same[i, j] for j in kept):
+            kept.append(i)
     return np.asarray(kept, dtype=int)
 
 
@@ -312,11 +313,23 @@ def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 1
         _, nb_pick = cKDTree(x).query(x[idx], k)
     else:
         nb_pick = nb[idx, :k]
-    nbr = x[nb_pick]
+    lam = _plane_variance(x, nb_pick)
+    return float(np.sqrt(np.median(np.maximum(lam, 0.0))))
+
+
+def _plane_variance(x: np.ndarray, nb: np.ndarray) -> np.ndarray:
+    """Smallest covariance eigenvalue (M,) of each neighbourhood ``x[nb[i]]``, nb (M, k)."""
+    from . import _kernels
+
+    if _kernels.enabled() and x.shape[1] in (2, 3):  # one compiled pass, closed-form roots
+        out = np.empty(len(nb))
+        _kernels.plane_variance(np.ascontiguousarray(x, dtype=float),
+                                np.ascontiguousarray(nb, dtype=np.intp), out)
+        return out
+    nbr = x[nb]
     nbr = nbr - nbr.mean(axis=1, keepdims=True)
     cov = (nbr.transpose(0, 2, 1) @ nbr) / nbr.shape[1]  # (m, d, d); matmul, not einsum
-    lam = np.linalg.eigvalsh(cov)[:, 0]
-    return float(np.sqrt(np.median(np.maximum(lam, 0.0))))
+    return np.linalg.eigvalsh(cov)[:, 0]
 
 
 def wide_starts(x: np.ndarray) -> list[SuperquadricParams]:

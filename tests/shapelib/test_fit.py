@@ -351,3 +351,28 @@ def test_a_rotated_2d_outline_fits_to_the_same_shape() -> None:
     back = b.params.replace(rotation=q.T @ b.params.rotation,
                             translation=q.T @ b.params.translation)
     assert surface_distance(a.params, back, n=1000) < 1e-3
+
+
+def test_distinct_drops_copies_of_earlier_candidates_and_keeps_the_order():
+    from shapelib.eof import pack_theta
+    from shapelib.fit_lsq import _distinct
+    from shapelib.params import SuperquadricParams
+    from shapelib.rotation import exp_so3
+
+    rot = exp_so3(np.array([0.3, -0.2, 0.5]))
+    flip = rot @ np.diag([-1.0, -1.0, 1.0])  # the same surface: an axis-pair sign flip
+
+    def cand(size, r, t=(0.0, 0.0, 0.0), eps=(0.5, 1.2)):
+        return SuperquadricParams(size=size, eps=eps, rotation=r, translation=t)
+
+    cands = [cand((0.9, 0.6, 0.4), rot),              # 0
+             cand((0.9, 0.6, 0.4), flip),             # 1: copy of 0 (sign flip)
+             cand((0.9, 0.6, 0.405), rot),            # 2: copy of 0 (within tol)
+             cand((0.9, 0.6, 0.5), rot),              # 3: another size
+             cand((0.9, 0.6, 0.4), exp_so3(np.array([0.3, -0.2, 0.9]))),  # 4: another turn
+             cand((0.9, 0.6, 0.4), rot, t=(0.1, 0, 0))]                    # 5: moved
+    r0s = np.stack([c.rotation for c in cands])
+    th = np.stack([pack_theta(c, r0) for c, r0 in zip(cands, r0s, strict=True)])
+    assert _distinct(th, r0s, np.arange(6), 3).tolist() == [0, 3, 4, 5]
+    # the better-ranked copy stays: with 2 ranked first, 0 and 1 are its copies
+    assert _distinct(th, r0s, np.array([2, 0, 1, 3, 4, 5]), 3).tolist() == [2, 3, 4, 5]
