@@ -173,3 +173,49 @@ def test_fits_use_only_the_kernel_signatures_warmup_compiles():
                                        seed=1000 + i))
     new = {k: set(v.signatures) - before[k] for k, v in disp.items()}
     assert not any(new.values()), new
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]),
+       kind=st.sampled_from(["general", "flat", "line", "point", "sphere"]))
+def test_plane_variance_kernel_matches_lapack(seed, dim, kind):
+    # the smallest covariance eigenvalue of each neighbourhood, closed form against eigvalsh
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(40, dim)) * rng.uniform(0.01, 100.0)
+    if kind == "flat":      # a plane (line in 2D) with a little noise
+        x[:, -1] *= 1e-3
+    elif kind == "line":    # every point on one line: two zero eigenvalues in 3D
+        x = np.outer(rng.normal(size=40), rng.normal(size=dim))
+    elif kind == "point":   # identical points
+        x = np.tile(rng.normal(size=dim), (40, 1))
+    elif kind == "sphere":  # isotropic neighbourhoods (near-equal eigenvalues)
+        x = rng.normal(size=(40, dim))
+        x /= np.linalg.norm(x, axis=1, keepdims=True)
+    nb = np.stack([rng.choice(40, 12, replace=False) for _ in range(25)]).astype(np.intp)
+    got = np.empty(len(nb))
+    K.plane_variance(np.ascontiguousarray(x), nb, got)
+    nbr = x[nb] - x[nb].mean(axis=1, keepdims=True)
+    cov = (nbr.transpose(0, 2, 1) @ nbr) / nb.shape[1]
+    ref = np.linalg.eigvalsh(cov)[:, 0]
+    scale = np.linalg.eigvalsh(cov)[:, -1]  # rounding is relative to the largest eigenvalue
+    # the documented accuracy: rounding, but half the digits at the cubic's double root
+    # (3D neighbours on a line: the two smallest eigenvalues both zero)
+    rel = 1e-7 if (kind == "line" and dim == 3) else 1e-12
+    floor = 1e-28 * float(np.max(x * x))  # identical points: the mean's rounding, squared
+    np.testing.assert_allclose(got, ref, rtol=0, atol=max(rel * float(scale.max()), floor))
+
+
+def test_local_noise_same_with_kernels_off(monkeypatch):
+    from scipy.spatial import cKDTree  # noqa: F401  (the estimate's neighbour search)
+
+    from shapelib.fit_lsq import local_noise
+    from shapelib.superquadric import sample_surface
+
+    p = SuperquadricParams(size=[0.9, 0.6, 0.4], eps=[0.5, 1.2], rotation=np.eye(3),
+                           translation=np.zeros(3))
+    x = sample_surface(p, 2000, seed=1) + np.random.default_rng(1).normal(0, 0.01, (2000, 3))
+    fast = local_noise(x, np.random.default_rng(3))
+    monkeypatch.setenv("SHAPELIB_KERNELS", "numpy")
+    slow = local_noise(x, np.random.default_rng(3))
+    assert fast == pytest.approx(slow, rel=1e-9)
+    assert 0.005 < fast < 0.02  # the planes' spread: about the 1% noise added
