@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from typing import Annotated, Any
+from urllib.parse import parse_qsl
 
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.routing import Match, Route
+from starlette.types import Scope
 
 import shapelib
 from index.errors import BadRequest
@@ -16,6 +20,9 @@ from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
 from ..responses import FastJSONResponse
 
 router = APIRouter(prefix="/search", tags=["search"])
+
+#: The largest ``k`` a search takes.
+K_MAX = 1000
 
 
 def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -28,7 +35,7 @@ def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
 async def search_by_fit(
     svc: ServicesDep,
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
-    k: Annotated[int, Query(ge=1, le=1000)] = 10,
+    k: Annotated[int, Query(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Query(max_length=255)] = None,
 ) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
@@ -42,6 +49,77 @@ async def search_by_fit(
     _decorate(body["results"])
     # plain JSON types already, so skip FastAPI's response encoding
     return FastJSONResponse(body)
+
+
+# ----------------------------------------------------------------------------- lean path
+_SCOPE_KEY = "shapelib.search_by_fit"
+
+
+def _plain_query(scope: Scope) -> tuple[int, int] | None:
+    """``(fit_id, k)`` when the request is the plain form of ``GET /search``, else None.
+
+    Plain: method GET; the query string holds ``fit_id`` and optionally ``k``, each once, as
+    unsigned decimal numbers within the route's bounds, and nothing else; reads need no key.
+    Every such request is one that :func:`search_by_fit` accepts, with the same values; any
+    other (a label, a bad number, a key to check...) is left to it, so its validation and
+    errors stay FastAPI's.
+    """
+    if scope["method"] != "GET":
+        return None
+    app = scope.get("app")
+    svc = getattr(getattr(app, "state", None), "services", None)
+    if svc is None or svc.settings.api_key_reads:
+        return None
+    try:
+        pairs = parse_qsl(scope.get("query_string", b"").decode("latin-1"),
+                          keep_blank_values=True, strict_parsing=True)
+    except ValueError:
+        return None
+    got: dict[str, str] = {}
+    for key, value in pairs:
+        if key not in ("fit_id", "k") or key in got or not (value.isascii() and value.isdigit()):
+            return None
+        got[key] = value
+    if "fit_id" not in got or len(got["fit_id"]) > 19 or len(got.get("k", "")) > 4:
+        return None
+    fit_id, k = int(got["fit_id"]), int(got.get("k", "10"))
+    if not (1 <= fit_id <= MAX_INT and 1 <= k <= K_MAX):
+        return None
+    return fit_id, k
+
+
+class LeanSearchRoute(Route):
+    """``GET /search?fit_id=&k=`` without FastAPI's per-request dependency and parameter
+    machinery (about 0.2 ms of the ~1 ms a search costs the server; the benchmark's 16
+    clients queue on it).
+
+    It matches only the plain requests of :func:`_plain_query` and answers them exactly as
+    :func:`search_by_fit` would (same body, same response class); every other request
+    falls through to that route.  Not in the OpenAPI schema: the documented route is the
+    one it stands in for.
+    """
+
+    def __init__(self) -> None:
+        super().__init__("/search", self._endpoint, methods=["GET"], include_in_schema=False)
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        match, child = super().matches(scope)
+        if match is not Match.FULL:
+            return Match.NONE, {}
+        plain = _plain_query(scope)
+        if plain is None:
+            return Match.NONE, {}
+        return Match.FULL, {**child, _SCOPE_KEY: plain}
+
+    @staticmethod
+    async def _endpoint(request: Request) -> FastJSONResponse:
+        fit_id, k = request.scope[_SCOPE_KEY]
+        lib = request.app.state.services.library
+        body = lib.search_by_fit_now(fit_id, k=k, label=None)
+        if body is None:
+            body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=None)
+        _decorate(body["results"])
+        return FastJSONResponse(body)
 
 
 def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,
@@ -78,7 +156,7 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
 async def search_by_file(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],
-    k: Annotated[int, Form(ge=1, le=1000)] = 10,
+    k: Annotated[int, Form(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Form(max_length=255)] = None,
     space: Annotated[str | None, Form(max_length=64)] = None,
 ) -> dict[str, Any]:

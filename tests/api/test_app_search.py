@@ -97,3 +97,75 @@ def test_search_on_the_event_loop_matches_the_thread_path(client, h, library):
         lib.search_by_fit_now(4242)
     with lib._rw.exclusive():  # a sync in progress: never wait on the loop
         assert lib.search_by_fit_now(fid, k=3) is None
+
+
+# ----------------------------------------------------------------------------- the lean route
+def _lean(client):
+    from api.routes.search import LeanSearchRoute
+
+    routes = [r for r in client.app.router.routes if isinstance(r, LeanSearchRoute)]
+    assert len(routes) == 1
+    return routes[0]
+
+
+def _served_by_lean(client, monkeypatch):
+    """Counts the requests the lean route answers."""
+    from api.routes import search
+
+    seen = []
+    real = search._decorate
+
+    def spy(results):
+        import inspect
+
+        seen.append(inspect.stack()[1].function)
+        return real(results)
+
+    monkeypatch.setattr(search, "_decorate", spy)
+    return seen
+
+
+@pytest.mark.parametrize("query", [
+    "fit_id={f}", "fit_id={f}&k=3", "k=2&fit_id={f}", "fit_id=00{f}&k=0004"])
+def test_lean_route_answers_plain_searches_as_the_documented_route(client, library, query,
+                                                                   monkeypatch):
+    fid = library["ball"]["fit_id"]
+    seen = _served_by_lean(client, monkeypatch)
+    lean = client.get("/search?" + query.format(f=fid))
+    assert seen == ["_endpoint"]
+    client.app.router.routes.remove(_lean(client))  # now only the FastAPI route is left
+    full = client.get("/search?" + query.format(f=fid))
+    assert seen == ["_endpoint", "search_by_fit"]
+    assert lean.status_code == full.status_code == 200
+    assert lean.content == full.content
+    assert lean.headers["content-type"] == full.headers["content-type"]
+
+
+@pytest.mark.parametrize("query", [
+    "", "fit_id=", "fit_id=0", "fit_id=-1", "fit_id=+1", "fit_id=1.0", "fit_id=%201",
+    "fit_id=1&k=0", "fit_id=1&k=1001", "fit_id=1&k=", "fit_id=1&fit_id=2",
+    "fit_id=1&label=round", "fit_id=1&extra=1", "fit_id=9223372036854775808",
+    "fit_id=%D9%A3",  # an Arabic-Indic digit: str.isdigit, but not the route's number
+    "fit_id=1&&k=2"])
+def test_lean_route_leaves_everything_else_to_fastapi(client, library, query, monkeypatch):
+    seen = _served_by_lean(client, monkeypatch)
+    r = client.get("/search?" + query)
+    assert "_endpoint" not in seen
+    # and what FastAPI says about it is what it said without the lean route
+    client.app.router.routes.remove(_lean(client))
+    again = client.get("/search?" + query)
+    assert (r.status_code, r.content) == (again.status_code, again.content)
+
+
+def test_lean_route_steps_aside_when_reads_need_a_key(make_client, h, monkeypatch):
+    client = make_client(api_key="s3cret", api_key_reads=True)
+    fid = h.upload(client, "ball", h.cloud(1), headers={"X-API-Key": "s3cret"})["fit_id"]
+    seen = _served_by_lean(client, monkeypatch)
+    h.assert_error(client.get("/search", params={"fit_id": fid}), 401, "API key")
+    ok = client.get("/search", params={"fit_id": fid}, headers={"X-API-Key": "s3cret"})
+    assert ok.status_code == 200 and "_endpoint" not in seen
+
+
+def test_lean_route_is_not_in_the_schema(client):
+    ops = client.get("/openapi.json").json()["paths"]["/search"]
+    assert set(ops) == {"get", "post"} and ops["get"]["summary"].startswith("Specimens")
