@@ -21,8 +21,9 @@ from ..responses import FastJSONResponse
 
 router = APIRouter(prefix="/search", tags=["search"])
 
-#: The largest ``k`` a search takes.
+#: The largest ``k`` a search takes, and the longest label it filters on.
 K_MAX = 1000
+LABEL_MAX = 255
 
 
 def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -36,7 +37,7 @@ async def search_by_fit(
     svc: ServicesDep,
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
     k: Annotated[int, Query(ge=1, le=K_MAX)] = 10,
-    label: Annotated[str | None, Query(max_length=255)] = None,
+    label: Annotated[str | None, Query(max_length=LABEL_MAX)] = None,
 ) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
     "label", "distance", "rank", ...}]}``; the query fit itself is left out."""
@@ -55,14 +56,15 @@ async def search_by_fit(
 _SCOPE_KEY = "shapelib.search_by_fit"
 
 
-def _plain_query(scope: Scope) -> tuple[int, int] | None:
-    """``(fit_id, k)`` when the request is the plain form of ``GET /search``, else None.
+def _plain_query(scope: Scope) -> tuple[int, int, str | None] | None:
+    """``(fit_id, k, label)`` when the request is a plain ``GET /search``, else None.
 
-    Plain: method GET; the query string holds ``fit_id`` and optionally ``k``, each once, as
-    unsigned decimal numbers within the route's bounds, and nothing else; reads need no key.
+    Plain: method GET; the query string holds ``fit_id`` and optionally ``k`` and ``label``,
+    each once, the numbers as unsigned ASCII decimals within the route's bounds and the label
+    1 to 255 characters (decoded as Starlette decodes it), and nothing else; reads need no key.
     Every such request is one that :func:`search_by_fit` accepts, with the same values; any
-    other (a label, a bad number, a key to check...) is left to it, so its validation and
-    errors stay FastAPI's.
+    other (an empty label, a bad number, a key to check...) is left to it, so its validation
+    and errors stay FastAPI's.
     """
     if scope["method"] != "GET":
         return None
@@ -70,26 +72,31 @@ def _plain_query(scope: Scope) -> tuple[int, int] | None:
     svc = getattr(getattr(app, "state", None), "services", None)
     if svc is None or svc.settings.api_key_reads:
         return None
-    try:
+    try:  # as starlette.datastructures.QueryParams parses it, but refusing malformed fields
         pairs = parse_qsl(scope.get("query_string", b"").decode("latin-1"),
                           keep_blank_values=True, strict_parsing=True)
     except ValueError:
         return None
     got: dict[str, str] = {}
     for key, value in pairs:
-        if key not in ("fit_id", "k") or key in got or not (value.isascii() and value.isdigit()):
+        if key not in ("fit_id", "k", "label") or key in got:
+            return None
+        if key != "label" and not (value.isascii() and value.isdigit()):
             return None
         got[key] = value
     if "fit_id" not in got or len(got["fit_id"]) > 19 or len(got.get("k", "")) > 4:
         return None
     fit_id, k = int(got["fit_id"]), int(got.get("k", "10"))
+    label = got.get("label")
     if not (1 <= fit_id <= MAX_INT and 1 <= k <= K_MAX):
         return None
-    return fit_id, k
+    if label is not None and not 1 <= len(label) <= LABEL_MAX:
+        return None
+    return fit_id, k, label
 
 
 class LeanSearchRoute(Route):
-    """``GET /search?fit_id=&k=`` without FastAPI's per-request dependency and parameter
+    """``GET /search?fit_id=&k=&label=`` without FastAPI's per-request dependency and parameter
     machinery (about 0.2 ms of the ~1 ms a search costs the server; the benchmark's 16
     clients queue on it).
 
@@ -113,11 +120,11 @@ class LeanSearchRoute(Route):
 
     @staticmethod
     async def _endpoint(request: Request) -> FastJSONResponse:
-        fit_id, k = request.scope[_SCOPE_KEY]
+        fit_id, k, label = request.scope[_SCOPE_KEY]
         lib = request.app.state.services.library
-        body = lib.search_by_fit_now(fit_id, k=k, label=None)
+        body = lib.search_by_fit_now(fit_id, k=k, label=label)
         if body is None:
-            body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=None)
+            body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label)
         _decorate(body["results"])
         return FastJSONResponse(body)
 
@@ -157,7 +164,7 @@ async def search_by_file(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],
     k: Annotated[int, Form(ge=1, le=K_MAX)] = 10,
-    label: Annotated[str | None, Form(max_length=255)] = None,
+    label: Annotated[str | None, Form(max_length=LABEL_MAX)] = None,
     space: Annotated[str | None, Form(max_length=64)] = None,
 ) -> dict[str, Any]:
     """The file is fitted with the configuration of the stored fits (nothing is stored)."""

@@ -126,7 +126,10 @@ def _served_by_lean(client, monkeypatch):
 
 
 @pytest.mark.parametrize("query", [
-    "fit_id={f}", "fit_id={f}&k=3", "k=2&fit_id={f}", "fit_id=00{f}&k=0004"])
+    "fit_id={f}", "fit_id={f}&k=3", "k=2&fit_id={f}", "fit_id=00{f}&k=0004",
+    "fit_id={f}&label=round", "label=round&k=1&fit_id={f}", "fit_id={f}&label=nobody",
+    "fit_id={f}&label=r%C3%B6und", "fit_id={f}&label=a+b%20c", "fit_id={f}&label=%FF",
+    "fit_id={f}&label=" + "x" * 255])
 def test_lean_route_answers_plain_searches_as_the_documented_route(client, library, query,
                                                                    monkeypatch):
     fid = library["ball"]["fit_id"]
@@ -144,7 +147,8 @@ def test_lean_route_answers_plain_searches_as_the_documented_route(client, libra
 @pytest.mark.parametrize("query", [
     "", "fit_id=", "fit_id=0", "fit_id=-1", "fit_id=+1", "fit_id=1.0", "fit_id=%201",
     "fit_id=1&k=0", "fit_id=1&k=1001", "fit_id=1&k=", "fit_id=1&fit_id=2",
-    "fit_id=1&label=round", "fit_id=1&extra=1", "fit_id=9223372036854775808",
+    "fit_id=1&label=", "fit_id=1&label=a&label=b", "fit_id=1&label=" + "x" * 256,
+    "fit_id=1&extra=1", "fit_id=9223372036854775808",
     "fit_id=%D9%A3",  # an Arabic-Indic digit: str.isdigit, but not the route's number
     "fit_id=1&&k=2"])
 def test_lean_route_leaves_everything_else_to_fastapi(client, library, query, monkeypatch):
