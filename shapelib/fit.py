@@ -161,7 +161,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "residual_profile_version": 1,
     }, deferred={
         # the data's level of the signature (see shapelib.signature), so res.signature needs
-        # no points later; computed at the first read of the metrics (a quarter of a clean
+        # no points later; computed at the first read of the metrics (a fifth of a clean
         # fit's time, wanted only for signatures and the fit's JSON), from a private copy
         "residual_profile": partial(_profile_list, world, x.copy()),
     })

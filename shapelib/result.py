@@ -155,9 +155,9 @@ class Metrics(dict):
     ``Metrics(values, deferred={"key": thunk})`` behaves as ``dict(values, key=thunk())``
     for every read (indexing, ``get``, ``in``, iteration, ``len``, ``items``, ``copy``,
     ``json.dumps``, ``{**m}``, pickling, equality); the thunks run once, at the first read.
-    :func:`shapelib.fit` defers the residual profile this way (about 2.4 ms of a 10 ms 3D fit,
-    spent only when a signature or the JSON of the fit is asked for).  Copies and pickles are
-    plain dicts.
+    :func:`shapelib.fit` defers the residual profile this way (2 ms for 2,000 3D points, a
+    fifth of the fit, spent only when a signature or the fit's JSON is asked for).  Copies
+    and pickles are plain dicts.
     """
 
     __slots__ = ("_deferred",)
