@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
@@ -11,6 +12,36 @@ import numpy as np
 
 from . import superquadric as sq
 from .params import SuperquadricParams
+
+
+class _MetricsField:
+    """The ``metrics`` field of :class:`FitResult`: a plain dict to every reader.
+
+    The fit hands in a :class:`Metrics` whose costly entries are deferred; the first read of
+    ``res.metrics`` computes them and keeps the plain dict, so nothing downstream ever sees
+    the subclass (C-level serialisers such as orjson and pydantic-core read a dict's storage
+    directly and would miss entries not yet computed).
+    """
+
+    _lock = threading.Lock()
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._key = "_" + name
+
+    def __get__(self, obj: Any, objtype: Any = None) -> dict[str, Any]:
+        if obj is None:  # no class-level default: the dataclass field is required
+            raise AttributeError(self._key[1:])
+        m = obj.__dict__[self._key]
+        if type(m) is Metrics:
+            with self._lock:  # one realisation, one dict object for every reader
+                m = obj.__dict__[self._key]
+                if type(m) is Metrics:
+                    m = m.copy()
+                    obj.__dict__[self._key] = m
+        return m
+
+    def __set__(self, obj: Any, value: dict[str, Any]) -> None:
+        obj.__dict__[self._key] = value
 
 
 @dataclass(frozen=True)
@@ -46,7 +77,9 @@ class FitResult:
         Every option of the fit, the seed, and library versions (``config["versions"]``).
     metrics : dict
         Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
-        ``n_starts``, ``robust_iters``.
+        ``n_starts``, ``robust_iters``, ``residual_profile`` (what a signature needs from the
+        points).  The plain fit computes ``residual_profile`` at the first read of
+        ``metrics`` (2 ms for 2,000 3D points), not inside the fit.
     history : tuple of dict
         Per-stage records (used by progressive extended fits).
     """
@@ -63,7 +96,7 @@ class FitResult:
     weights: np.ndarray
     n_points: int
     config: dict[str, Any]
-    metrics: dict[str, Any] = field(default_factory=dict)
+    metrics: _MetricsField = _MetricsField()
     history: tuple[dict[str, Any], ...] = ()
 
     # -------------------------------------------------------------- geometry
@@ -156,8 +189,10 @@ class Metrics(dict):
     for every read (indexing, ``get``, ``in``, iteration, ``len``, ``items``, ``copy``,
     ``json.dumps``, ``{**m}``, pickling, equality); the thunks run once, at the first read.
     :func:`shapelib.fit` defers the residual profile this way (2 ms for 2,000 3D points, a
-    fifth of the fit, spent only when a signature or the fit's JSON is asked for).  Copies
-    and pickles are plain dicts.
+    fifth of the fit, spent only when the metrics are asked for).  Copies and pickles are
+    plain dicts.  Serialisers that read a dict's storage at C level (orjson, pydantic-core)
+    see only the entries computed so far, so :class:`FitResult` never hands one out: its
+    ``metrics`` attribute realises it into a plain dict at the first read.
     """
 
     __slots__ = ("_deferred",)
@@ -173,7 +208,9 @@ class Metrics(dict):
             # compute every entry before dropping the thunks: a second thread reading meanwhile
             # then computes them again (the same values) rather than seeing them missing
             done = {k: f() for k, f in todo.items()}
-            dict.update(self, done)
+            for k, v in done.items():  # a value written meanwhile (another thread) wins
+                if self._deferred and not dict.__contains__(self, k):
+                    dict.__setitem__(self, k, v)
             self._deferred = {}
 
     @property
@@ -217,6 +254,11 @@ class Metrics(dict):
 
     def __ror__(self, other: Any) -> dict[str, Any]:  # type: ignore[override]
         return dict(other) | self.copy()
+
+    def __ior__(self, other: Any) -> Metrics:  # type: ignore[override,misc]
+        self._realise()
+        dict.update(self, other)
+        return self
 
     def __reversed__(self) -> Iterator[Any]:
         self._realise()

@@ -106,13 +106,38 @@ def test_fit_defers_the_profile_and_it_equals_the_eager_one(dim):
         "size": (0.9, 0.5), "eps": (0.7,)}
     pts = shapelib.generate(model, n=800, noise=0.005, seed=4, **kw)
     res = shapelib.fit(pts, model=model)
-    assert res.metrics.pending == ("residual_profile",)
+    held = res.__dict__["_metrics"]  # what the fit handed in, before anything read it
+    assert type(held) is Metrics and held.pending == ("residual_profile",)
     keep = pts.copy()
     pts[:] = 0.0  # the caller reuses its buffer: the deferred profile must not see it
     prof = np.asarray(res.metrics["residual_profile"])
     np.testing.assert_array_equal(prof, residual_profile(res.params, keep))
+    assert type(res.metrics) is dict and res.metrics is res.metrics  # one plain dict
     d = json.loads(json.dumps(res.to_dict()))
     assert d["metrics"]["residual_profile"] == prof.tolist()
+
+
+def test_c_level_serialisers_see_the_profile():
+    # orjson and pydantic-core read a dict's storage directly: res.metrics must be complete
+    orjson = pytest.importorskip("orjson")
+    from pydantic import TypeAdapter
+
+    pts = shapelib.generate(size=(0.8, 0.5, 0.3), eps=(0.4, 0.9), n=600, seed=3)
+    for dump in (orjson.dumps, TypeAdapter(dict).dump_json):
+        res = shapelib.fit(pts)
+        assert b'"residual_profile"' in dump({"metrics": res.metrics})
+    res = shapelib.fit(pts)
+    again = pickle.loads(pickle.dumps(res))
+    assert type(again.metrics) is dict and again.metrics == res.metrics
+
+
+def test_in_place_union_and_writes_keep_the_written_value():
+    m = Metrics({"a": 1}, deferred={"b": lambda: "computed"})
+    m |= {"b": "mine"}
+    assert m["b"] == "mine"
+    m2 = Metrics({"a": 1}, deferred={"b": lambda: "computed"})
+    m2["b"] = "mine"
+    assert m2["b"] == "mine" and m2.pending == ()
 
 
 def test_signature_needs_no_points_after_a_fit():
