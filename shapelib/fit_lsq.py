@@ -321,6 +321,9 @@ def _plane_variance(x: np.ndarray, nb: np.ndarray) -> np.ndarray:
     """Smallest covariance eigenvalue (M,) of each neighbourhood ``x[nb[i]]``, nb (M, k)."""
     from . import _kernels
 
+    if nb.size and (nb.min() < 0 or nb.max() >= len(x)):  # the kernel does not bounds-check
+        raise IndexError(f"neighbour indices must lie in [0, {len(x)}), got "
+                         f"{int(nb.min())}..{int(nb.max())}")
     if _kernels.enabled() and x.shape[1] in (2, 3):  # one compiled pass, closed-form roots
         out = np.empty(len(nb))
         _kernels.plane_variance(np.ascontiguousarray(x, dtype=float),

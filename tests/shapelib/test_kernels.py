@@ -219,3 +219,14 @@ def test_local_noise_same_with_kernels_off(monkeypatch):
     slow = local_noise(x, np.random.default_rng(3))
     assert fast == pytest.approx(slow, rel=1e-9)
     assert 0.005 < fast < 0.02  # the planes' spread: about the 1% noise added
+
+
+@pytest.mark.parametrize("bad", [-1, 40])
+def test_plane_variance_refuses_indices_outside_the_points(bad):
+    from shapelib.fit_lsq import _plane_variance
+
+    x = np.random.default_rng(0).normal(size=(40, 3))
+    nb = np.tile(np.arange(12), (3, 1))
+    nb[1, 5] = bad
+    with pytest.raises(IndexError, match="neighbour indices"):
+        _plane_variance(x, nb)
