@@ -61,7 +61,8 @@ def _plain_query(scope: Scope) -> tuple[int, int, str | None] | None:
 
     Plain: method GET; the query string holds ``fit_id`` and optionally ``k`` and ``label``,
     each once, the numbers as unsigned ASCII decimals within the route's bounds and the label
-    1 to 255 characters (decoded as Starlette decodes it), and nothing else; reads need no key.
+    1 to 255 characters (decoded as Starlette decodes it), and nothing else; reads need no key
+    and no dependency is overridden (``app.dependency_overrides``).
     Every such request is one that :func:`search_by_fit` accepts, with the same values; any
     other (an empty label, a bad number, a key to check...) is left to it, so its validation
     and errors stay FastAPI's.
@@ -70,8 +71,8 @@ def _plain_query(scope: Scope) -> tuple[int, int, str | None] | None:
         return None
     app = scope.get("app")
     svc = getattr(getattr(app, "state", None), "services", None)
-    if svc is None or svc.settings.api_key_reads:
-        return None
+    if svc is None or svc.settings.api_key_reads or getattr(app, "dependency_overrides", None):
+        return None  # a key to check, or dependencies replaced (auth among them): FastAPI's
     try:  # as starlette.datastructures.QueryParams parses it, but refusing malformed fields
         pairs = parse_qsl(scope.get("query_string", b"").decode("latin-1"),
                           keep_blank_values=True, strict_parsing=True)

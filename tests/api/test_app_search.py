@@ -173,3 +173,16 @@ def test_lean_route_steps_aside_when_reads_need_a_key(make_client, h, monkeypatc
 def test_lean_route_is_not_in_the_schema(client):
     ops = client.get("/openapi.json").json()["paths"]["/search"]
     assert set(ops) == {"get", "post"} and ops["get"]["summary"].startswith("Specimens")
+
+
+def test_lean_route_steps_aside_when_dependencies_are_overridden(client, library, monkeypatch):
+    from api.deps import require_read
+    from api.errors import Unauthorized
+
+    async def deny():
+        raise Unauthorized("denied by an override")
+
+    client.app.dependency_overrides[require_read] = deny
+    seen = _served_by_lean(client, monkeypatch)
+    r = client.get("/search", params={"fit_id": library["ball"]["fit_id"]})
+    assert r.status_code == 401 and "_endpoint" not in seen
