@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -36,7 +36,7 @@ class _MetricsField:
             with self._lock:  # one realisation, one dict object for every reader
                 m = obj.__dict__[self._key]
                 if type(m) is Metrics:
-                    m = m.copy()
+                    m = m.realise()
                     obj.__dict__[self._key] = m
         return m
 
@@ -182,145 +182,35 @@ class FitResult:
         }
 
 
-class Metrics(dict):
-    """A fit's ``metrics``: a plain dict whose costly entries are computed on first read.
+class Metrics:
+    """A fit's metrics with some entries still to compute: ``values`` plus ``deferred``
+    zero-argument callables, one per missing key.
 
-    ``Metrics(values, deferred={"key": thunk})`` behaves as ``dict(values, key=thunk())``
-    for every read (indexing, ``get``, ``in``, iteration, ``len``, ``items``, ``copy``,
-    ``json.dumps``, ``{**m}``, pickling, equality); the thunks run once, at the first read.
+    Not a mapping on purpose: :class:`FitResult` keeps it behind its ``metrics`` attribute,
+    whose first read calls :meth:`realise` and keeps the plain dict, so every reader (orjson
+    and pydantic-core, which read a dict's storage at C level, included) sees all of it.
     :func:`shapelib.fit` defers the residual profile this way (2 ms for 2,000 3D points, a
-    fifth of the fit, spent only when the metrics are asked for).  Copies and pickles are
-    plain dicts.  Serialisers that read a dict's storage at C level (orjson, pydantic-core)
-    see only the entries computed so far, so :class:`FitResult` never hands one out: its
-    ``metrics`` attribute realises it into a plain dict at the first read.
+    fifth of the fit, spent only when the metrics are asked for).  Pickles as the plain dict.
     """
 
-    __slots__ = ("_deferred",)
+    __slots__ = ("values", "deferred")
 
     def __init__(self, values: dict[str, Any] | None = None, *,
                  deferred: dict[str, Callable[[], Any]] | None = None) -> None:
-        super().__init__(values or {})
-        self._deferred = dict(deferred or {})
-
-    def _realise(self) -> None:
-        todo = self._deferred
-        if todo:
-            # compute every entry before dropping the thunks: a second thread reading meanwhile
-            # then computes them again (the same values) rather than seeing them missing
-            done = {k: f() for k, f in todo.items()}
-            for k, v in done.items():  # a value written meanwhile (another thread) wins
-                if self._deferred and not dict.__contains__(self, k):
-                    dict.__setitem__(self, k, v)
-            self._deferred = {}
+        self.values = dict(values or {})
+        self.deferred = dict(deferred or {})
 
     @property
     def pending(self) -> tuple[str, ...]:
-        """Keys not computed yet (reading this does not compute them)."""
-        return tuple(self._deferred)
+        """Keys not computed yet."""
+        return tuple(self.deferred)
 
-    def __getitem__(self, key: Any) -> Any:
-        self._realise()
-        return dict.__getitem__(self, key)
-
-    def __contains__(self, key: object) -> bool:
-        self._realise()
-        return dict.__contains__(self, key)
-
-    def __iter__(self) -> Iterator[Any]:
-        self._realise()
-        return dict.__iter__(self)
-
-    def __len__(self) -> int:
-        self._realise()
-        return dict.__len__(self)
-
-    def __repr__(self) -> str:
-        self._realise()
-        return dict.__repr__(self)
-
-    def __eq__(self, other: object) -> bool:
-        self._realise()
-        if isinstance(other, Metrics):
-            other._realise()
-        return dict.__eq__(self, other)
-
-    def __ne__(self, other: object) -> bool:
-        return not self == other
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __or__(self, other: Any) -> dict[str, Any]:  # type: ignore[override]
-        return self.copy() | other
-
-    def __ror__(self, other: Any) -> dict[str, Any]:  # type: ignore[override]
-        return dict(other) | self.copy()
-
-    def __ior__(self, other: Any) -> Metrics:  # type: ignore[override,misc]
-        self._realise()
-        dict.update(self, other)
-        return self
-
-    def __reversed__(self) -> Iterator[Any]:
-        self._realise()
-        return dict.__reversed__(self)
+    def realise(self) -> dict[str, Any]:
+        """A new plain dict: the values, and each deferred entry computed now."""
+        return {**self.values, **{k: f() for k, f in self.deferred.items()}}
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (dict, (self.copy(),))
-
-    def __reduce_ex__(self, protocol: Any) -> tuple[Any, ...]:
-        return self.__reduce__()
-
-    def __copy__(self) -> dict[str, Any]:
-        return self.copy()
-
-    def __deepcopy__(self, memo: dict[int, Any]) -> dict[str, Any]:
-        import copy
-
-        return copy.deepcopy(self.copy(), memo)
-
-    def get(self, key: Any, default: Any = None) -> Any:
-        self._realise()
-        return dict.get(self, key, default)
-
-    def keys(self):  # type: ignore[override]
-        self._realise()
-        return dict.keys(self)
-
-    def values(self):  # type: ignore[override]
-        self._realise()
-        return dict.values(self)
-
-    def items(self):  # type: ignore[override]
-        self._realise()
-        return dict.items(self)
-
-    def copy(self) -> dict[str, Any]:  # type: ignore[override]
-        self._realise()
-        return dict(dict.items(self))
-
-    def setdefault(self, key: Any, default: Any = None) -> Any:
-        self._realise()
-        return dict.setdefault(self, key, default)
-
-    def pop(self, key: Any, *default: Any) -> Any:
-        self._realise()
-        return dict.pop(self, key, *default)
-
-    def popitem(self) -> tuple[Any, Any]:
-        self._realise()
-        return dict.popitem(self)
-
-    def update(self, *args: Any, **kw: Any) -> None:
-        self._realise()
-        dict.update(self, *args, **kw)
-
-    def __setitem__(self, key: Any, value: Any) -> None:
-        self._realise()
-        dict.__setitem__(self, key, value)
-
-    def __delitem__(self, key: Any) -> None:
-        self._realise()
-        dict.__delitem__(self, key)
+        return (dict, (self.realise(),))
 
 
 def _jsonable(obj: Any) -> Any:

@@ -1,4 +1,4 @@
-"""FitResult.metrics: the deferred residual profile reads like a plain dict entry."""
+"""FitResult.metrics: the deferred residual profile, computed at the first read."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import json
 import pickle
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,87 +17,51 @@ from shapelib.result import Metrics
 from shapelib.signature import residual_profile
 
 
-class _Counter:
-    def __init__(self, value):
-        self.calls = 0
-        self.value = value
-
-    def __call__(self):
-        self.calls += 1
-        return self.value
+def _fit(n: int = 600, seed: int = 3):
+    pts = shapelib.generate(size=(0.8, 0.5, 0.3), eps=(0.4, 0.9), n=n, seed=seed)
+    return shapelib.fit(pts), pts
 
 
-def test_deferred_entry_computed_once_at_first_read():
-    f = _Counter([1.0, 2.0])
-    m = Metrics({"a": 1}, deferred={"b": f})
-    assert m.pending == ("b",) and f.calls == 0
-    assert m["b"] == [1.0, 2.0]
-    assert m["b"] == [1.0, 2.0] and f.calls == 1 and m.pending == ()
+def _with_thunk(res, thunk):
+    """``res`` whose metrics hold ``thunk`` as the deferred residual profile."""
+    out = replace(res, metrics=Metrics({"a": 1}, deferred={"residual_profile": thunk}))
+    assert type(out.__dict__["_metrics"]) is Metrics
+    return out
 
 
-@pytest.mark.parametrize("read", [
-    lambda m: m["b"],
-    lambda m: m.get("b"),
-    lambda m: "b" in m,
-    lambda m: list(m),
-    lambda m: len(m),
-    lambda m: dict(m.items()),
-    lambda m: list(m.keys()),
-    lambda m: list(m.values()),
-    lambda m: repr(m),
-    lambda m: m == {"a": 1, "b": 5},
-    lambda m: json.dumps(m),
-    lambda m: {**m},
-    lambda m: dict(m),
-    lambda m: m | {},
-    lambda m: {} | m,
-    lambda m: m.copy(),
-    lambda m: copy.copy(m),
-    lambda m: copy.deepcopy(m),
-    lambda m: pickle.loads(pickle.dumps(m)),
-    lambda m: list(reversed(m)),
-])
-def test_every_read_sees_the_deferred_entry(read):
-    m = Metrics({"a": 1}, deferred={"b": lambda: 5})
-    out = read(m)
-    assert m.pending == ()
-    # whatever came back holds (or reports) the entry exactly as a plain dict would
-    plain = {"a": 1, "b": 5}
-    expected = read(plain)
-    assert out == expected
-    assert type(out) is type(expected)  # copies come back as plain dicts
+def test_deferred_entry_computed_once_at_the_first_read():
+    calls = []
+
+    def thunk():
+        calls.append(1)
+        return [1.0, 2.0]
+
+    res = _with_thunk(_fit()[0], thunk)
+    assert calls == []
+    assert res.metrics == {"a": 1, "residual_profile": [1.0, 2.0]}
+    assert type(res.metrics) is dict and res.metrics is res.metrics
+    assert calls == [1]
 
 
-def test_copies_are_plain_dicts_and_writes_keep_the_entry():
-    m = Metrics({"a": 1}, deferred={"b": lambda: 5})
-    m["c"] = 3
-    assert dict.__getitem__(m, "b") == 5  # the write realised the deferred entry first
-    assert type(pickle.loads(pickle.dumps(m))) is dict
-    m2 = Metrics({"a": 1}, deferred={"b": lambda: 5})
-    del m2["a"]
-    assert m2 == {"b": 5}
-
-
-def test_concurrent_first_reads_all_see_the_entry():
-    gate = threading.Barrier(8)
-
+def test_concurrent_first_reads_get_one_complete_dict():
     def slow():  # the first reader is still computing when the others arrive
         time.sleep(0.02)
-        return 7
+        return [7.0]
 
-    m = Metrics({}, deferred={"k": slow})
+    res = _with_thunk(_fit()[0], slow)
+    gate = threading.Barrier(8)
     seen = []
 
     def reader():
         gate.wait()
-        seen.append(m.get("k"))
+        seen.append(res.metrics)
 
     threads = [threading.Thread(target=reader) for _ in range(8)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert seen == [7] * 8
+    assert all(m is seen[0] for m in seen) and seen[0]["residual_profile"] == [7.0]
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -117,30 +82,38 @@ def test_fit_defers_the_profile_and_it_equals_the_eager_one(dim):
     assert d["metrics"]["residual_profile"] == prof.tolist()
 
 
-def test_c_level_serialisers_see_the_profile():
-    # orjson and pydantic-core read a dict's storage directly: res.metrics must be complete
+def _orjson(m):
     orjson = pytest.importorskip("orjson")
+    return orjson.dumps(m)
+
+
+def _pydantic(m):
     from pydantic import TypeAdapter
 
-    pts = shapelib.generate(size=(0.8, 0.5, 0.3), eps=(0.4, 0.9), n=600, seed=3)
-    for dump in (orjson.dumps, TypeAdapter(dict).dump_json):
-        res = shapelib.fit(pts)
-        assert b'"residual_profile"' in dump({"metrics": res.metrics})
-    res = shapelib.fit(pts)
+    return TypeAdapter(dict).dump_json(m)
+
+
+@pytest.mark.parametrize("read", [
+    lambda res: json.dumps({"metrics": res.metrics}).encode(),
+    lambda res: json.dumps(res.metrics, sort_keys=True).encode(),
+    lambda res: _orjson({"metrics": res.metrics}),   # reads a dict's storage at C level
+    lambda res: _pydantic(res.metrics),               # so does pydantic-core
+    lambda res: json.dumps({**res.metrics}).encode(),
+    lambda res: json.dumps(copy.deepcopy(res.metrics)).encode(),
+    lambda res: json.dumps(pickle.loads(pickle.dumps(res)).metrics).encode(),
+])
+def test_every_reader_sees_the_profile(read):
+    res, _ = _fit()
+    assert b'"residual_profile"' in read(res)
+
+
+def test_pickled_before_any_read_comes_back_plain():
+    res, _ = _fit()
     again = pickle.loads(pickle.dumps(res))
-    assert type(again.metrics) is dict and again.metrics == res.metrics
-
-
-def test_in_place_union_and_writes_keep_the_written_value():
-    m = Metrics({"a": 1}, deferred={"b": lambda: "computed"})
-    m |= {"b": "mine"}
-    assert m["b"] == "mine"
-    m2 = Metrics({"a": 1}, deferred={"b": lambda: "computed"})
-    m2["b"] = "mine"
-    assert m2["b"] == "mine" and m2.pending == ()
+    assert type(again.__dict__["_metrics"]) is dict
+    assert again.metrics == res.metrics
 
 
 def test_signature_needs_no_points_after_a_fit():
-    pts = shapelib.generate(size=(0.8, 0.5, 0.3), eps=(0.4, 0.9), n=1000, seed=2)
-    res = shapelib.fit(pts)
+    res, pts = _fit(n=1000, seed=2)
     np.testing.assert_array_equal(res.signature, shapelib.signature_vector(res, points=pts))
