@@ -41,7 +41,12 @@ async def search_by_fit(
 ) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
     "label", "distance", "rank", ...}]}``; the query fit itself is left out."""
-    lib = svc.library
+    return await _search_response(svc.library, fit_id, k, label)
+
+
+async def _search_response(lib: Any, fit_id: int, k: int, label: str | None
+                           ) -> FastJSONResponse:
+    """The body of ``GET /search`` (both routes)."""
     # The hot path: answered on the event loop when the index is current (a fraction of a
     # millisecond), else in a thread (it may have to catch up with SQL first).
     body = lib.search_by_fit_now(fit_id, k=k, label=label)
@@ -122,12 +127,7 @@ class LeanSearchRoute(Route):
     @staticmethod
     async def _endpoint(request: Request) -> FastJSONResponse:
         fit_id, k, label = request.scope[_SCOPE_KEY]
-        lib = request.app.state.services.library
-        body = lib.search_by_fit_now(fit_id, k=k, label=label)
-        if body is None:
-            body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label)
-        _decorate(body["results"])
-        return FastJSONResponse(body)
+        return await _search_response(request.app.state.services.library, fit_id, k, label)
 
 
 def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,

@@ -109,19 +109,19 @@ def _lean(client):
 
 
 def _served_by_lean(client, monkeypatch):
-    """Counts the requests the lean route answers."""
+    """Records which route answered each search: ``_endpoint`` (lean) or ``search_by_fit``."""
+    import sys
+
     from api.routes import search
 
     seen = []
-    real = search._decorate
+    real = search._search_response
 
-    def spy(results):
-        import inspect
+    async def spy(*args):
+        seen.append(sys._getframe(1).f_code.co_name)
+        return await real(*args)
 
-        seen.append(inspect.stack()[1].function)
-        return real(results)
-
-    monkeypatch.setattr(search, "_decorate", spy)
+    monkeypatch.setattr(search, "_search_response", spy)
     return seen
 
 
