@@ -454,14 +454,26 @@ def normal_equations(xt, sw, theta, r0, code, jtj, g):  # type: ignore[no-untype
 
 
 @_jit
-def _solve_damped(jtj, g, lam, step):  # type: ignore[no-untyped-def]
-    """Solve ``(J^T J + lam diag(J^T J)) step = -g`` by Cholesky; False if not positive."""
+def _solve_damped(jtj, g, lam, step, theta, lower, upper):  # type: ignore[no-untyped-def]
+    """Solve ``(J^T J + lam diag(J^T J)) step = -g`` by Cholesky; False if not positive.
+
+    Parameters on a bound whose descent direction ``-g`` points out of the box are held
+    there (their row and column drop out, their step is 0): the active set of a projected
+    Gauss-Newton method.  Without it the clipped step of such a parameter leaves the others'
+    steps computed for a move that cannot happen, and the fit crawls along the bound.
+    """
     n = g.shape[0]
-    a = np.empty((n, n))
+    held = np.empty(n, dtype=np.bool_)
     for i in range(n):
+        held[i] = ((theta[i] <= lower[i] and g[i] > 0.0)
+                   or (theta[i] >= upper[i] and g[i] < 0.0))
+    a = np.empty((n, n))
+    gg = np.empty(n)
+    for i in range(n):
+        gg[i] = 0.0 if held[i] else g[i]
         for j in range(n):
-            a[i, j] = jtj[i, j]
-        a[i, i] += lam * max(jtj[i, i], 1e-12)
+            a[i, j] = 0.0 if (held[i] or held[j]) else jtj[i, j]
+        a[i, i] = 1.0 if held[i] else jtj[i, i] + lam * max(jtj[i, i], 1e-12)
     low = np.zeros((n, n))
     for j in range(n):
         s = a[j, j]
@@ -478,7 +490,7 @@ def _solve_damped(jtj, g, lam, step):  # type: ignore[no-untyped-def]
             low[i, j] = t / ljj
     z = np.empty(n)
     for i in range(n):
-        t = -g[i]
+        t = -gg[i]
         for k in range(i):
             t -= low[i, k] * z[k]
         z[i] = t / low[i, i]
@@ -517,7 +529,7 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     lam = lam0
     status = 0
     for _ in range(iters):
-        ok = _solve_damped(jtj, g, lam, step)
+        ok = _solve_damped(jtj, g, lam, step, theta, lower, upper)
         if not ok:
             lam = min(lam * 10.0, 1e8) if batch else lam * 10.0
             if not batch and lam > 1e8:

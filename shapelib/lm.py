@@ -21,6 +21,24 @@ if TYPE_CHECKING:
     from .eof import Problem
 
 
+def held_at_bounds(theta: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray
+                   ) -> np.ndarray:
+    """Parameters on a bound whose descent direction ``-g`` leaves the box, (..., n) bool.
+
+    They are held there for the step (the active set of a projected Gauss-Newton method);
+    the compiled loop applies the same rule.
+    """
+    return ((theta <= lower) & (g > 0)) | ((theta >= upper) & (g < 0))
+
+
+def _hold(a: np.ndarray, g: np.ndarray, held: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The damped system ``a``, (..., n, n), and ``g`` with held rows/columns set to identity."""
+    keep = ~held
+    a = a * keep[..., :, None] * keep[..., None, :]
+    a = a + np.eye(a.shape[-1]) * held[..., :, None]
+    return a, np.where(held, 0.0, g)
+
+
 def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0: np.ndarray,
              lower: np.ndarray, upper: np.ndarray, iters: int = 12,
              lam0: float = 1e-3, rtol: float = 1e-6) -> tuple[np.ndarray, float, int]:
@@ -56,8 +74,9 @@ def lm_probe(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], theta0:
         jtj = j.T @ j
         g = j.T @ r
         diag = np.maximum(np.diag(jtj), 1e-12)
+        a, gh = _hold(jtj + lam * np.diag(diag), g, held_at_bounds(theta, g, lower, upper))
         try:
-            step = np.linalg.solve(jtj + lam * np.diag(diag), -g)
+            step = np.linalg.solve(a, -gh)
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
@@ -108,11 +127,12 @@ def lm_probe_batch(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
         jtj = jt @ j
         g = np.einsum("kni,kn->ki", j, r)
         diag = np.maximum(np.einsum("kii->ki", jtj), 1e-12)
-        a = jtj + lam[:, None, None] * diag[:, :, None] * eye
+        a, gh = _hold(jtj + lam[:, None, None] * diag[:, :, None] * eye, g,
+                      held_at_bounds(th, g, lower, upper))
         try:
-            step = np.linalg.solve(a, -g[..., None])[..., 0]
+            step = np.linalg.solve(a, -gh[..., None])[..., 0]
         except np.linalg.LinAlgError:
-            step = np.stack([np.linalg.lstsq(a[i], -g[i], rcond=None)[0] for i in range(len(a))])
+            step = np.stack([np.linalg.lstsq(a[i], -gh[i], rcond=None)[0] for i in range(len(a))])
         cand = np.clip(th + step, lower, upper)
         r_c, j_c = fun(cand)
         nfev += 1

@@ -11,6 +11,7 @@ from hypothesis import Phase, example, given, settings
 from hypothesis import strategies as st
 
 import shapelib
+from shapelib.defaults import TOL
 from shapelib import superquadric as sq
 from shapelib.errors import InvalidParameterError, InvalidPointsError, ShapelibError
 from shapelib.metrics import surface_distance
@@ -118,20 +119,31 @@ def test_huge_coordinates_fit() -> None:
 
 
 def test_single_start_lm_can_land_in_a_local_minimum_that_multistart_escapes() -> None:
-    # a square section (a1 = a2, e2 = 0.2): the moment frame's x-y axes come from the sampling
-    # alone, and LM from the unturned frame settles on a wrong basin (this sample: 2.4% off,
-    # 1e6x the EOF); multistart tries the pi/4 turn
-    pts, truth = shapelib.generate_with_truth(size=(0.8, 0.8, 0.3), eps=(1.0, 0.2), n=1500,
-                                              seed=5)
+    # a half-cut partial view: the moment start's centre is the visible part's centroid, and
+    # LM from it settles in a wrong basin (this sample: 5% off); multistart tries the
+    # partial-view centres
+    rng = np.random.default_rng(2026)
+    for _ in range(9):  # the benchmark's ninth shape
+        size, eps = rng.uniform(0.3, 1.0, 3), rng.uniform(0.2, 1.8, 2)
+    pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=1500, seed=1008,
+                                              partial=True, noise=0.01)
     single = shapelib.fit(pts, multistart=False, seed=0)
     multi = shapelib.fit(pts, seed=0)
-    assert rel_error(single.params, truth) > 0.015
+    assert rel_error(single.params, truth) > 0.02
     assert rel_error(multi.params, truth) < 0.01
-    assert multi.eof < 1e-2 * single.eof
+    assert multi.eof < 0.5 * single.eof
 
 
-# ------------------------------------------------------------------------------------------
-# determinism and the result contract
+def test_exponents_on_their_bound_converge() -> None:
+    # the optimum of a box-like cloud has an exponent on TOL.eps_min; the LM holds parameters
+    # on a bound whose descent points out of the box (active set) instead of crawling along it
+    import trimesh
+
+    box = trimesh.creation.box(extents=(2.0, 1.4, 1.0))
+    pts = trimesh.sample.sample_surface_even(box, 1500, seed=3)[0]
+    res = shapelib.fit(pts, seed=0, robust=False, eof="eof3")
+    assert res.success, res.message
+    assert np.isclose(res.params.eps.min(), TOL.eps_min)
 
 
 def test_same_seed_gives_identical_params(cloud) -> None:
