@@ -36,8 +36,12 @@ class Tolerances:
         Convergence tolerances passed to :func:`scipy.optimize.least_squares`.
     lm_max_nfev : int
         Evaluation budget of the final Levenberg-Marquardt polish.
-    start_max_nfev : int
-        Evaluation budget of each multi-start probe.
+    stall_steps, stall_stretches, stall_rtol : float
+        A polish that used its ``lm_max_nfev`` steps goes on in stretches of ``stall_steps``
+        (at most ``stall_stretches``) while each lowers the EOF by at least ``stall_rtol``
+        (relative); a stretch that gains less ends it as converged (stalled): on a real shape
+        an LM that still moves after 200 steps crawls along a flat valley, where the fit's
+        shape no longer changes.
     start_points : int
         Points used by multi-start probes (a seeded subsample), so probes stay cheap.
     finalists, final_points : int
@@ -77,11 +81,10 @@ class Tolerances:
         subsample lies in sparse neighbourhoods.
     robust_iters : int
         Maximum outer EM iterations of the robust (Gaussian + uniform mixture) fit.
-    robust_min_inliers, robust_collapse : float
+    robust_collapse : float
         Smallest inlier fraction a robust stage may end with before the unweighted fit is
-        reported instead: ``robust_min_inliers`` when only the heavy residual tail switched the
-        stage on (model misfit on real shapes looks like that too), ``robust_collapse`` when the
-        density test or ``robust=True`` did (the benchmark's 20% strays leave ~80%).
+        reported instead (the benchmark's 20% strays leave ~80%; a stage that keeps less has
+        explained a part of the shape, not removed strays).
     robust_min_weight : float
         Points whose inlier probability is below this are reported as outliers.
     centre_margin : float
@@ -92,10 +95,22 @@ class Tolerances:
         ill-determined, so multi-start adds a start turned by pi/4 in that plane.
     percentile : float
         Percentile of |projection| used for the moment size estimate (robust to strays).
+    tie_z : float
+        Two fits of the same points tie unless the mean per-point excess of squared EOF
+        residuals of the worse one is more than ``tie_z`` standard errors above zero; ties go
+        to the minimum volume (:func:`~shapelib.fit_select.choose`).  A wrong basin of a
+        superquadric's samples is hundreds of standard errors worse; basins of a real shape
+        that a resampling reorders are within a few.  10 made PSB fits a little more stable
+        but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
+    probe_rounds, escalate_rounds : tuple of (int, int)
+        Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
+        first ranking of the moment starts, and the escalation's wider start set.
     partial_offset : float
         A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
         semi-axis, along that axis, is taken to be of a partial view and gets a final polish
-        in the orthogonal distance (:mod:`shapelib.orthogonal`).  Area-weighted samples of a
+        in the orthogonal distance (:mod:`shapelib.orthogonal`) when the model also explains it
+        down to its noise (a real whole shape's centroid is off its fit's centre too, and
+        there the orthogonal finish made fits less stable).  Area-weighted samples of a
         whole surface have their centroid at the centre (measured on the benchmark's full
         clouds, clean, noisy or with strays: at most 0.04); half-cut views measured 0.26-0.58.
     """
@@ -111,7 +126,9 @@ class Tolerances:
     lm_xtol: float = 1e-8
     lm_gtol: float = 1e-10
     lm_max_nfev: int = 200
-    start_max_nfev: int = 30
+    stall_steps: int = 50
+    stall_stretches: int = 4
+    stall_rtol: float = 1e-5
     start_points: int = 160
     polish_points: int = 800
     finalists: int = 2
@@ -128,12 +145,14 @@ class Tolerances:
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5
-    robust_min_inliers: float = 0.6
     robust_collapse: float = 0.2
     percentile: float = 97.5
     turn_ratio: float = 1.5
     centre_margin: float = 0.1
     partial_offset: float = 0.15
+    tie_z: float = 3.0
+    probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
+    escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 
 
 TOL = Tolerances()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import platform
 import time
-from functools import partial
 from typing import Any
 
 import numpy as np
@@ -17,7 +16,7 @@ from .errors import InvalidParameterError
 from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
 from .moments import canonical_axes, moment_starts
 from .params import SuperquadricParams
-from .result import FitResult, Metrics
+from .result import FitResult
 from .superquadric import radial_distance
 
 MODELS = ("superquadric", "superellipsoid", "superellipse", "extended")
@@ -65,15 +64,17 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     eof : {"eof1", "eof2", "eof3", "radial"}, optional
         Error of fit to minimise; default ``"eof3"`` in 3D and ``"eof2"`` in 2D.  With the
         default in 3D, a fit detected as being of a partial view (its centre far from the
-        points' centroid, see :func:`shapelib.fit_lsq.partial_view`) is finished in the
-        orthogonal point-to-surface distance, the maximum-likelihood objective under Gaussian
+        points' centroid, see :func:`shapelib.fit_select.partial_view`) that the model
+        explains down to the measured surface noise is finished in the orthogonal
+        point-to-surface distance, the maximum-likelihood objective under Gaussian
         noise, whose optimum EOF3's is biased away from on partial views
         (:mod:`shapelib.orthogonal`); ``res.message`` says so.  Name an EOF to minimise it
         alone.
     optimizer : {"lm", "ga", "hybrid"}
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
-        EM inlier weighting against stray points (``"auto"``: when residuals are heavy tailed).
+        EM inlier weighting against stray points (``"auto"``: when a k-NN density test finds
+        more than ``TOL.sparse_fraction`` of a subsample in sparse neighbourhoods).
     multistart : bool
         Try every discrete ambiguity of the moment estimate.
     max_nfev : int, optional
@@ -86,6 +87,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     -------
     FitResult
     """
+    from .signature import residual_profile
     from .validate import check_count, check_points
 
     t0 = time.perf_counter()
@@ -151,36 +153,26 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     final = Problem(x=x, eof=eof_name, r0=world.rotation if dim == 3 else np.eye(3))
     r_all = final.residuals(final.pack(world))  # EOF residuals in world units, unit weights
     inl = w >= TOL.robust_min_weight
-    metrics = Metrics({
+    metrics = {
         "rms_radial": float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan"),
         "eof_unweighted": float(r_all @ r_all),
         "inlier_fraction": float(inl.mean()),
         "n_starts": out.n_starts,
         "robust_iters": out.robust_iters,
+        "stages": dict(out.stages),
         "normalisation": {"centre": centre.tolist(), "scale": scale},
-        "residual_profile_version": 1,
-    }, deferred={
         # the data's level of the signature (see shapelib.signature), so res.signature needs
-        # no points later; computed at the first read of the metrics (a fifth of a clean
-        # fit's time, wanted only for signatures and the fit's JSON), from a private copy
-        "residual_profile": partial(_profile_list, world, x.copy()),
-    })
+        # no points later
+        "residual_profile": residual_profile(world, x).tolist(),
+        "residual_profile_version": 1,
+    }
     res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
         n_points=len(x), config=config, metrics=metrics,
     )
-    from ._gc import freeze_once
-
-    freeze_once()  # after the first fit every lazy import is in (see shapelib._gc)
     return res
-
-
-def _profile_list(params: SuperquadricParams, x: np.ndarray) -> list[float]:
-    from .signature import residual_profile
-
-    return residual_profile(params, x).tolist()
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -242,7 +234,7 @@ def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: 
         return LsqOutcome(params=out.params, weights=out.weights, nfev=nfev + out.nfev,
                           success=out.success, message="GA, then LM: " + out.message,
                           n_starts=1, robust_iters=out.robust_iters,
-                          outlier_fraction=out.outlier_fraction)
+                          outlier_fraction=out.outlier_fraction, stages=out.stages)
     return LsqOutcome(params=best, weights=np.ones(len(xn)), nfev=nfev, success=res.success,
                       message="GA: " + res.message, n_starts=1, robust_iters=0,
                       outlier_fraction=0.0)

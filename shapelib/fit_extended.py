@@ -735,7 +735,7 @@ def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
                 eof: str = "eof2") -> np.ndarray:
     """One EM update of the inlier probabilities from the current model's residuals (the
     orthogonal distance for an orthogonal fit, else the radial one)."""
-    from .fit_lsq import mixture_weights
+    from .fit_em import mixture_weights
 
     if eof == "orthogonal":
         d = orthogonal_residuals(model.to_object(xn), model.size, model.controls,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -12,36 +10,6 @@ import numpy as np
 
 from . import superquadric as sq
 from .params import SuperquadricParams
-
-
-class _MetricsField:
-    """The ``metrics`` field of :class:`FitResult`: a plain dict to every reader.
-
-    The fit hands in a :class:`Metrics` whose costly entries are deferred; the first read of
-    ``res.metrics`` computes them and keeps the plain dict, so nothing downstream ever sees
-    the subclass (C-level serialisers such as orjson and pydantic-core read a dict's storage
-    directly and would miss entries not yet computed).
-    """
-
-    _lock = threading.Lock()
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self._key = "_" + name
-
-    def __get__(self, obj: Any, objtype: Any = None) -> dict[str, Any]:
-        if obj is None:  # no class-level default: the dataclass field is required
-            raise AttributeError(self._key[1:])
-        m = obj.__dict__[self._key]
-        if type(m) is Metrics:
-            with self._lock:  # one realisation, one dict object for every reader
-                m = obj.__dict__[self._key]
-                if type(m) is Metrics:
-                    m = m.realise()
-                    obj.__dict__[self._key] = m
-        return m
-
-    def __set__(self, obj: Any, value: dict[str, Any]) -> None:
-        obj.__dict__[self._key] = value
 
 
 @dataclass(frozen=True)
@@ -77,9 +45,9 @@ class FitResult:
         Every option of the fit, the seed, and library versions (``config["versions"]``).
     metrics : dict
         Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
-        ``n_starts``, ``robust_iters``, ``residual_profile`` (what a signature needs from the
-        points).  The plain fit computes ``residual_profile`` at the first read of
-        ``metrics`` (2 ms for 2,000 3D points), not inside the fit.
+        ``n_starts``, ``robust_iters``, ``stages`` (what each stage of the plain fit decided:
+        ``robust``, ``escalated``, ``robust_fallback``, ``orthogonal_finish``),
+        ``residual_profile`` (what a signature needs from the points).
     history : tuple of dict
         Per-stage records (used by progressive extended fits).
     """
@@ -96,7 +64,7 @@ class FitResult:
     weights: np.ndarray
     n_points: int
     config: dict[str, Any]
-    metrics: _MetricsField = _MetricsField()
+    metrics: dict[str, Any]
     history: tuple[dict[str, Any], ...] = ()
 
     # -------------------------------------------------------------- geometry
@@ -180,37 +148,6 @@ class FitResult:
             "history": [_jsonable(h) for h in self.history],
             "config": _jsonable(self.config),
         }
-
-
-class Metrics:
-    """A fit's metrics with some entries still to compute: ``values`` plus ``deferred``
-    zero-argument callables, one per missing key.
-
-    Not a mapping on purpose: :class:`FitResult` keeps it behind its ``metrics`` attribute,
-    whose first read calls :meth:`realise` and keeps the plain dict, so every reader (orjson
-    and pydantic-core, which read a dict's storage at C level, included) sees all of it.
-    :func:`shapelib.fit` defers the residual profile this way (2 ms for 2,000 3D points, a
-    fifth of the fit, spent only when the metrics are asked for).  Pickles as the plain dict.
-    """
-
-    __slots__ = ("values", "deferred")
-
-    def __init__(self, values: dict[str, Any] | None = None, *,
-                 deferred: dict[str, Callable[[], Any]] | None = None) -> None:
-        self.values = dict(values or {})
-        self.deferred = dict(deferred or {})
-
-    @property
-    def pending(self) -> tuple[str, ...]:
-        """Keys not computed yet."""
-        return tuple(self.deferred)
-
-    def realise(self) -> dict[str, Any]:
-        """A new plain dict: the values, and each deferred entry computed now."""
-        return {**self.values, **{k: f() for k, f in self.deferred.items()}}
-
-    def __reduce__(self) -> tuple[Any, ...]:
-        return (dict, (self.realise(),))
 
 
 def _jsonable(obj: Any) -> Any:

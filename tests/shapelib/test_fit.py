@@ -11,8 +11,8 @@ from hypothesis import Phase, example, given, settings
 from hypothesis import strategies as st
 
 import shapelib
-from shapelib.defaults import TOL
 from shapelib import superquadric as sq
+from shapelib.defaults import TOL
 from shapelib.errors import InvalidParameterError, InvalidPointsError, ShapelibError
 from shapelib.metrics import surface_distance
 
@@ -367,7 +367,7 @@ def test_a_rotated_2d_outline_fits_to_the_same_shape() -> None:
 
 def test_distinct_drops_copies_of_earlier_candidates_and_keeps_the_order():
     from shapelib.eof import pack_theta
-    from shapelib.fit_lsq import _distinct
+    from shapelib.fit_starts import distinct as _distinct
     from shapelib.params import SuperquadricParams
     from shapelib.rotation import exp_so3
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import shapelib
-from shapelib.defaults import TOL
 from shapelib.metrics import surface_distance
 from shapelib.superquadric import radial_distance
 
@@ -91,7 +90,9 @@ def _mandible_like(n: int = 64) -> np.ndarray:
 def test_model_misfit_does_not_make_the_robust_stage_discard_the_outline() -> None:
     pts = _mandible_like()
     res = shapelib.fit(pts, model="superellipse", seed=0)
-    assert res.metrics["inlier_fraction"] >= TOL.robust_min_inliers
+    # misfit alone (no strays by the density test) does not switch the robust stage on
+    assert res.metrics["stages"]["robust"] is False
+    assert res.metrics["inlier_fraction"] == 1.0
     assert np.isfinite(res.metrics["rms_radial"])
     plain = shapelib.fit(pts, model="superellipse", seed=0, robust=False)
     # whatever the robust stage did, the reported fit explains the outline as well as the
@@ -114,7 +115,7 @@ def test_real_outlines_keep_most_points(shared_data) -> None:
                 res = shapelib.fit(pts, model="superellipse", seed=0)
                 worst = min(worst, res.metrics["inlier_fraction"])
                 assert np.isfinite(res.metrics["rms_radial"]), (name, k)
-    assert worst >= TOL.robust_min_inliers
+    assert worst >= 0.6  # most of every outline kept
 
 
 def test_em_from_a_wrong_basin_does_not_absorb_the_strays() -> None:

@@ -208,7 +208,7 @@ def test_plane_variance_kernel_matches_lapack(seed, dim, kind):
 def test_local_noise_same_with_kernels_off(monkeypatch):
     from scipy.spatial import cKDTree  # noqa: F401  (the estimate's neighbour search)
 
-    from shapelib.fit_lsq import local_noise
+    from shapelib.fit_noise import local_noise
     from shapelib.superquadric import sample_surface
 
     p = SuperquadricParams(size=[0.9, 0.6, 0.4], eps=[0.5, 1.2], rotation=np.eye(3),
@@ -223,7 +223,7 @@ def test_local_noise_same_with_kernels_off(monkeypatch):
 
 @pytest.mark.parametrize("bad", [-1, 40])
 def test_plane_variance_refuses_indices_outside_the_points(bad):
-    from shapelib.fit_lsq import _plane_variance
+    from shapelib.fit_noise import _plane_variance
 
     x = np.random.default_rng(0).normal(size=(40, 3))
     nb = np.tile(np.arange(12), (3, 1))

@@ -9,7 +9,7 @@ import shapelib
 from shapelib import _kernels as K
 from shapelib import orthogonal as O
 from shapelib.eof import Problem, pack_theta
-from shapelib.fit_lsq import partial_view
+from shapelib.fit_select import partial_view
 from shapelib.metrics import point_to_surface, surface_distance
 from shapelib.rotation import exp_so3
 

@@ -1,0 +1,81 @@
+"""Choices among fitted candidates: ties settled by volume, consensus, adequacy, partial views."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .defaults import TOL
+from .eof import Problem
+from .fit_noise import local_noise
+from .params import SuperquadricParams
+from .superquadric import radial_distance, volume
+
+
+def eof_cost(params: SuperquadricParams, x: np.ndarray, eof: str) -> float:
+    """Unweighted EOF of ``params`` on ``x``."""
+    pr = Problem(x=x, eof=eof, r0=params.rotation if params.dim == 3 else np.eye(3))
+    return pr.cost(pr.pack(params))
+
+
+def consensus(params: SuperquadricParams, x: np.ndarray, tol: float) -> int:
+    """Number of points within ``tol`` (radial distance) of the surface."""
+    return int(np.count_nonzero(np.abs(radial_distance(params, x)) < tol))
+
+
+def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> int:
+    """Index of the minimum-volume candidate among those that fit ``x`` equally well.
+
+    "Equally well" is a paired test on the points' squared EOF residuals: a candidate ties
+    with the best (lowest EOF) unless the mean of its per-point excess over the best is more
+    than ``TOL.tie_z`` standard errors above zero.  Near-ties of basins that a resampling
+    of the data could reorder are thus settled by volume (the minimum-volume member, as in
+    the EOF's own volume factor), not by which basin happened to score lower.
+    """
+    if len(cands) == 1:
+        return 0
+    dim = x.shape[1]
+    r2 = []
+    for c in cands:
+        pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
+        r = pr.residuals(pr.pack(c))
+        r2.append(r * r)
+    r2 = np.asarray(r2)
+    best = int(np.argmin(r2.sum(axis=1)))
+    excess = r2 - r2[best]
+    se = excess.std(axis=1) / np.sqrt(r2.shape[1])
+    tie = excess.mean(axis=1) <= TOL.tie_z * se + 1e-300
+    return min(np.flatnonzero(tie).tolist(), key=lambda i: (volume(cands[i]), i))
+
+
+def adequate(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray,
+             rng: np.random.Generator) -> bool:
+    """True when the model explains the inliers down to their measured surface noise.
+
+    The RMS orthogonal (point-to-surface) distance is within ``TOL.escalate_factor`` of the
+    local noise (plus the floor), as for a superquadric's own samples; a real shape that is
+    no superquadric leaves a misfit many times its noise.
+    """
+    from .orthogonal import orthogonal_distance
+
+    inl = weights >= TOL.robust_min_weight
+    rms = float(np.sqrt(np.mean(orthogonal_distance(params, x[inl]) ** 2)))
+    return rms <= TOL.escalate_factor * local_noise(x[inl], rng) + TOL.escalate_floor
+
+
+def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray) -> bool:
+    """True when the fitted centre is far from the inliers' centroid: a partial view.
+
+    The centroid of area-weighted samples of a whole surface is the centre of the shape (it
+    is symmetric about it); a view of part of the surface has its centroid displaced towards
+    the visible part.  Measured in object coordinates relative to each semi-axis, against
+    ``TOL.partial_offset``.
+    """
+    inl = weights >= TOL.robust_min_weight
+    if not inl.any():
+        return False
+    u = (x[inl].mean(axis=0) - params.translation) @ params.rotation / params.size
+    return bool(np.max(np.abs(u)) > TOL.partial_offset)
+
+
+
+__all__ = ["adequate", "choose", "consensus", "eof_cost", "partial_view"]
