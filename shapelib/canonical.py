@@ -32,31 +32,45 @@ e     0.1     0.2     0.3     0.5     0.7     0.9     1.0
 best  0.45 %  0.85 %  1.07 %  1.06 %  0.71 %  0.24 %  0
 ====  ======  ======  ======  ======  ======  ======  ======
 
-(and symmetrically for ``e > 1``).  So at 1 % noise the pair is indistinguishable from data, and
-because the areas agree to 1e-4 the minimum-volume rule cannot pick one robustly either: a
-signature must therefore be continuous across the pair, which :mod:`shapelib.signature` gets by
-describing the model *surface* rather than its parameters.  :func:`canonical` never applies S5
-(it would change the surface); :func:`pi4_alternative` builds the other member for fitters that
-want to polish both and call :func:`select_min_volume`.
+(and symmetrically for ``e > 1``; :func:`pi4_gap` gives the gap of the exact partner
+``e' = 2 - e``, area-matched: 0.66 % at 0.1, at most 1.14 %).  So at 1 % noise the pair is
+indistinguishable from data, and because the areas agree to 1e-4 the minimum volume alone
+cannot pick one either; :func:`select_min_volume` breaks the tie by the smaller bounding box
+(the square's).  A signature must be continuous across the pair, which
+:mod:`shapelib.signature` gets by describing the model *surface* rather than its parameters.
 
-Canonical rules (applied in this order; each leaves the surface unchanged)
---------------------------------------------------------------------------
-1. Axis order.  3D: if ``|e1 - e2| <= CANON.eps_equal`` the axes are sorted so that
-   ``a1 >= a2 >= a3`` (S3), otherwise only ``a1 >= a2`` (S2).  2D: ``a1 >= a2``.
-2. Free turns (S4).  The free axis of a rotationally symmetric pair is set from the world frame:
-   the first in-plane axis is the projection of the world axis least aligned with the symmetry
-   axis.  A sphere (circle) gets ``R = I``.
-3. Signs and ties.  3D: among ``R P`` for every remaining discrete symmetry ``P`` (proper
-   signed permutations that keep the sizes, and keep z unless ``e1 == e2``: sign flips,
-   the swap of equal axes, the quarter turns of a square section) the rotation maximising a
-   fixed generic linear score ``sum(W * R)`` is kept.
-   2D: the angle is reduced modulo pi (modulo pi/2 when ``a1 == a2``) into ``(-pi/2, pi/2]``
-   (``(-pi/4, pi/4]``).
-4. Exponents and translation are never changed.
+Noise
+-----
+Called with ``noise`` (the data's residual level as a fraction of the largest semi-axis;
+``FitResult.canonical`` passes ``rms_radial / max(size)``), equalities are judged within the
+noise (:data:`CANON`: sizes within ``noise``, exponents within ``2.885 noise``), and S5 is
+applied: a square section whose exponent is above 1 and whose pi/4 gap is below the noise is
+replaced by its partner of exponent ``2 - e`` (the square-ish member).  Without ``noise`` the
+floors of :data:`CANON` (1e-6) apply and S5 never does: the output draws exactly the input's
+surface.
 
-Equalities are judged with the relative tolerances of :data:`CANON`.  ``canonical`` is
-idempotent: its output depends only on the surface (up to those tolerances), never on which
-member of the family came in.
+Canonical rules (applied in this order)
+---------------------------------------
+0. S5 (with ``noise`` only), as above.
+1. Axis order.  3D: if ``|e1 - e2| <= tol_eps`` the axes are sorted so that
+   ``a1 >= a2 >= a3`` (S3), otherwise only ``a1 >= a2`` (S2).  2D: ``a1 >= a2``.  Sizes
+   within ``tol_size`` of each other (chained: a class) are not ordered by value: their
+   order follows from rule 3, so the result moves continuously as two sizes cross.
+2. Free turns (S4).  The free axis of a rotationally symmetric pair (exponent within
+   ``tol_eps`` of 1, sizes of one class) is set from the world frame: the first in-plane axis
+   is the projection of the world axis least aligned with the symmetry axis.  A sphere
+   (circle) gets ``R = I`` and its sizes in decreasing order.
+3. Signs and ties.  3D: among ``R P`` for every remaining frame change ``P`` (proper signed
+   permutations that keep the size classes in order, and keep z unless ``e1 == e2``: sign
+   flips, swaps within a class, the quarter turns of a square section) the rotation
+   maximising a fixed generic linear score ``sum(W * R)`` is kept.  2D: the angle is reduced
+   modulo pi into ``(-pi/2, pi/2]``; for a square section (one class) modulo pi/2 into
+   ``(-pi/4, pi/4]``, a quarter turn swapping the sizes.
+4. Exponents and translation are never changed (but by S5).
+
+Sizes are never snapped, so rules 1-4 draw exactly the input surface whatever the
+tolerances.  ``canonical`` is idempotent for a given ``noise``: its output depends only on
+the surface (up to the tolerances), never on which member of the family came in.
 
 Extended models (see :mod:`shapelib.extended`) carry exponent *functions*; the flips and swaps
 above act on them as ``eta -> -eta`` (z flip), ``omega -> -omega`` (y flip),
@@ -71,41 +85,40 @@ because :mod:`shapelib.signature` averages the sampled functions over the whole 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
+from .defaults import CANON, CanonicalTolerances
 from .errors import InvalidParameterError
 from .params import SuperquadricParams
 from .rotation import angle2d, rot2d
-from .superquadric import volume
+from .superquadric import radial_distance, volume
+
+_SWAP_XY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 @dataclass(frozen=True)
-class CanonicalTolerances:
-    """Tolerances of the canonical form and of the minimum-volume choice.
+class _Tol:
+    """Tolerances of one call: sizes (relative), exponents (absolute), pi/4 gap (relative)."""
 
-    Attributes
-    ----------
-    size_equal : float
-        Two semi-axes are equal when they differ by at most this fraction of the larger.
-    eps_equal : float
-        Two exponents (or an exponent and 1) are equal when they differ by at most this.
-    eof_rel : float
-        Candidate fits whose EOF is within this fraction of the best are "equally good" for
-        :func:`select_min_volume` (2 %: the spread of EOF between the S5 pair at 1 % noise).
-    """
-
-    size_equal: float = 1e-6
-    eps_equal: float = 1e-6
-    eof_rel: float = 0.02
+    size: float
+    eps: float
+    pi4: float
 
 
-CANON = CanonicalTolerances()
-
-_SWAP_XY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+def _tolerances(noise: float | None) -> _Tol:
+    if noise is None:
+        return _Tol(CANON.size_equal, CANON.eps_equal, 0.0)
+    n = float(noise)
+    if not np.isfinite(n) or n < 0:
+        raise InvalidParameterError(f"noise must be a finite number >= 0, got {noise!r}")
+    return _Tol(max(CANON.size_equal, CANON.noise_size * n),
+                max(CANON.eps_equal, CANON.noise_eps * n), CANON.noise_pi4 * n)
 
 
 def _eq(a: float, b: float, rel: float) -> bool:
@@ -118,37 +131,75 @@ def _is_extended(params: Any) -> bool:
     return hasattr(params, "controls") or hasattr(params, "controls_eta")
 
 
-def canonical(params: Any) -> Any:
+def relative_noise(params: SuperquadricParams, points: Any) -> float:
+    """The residual level of data about a model: RMS radial distance / largest semi-axis.
+
+    The ``noise`` that :func:`canonical` and :func:`select_min_volume` take (dimensionless).
+
+    Parameters
+    ----------
+    params : SuperquadricParams
+    points : (N, d) array_like
+        Points in the same frame as ``params``.
+    """
+    d = radial_distance(params, np.asarray(points, float))
+    return float(np.sqrt(np.mean(d * d)) / np.max(params.size))
+
+
+def canonical(params: Any, *, noise: float | None = None) -> Any:
     """The canonical representative of a model's parameter family.
 
     Parameters
     ----------
     params : SuperquadricParams or ExtendedParams
+    noise : float, optional
+        The data's residual level as a fraction of the largest semi-axis (e.g.
+        ``rms_radial / max(size)``, see :func:`relative_noise`; ``FitResult.canonical`` passes
+        it).  Equalities of sizes and exponents are then judged within that noise
+        (:data:`CANON`), and the diamond-ish member of a pi/4 pair whose gap is below it is
+        replaced by the square-ish one.  Default: no noise (the floors of :data:`CANON`, no
+        pi/4 replacement: the output draws exactly the same surface).
 
     Returns
     -------
-    Same type as ``params``, drawing the same surface (see the module docstring for the rules).
+    Same type as ``params``, drawing the same surface, or with ``noise`` one within the noise
+    (see the module docstring for the rules).
     """
+    tol = _tolerances(noise)
     if isinstance(params, SuperquadricParams):
-        return _canonical_3d(params) if params.dim == 3 else _canonical_2d(params)
+        return _canonical_3d(params, tol) if params.dim == 3 else _canonical_2d(params, tol)
     if _is_extended(params):
-        return _canonical_extended(params)
+        return _canonical_extended(params, tol)
     raise InvalidParameterError(
         f"params must be SuperquadricParams or ExtendedParams, got {type(params).__name__}")
 
 
-def _canonical_2d(p: SuperquadricParams) -> SuperquadricParams:
+def _canonical_2d(p: SuperquadricParams, tol: _Tol) -> SuperquadricParams:
+    c = _rules_2d(p, tol)
+    return _rules_2d(_pi4_turn(c), tol) if _use_pi4(c, tol) else c
+
+
+def _rules_2d(p: SuperquadricParams, tol: _Tol) -> SuperquadricParams:
     a = p.size.copy()
+    e = float(p.eps[0])
     phi = angle2d(p.rotation)
-    if a[1] > a[0] and not _eq(a[0], a[1], CANON.size_equal):
-        a = a[::-1].copy()
-        phi += np.pi / 2
-    square = _eq(a[0], a[1], CANON.size_equal)
+    square = _eq(a[0], a[1], tol.size)
+    if square and abs(e - 1.0) <= tol.eps:  # circle
+        return SuperquadricParams(size=np.sort(a)[::-1].copy(), eps=p.eps, rotation=np.eye(2),
+                                  translation=p.translation)
     if square:
-        a[:] = a.max()  # exact equality so a second pass takes the same branch
-    circle = square and abs(p.eps[0] - 1.0) <= CANON.eps_equal
-    period = np.pi / 2 if square else np.pi
-    phi = 0.0 if circle else _reduce(phi, period)
+        # S2: (a1, a2, phi) and (a2, a1, phi + pi/2) are the same curve; the member whose
+        # angle is in (-pi/4, pi/4] is kept, the sizes in whichever order that gives, so the
+        # result moves continuously as a1 and a2 cross.
+        red = _reduce(phi, np.pi / 2)
+        if int(round((phi - red) / (np.pi / 2))) % 2:
+            a = a[::-1].copy()
+        phi = red
+    else:
+        if a[1] > a[0]:
+            a = a[::-1].copy()
+            phi += np.pi / 2
+        phi = _reduce(phi, np.pi)
     return SuperquadricParams(size=a, eps=p.eps, rotation=rot2d(phi), translation=p.translation)
 
 
@@ -160,36 +211,59 @@ def _reduce(phi: float, period: float) -> float:
     return r
 
 
-def _canonical_3d(p: SuperquadricParams) -> SuperquadricParams:
-    a = p.size.copy()
-    e = p.eps.copy()
-    rot = p.rotation.copy()
-    tol_a = CANON.size_equal
-    if abs(e[0] - e[1]) <= CANON.eps_equal:
-        # S3: any permutation; stable sort, larger first (ties keep their order)
-        order = sorted(range(3), key=lambda i: -a[i])
-        rot = rot[:, order]
-        a = a[order]
-        if np.linalg.det(rot) < 0:
-            rot[:, 2] = -rot[:, 2]
-    elif a[1] > a[0] and not _eq(a[0], a[1], tol_a):
-        rot = rot @ _SWAP_XY
-        a = a[[1, 0, 2]]
-    # snap near-equal sizes so later passes take the same branches
-    for i, j in ((0, 1), (1, 2), (0, 2)):
-        if _eq(a[i], a[j], tol_a):
-            a[i] = a[j] = max(a[i], a[j])
-    ell_xy = abs(e[1] - 1.0) <= CANON.eps_equal and a[0] == a[1]
-    ellipsoid = abs(e[0] - 1.0) <= CANON.eps_equal and abs(e[1] - 1.0) <= CANON.eps_equal
-    if ellipsoid and a[0] == a[1] == a[2]:
-        return SuperquadricParams(size=a, eps=e, rotation=np.eye(3), translation=p.translation)
-    if ell_xy:
-        rot = _fix_turn(rot, axis=2)
-    elif ellipsoid and a[1] == a[2]:
-        rot = _fix_turn(rot, axis=0)
-    elif ellipsoid and a[0] == a[2]:
-        rot = _fix_turn(rot, axis=1)
-    rot = _fix_signs(rot, a, e)
+def _size_classes(a: np.ndarray, movable: Sequence[int], rel: float, absolute: bool = False
+                  ) -> np.ndarray:
+    """Rank of each axis's size class (0: the largest); -1 for axes that cannot move.
+
+    Classes are chains of sizes within ``rel`` of their neighbour in size order (single
+    linkage), so they depend only on the set of sizes, not on their order.  ``absolute``:
+    within ``rel`` as a difference (exponents).
+    """
+    out = np.full(len(a), -1)
+    idx = sorted(movable, key=lambda i: -a[i])
+    rank = 0
+    out[idx[0]] = 0
+    for prev, cur in itertools.pairwise(idx):
+        near = abs(a[prev] - a[cur]) <= rel if absolute else _eq(a[prev], a[cur], rel)
+        if not near:
+            rank += 1
+        out[cur] = rank
+    return out
+
+
+def _canonical_3d(p: SuperquadricParams, tol: _Tol) -> SuperquadricParams:
+    # S5 after the axis order: with e1 == e2 the square pair may reach x-y only then
+    c = _rules_3d(p, tol)
+    return _rules_3d(_pi4_turn(c), tol) if _use_pi4(c, tol) else c
+
+
+def _rules_3d(p: SuperquadricParams, tol: _Tol) -> SuperquadricParams:
+    a, e, rot = p.size.copy(), p.eps.copy(), p.rotation.copy()
+    # e1, e2 and 1 in classes (chained, as the sizes), so that "e1 == e2" and "e2 == 1"
+    # imply "e1 == 1" however the tolerance falls
+    ecls = _size_classes(np.array([e[0], e[1], 1.0]), (0, 1, 2), tol.eps, absolute=True)
+    free_z = ecls[0] == ecls[1]  # S3: every permutation of the axes
+    movable = (0, 1, 2) if free_z else (0, 1)
+    ell_sec = ecls[1] == ecls[2]
+    ellipsoid = ell_sec and ecls[0] == ecls[2]
+    cls = _size_classes(a, movable, tol.size)
+    if ellipsoid and cls.max() == 0:  # sphere
+        return SuperquadricParams(size=np.sort(a)[::-1].copy(), eps=e, rotation=np.eye(3),
+                                  translation=p.translation)
+    # order the classes first: which pair is free to turn is read off the ordered frame
+    rot, a = _pick_frame(rot, a, cls, free_z)
+    cls = _size_classes(a, movable, tol.size)
+    if ell_sec and cls[0] == cls[1]:
+        axis = 2
+    elif ellipsoid and len(set(cls.tolist())) == 2:
+        axis = [i for i in range(3) if np.count_nonzero(cls == cls[i]) == 1][0]
+    else:
+        return SuperquadricParams(size=a, eps=e, rotation=rot, translation=p.translation)
+    rot, a = _pick_frame(_fix_turn(rot, axis=axis), a, cls, free_z)
+    # the free turn re-assigned the pair's axes from the world frame, so which of its sizes
+    # goes first is free too: the larger, as a second pass would find
+    pair = [i for i in range(3) if i != axis]
+    a[pair] = np.sort(a[pair])[::-1]
     return SuperquadricParams(size=a, eps=e, rotation=rot, translation=p.translation)
 
 
@@ -211,8 +285,6 @@ def _fix_turn(rot: np.ndarray, axis: int) -> np.ndarray:
 
 #: The 24 proper signed permutation matrices (the rotation group of the cube).
 def _signed_perms() -> list[np.ndarray]:
-    import itertools
-
     out = []
     for perm in itertools.permutations(range(3)):
         for signs in itertools.product((1.0, -1.0), repeat=3):
@@ -229,27 +301,30 @@ _SIGNED_PERMS = _signed_perms()
 _SCORE = np.array([[9.0, 8.1, 7.3], [6.2, 5.7, 4.4], [3.9, 2.6, 1.5]])
 
 
-def _fix_signs(rot: np.ndarray, a: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """Pick one rotation among ``rot @ P`` for the discrete symmetries P of the shape.
+def _pick_frame(rot: np.ndarray, a: np.ndarray, cls: np.ndarray, free_z: bool
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Pick one (rotation, sizes) among ``(rot @ P, a[src(P)])`` over the frame changes P.
 
-    P (a signed permutation with det +1, object frame) is a symmetry when it maps equal sizes
-    to equal sizes and moves z only if ``e1 == e2``.  Every such choice draws the same
-    surface; the one maximising a fixed generic linear score of the matrix is kept, so the
-    result depends only on the set (the surface), not on the member that came in.
+    P (a signed permutation with det +1, object frame; new axis j takes old axis src[j])
+    draws the same surface when it moves z only if ``e1 == e2``.  Kept are the P that sort
+    the size classes (larger first); among those the one maximising a fixed generic linear
+    score of the rotation, so the result depends only on the surface, not on the member that
+    came in, and the order of sizes within a class follows the rotation (continuous as they
+    cross) rather than their values.
     """
-    free_z = abs(e[0] - e[1]) <= CANON.eps_equal
-    best, best_score = rot, -np.inf
+    best, best_a, best_score = rot, a, -np.inf
     for m in _SIGNED_PERMS:
-        src = np.argmax(np.abs(m), axis=0)  # new axis j takes old axis src[j]
-        if not np.array_equal(a[src], a):
-            continue
+        src = np.argmax(np.abs(m), axis=0)
         if not free_z and src[2] != 2:
+            continue
+        ranks = cls[src] if free_z else cls[src[:2]]
+        if np.any(np.diff(ranks) < 0):
             continue
         cand = rot @ m
         score = float(np.sum(_SCORE * cand))
         if score > best_score + 1e-12:
-            best, best_score = cand, score
-    return best
+            best, best_a, best_score = cand, a[src], score
+    return best, best_a.copy()
 
 
 _PLANE_TURNS = [np.array(m, float) for m in ([[1, 0], [0, 1]], [[0, -1], [1, 0]],
@@ -297,14 +372,15 @@ def _transform_extended(p: Any, m: np.ndarray) -> Any | None:
                      rotation=p.rotation @ m)
 
 
-def _canonical_extended(p: Any) -> Any:
+def _canonical_extended(p: Any, tol: _Tol) -> Any:
     """Rules 1 and 3 for extended models, over the symmetries their splines represent exactly.
 
     The candidates are the frame changes that keep z (``f`` and ``g`` play different roles, so
     the permutations of S3 never apply) and map the longitude knots onto knots: the z-flip
     pairs always; the x-y swap and the half turn when the number of longitude controls allows
-    it (a multiple of 4, resp. 2).  Among them ``a1 >= a2`` is preferred, then the rotation
-    with the highest fixed score (as in rule 3).
+    it (a multiple of 4, resp. 2).  Among them ``a1 >= a2`` is preferred (sizes equal within
+    the tolerance leave it to the score), then the rotation with the highest fixed score (as
+    in rule 3).
     """
     mats = _PLANE_TURNS if p.dim == 2 else [m for m in _SIGNED_PERMS
                                           if abs(m[2, 2]) == 1.0]
@@ -315,11 +391,68 @@ def _canonical_extended(p: Any) -> Any:
         if cand is None:
             continue
         a = cand.size
-        bad_order = bool(a[1] > a[0] and not _eq(a[0], a[1], CANON.size_equal))
+        bad_order = bool(a[1] > a[0] and not _eq(a[0], a[1], tol.size))
         key = (bad_order, -round(float(np.sum(score * cand.rotation)), 12))
         if best_key is None or key < best_key:
             best, best_key = cand, key
     return best
+
+
+# ----------------------------------------------------------------------------- the pi/4 pair
+#: Angles over one octant (both members of the pair are square-symmetric) for the pair's gap.
+_GAP_ANGLES = (np.arange(256) + 0.5) * (np.pi / 4) / 256
+
+
+def _log_radius_unit(e: float, t: np.ndarray) -> np.ndarray:
+    """log radius of the unit superellipse of exponent ``e`` along angles ``t``."""
+    with np.errstate(divide="ignore"):
+        return -0.5 * e * np.logaddexp((2.0 / e) * np.log(np.abs(np.cos(t))),
+                                       (2.0 / e) * np.log(np.abs(np.sin(t))))
+
+
+@lru_cache(maxsize=4096)
+def _pi4_gap_cached(e: float) -> float:
+    e_alt = float(np.clip(2.0 - e, 0.1, 1.9))
+    ls = 0.5 * (_log_section_area(e) - _log_section_area(e_alt))
+    d = (_log_radius_unit(e, _GAP_ANGLES) - ls
+         - _log_radius_unit(e_alt, _GAP_ANGLES - np.pi / 4))
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def pi4_gap(e: float) -> float:
+    """RMS radial gap (relative, over the angle) between a square section of exponent ``e``
+    and its pi/4 partner of :func:`pi4_alternative` (exponent ``2 - e``, area-matched).
+
+    0 at ``e = 1``, 0.66 % at 0.1 and 1.9, at most 1.14 % (``e = 0.3`` and 1.7); symmetric
+    about 1.
+    """
+    return _pi4_gap_cached(round(float(e), 12))
+
+
+def _use_pi4(p: SuperquadricParams, tol: _Tol) -> bool:
+    """True when ``p`` is the diamond-ish member of a pi/4 pair closer than the noise."""
+    e = float(p.eps[-1])
+    return (tol.pi4 > 0.0 and _eq(p.size[0], p.size[1], tol.size) and e > 1.0 + tol.eps
+            and pi4_gap(e) <= tol.pi4)
+
+
+def _pi4_turn(params: SuperquadricParams) -> SuperquadricParams:
+    """The pi/4 partner of ``params`` (no check that the section is square)."""
+    k = 1 if params.dim == 3 else 0
+    e_old = float(params.eps[k])
+    e_new = float(np.clip(2.0 - e_old, 0.1, 1.9))
+    s = float(np.exp(0.5 * (_log_section_area(e_old) - _log_section_area(e_new))))
+    eps = params.eps.copy()
+    eps[k] = e_new
+    size = params.size.copy()
+    size[:2] *= s
+    if params.dim == 3:
+        c = np.sqrt(0.5)
+        turn = np.array([[c, -c, 0.0], [c, c, 0.0], [0.0, 0.0, 1.0]])
+    else:
+        turn = rot2d(np.pi / 4)
+    return SuperquadricParams(size=size, eps=eps, rotation=params.rotation @ turn,
+                              translation=params.translation)
 
 
 def pi4_alternative(params: SuperquadricParams) -> SuperquadricParams | None:
@@ -331,24 +464,9 @@ def pi4_alternative(params: SuperquadricParams) -> SuperquadricParams | None:
     factor that matches the two on the original's axes).  A starting point for a polish, not
     an exact equivalent (see the module docstring for the gap).
     """
-    a = params.size
-    if not _eq(a[0], a[1], 0.05):
+    if not _eq(params.size[0], params.size[1], 0.05):
         return None
-    k = 1 if params.dim == 3 else 0
-    e_new = float(np.clip(2.0 - params.eps[k], 0.1, 1.9))
-    e_old = float(params.eps[k])
-    s = float(np.exp(0.5 * (_log_section_area(e_old) - _log_section_area(e_new))))
-    eps = params.eps.copy()
-    eps[k] = e_new
-    size = a.copy()
-    size[:2] *= s
-    if params.dim == 3:
-        c = np.sqrt(0.5)
-        turn = np.array([[c, -c, 0.0], [c, c, 0.0], [0.0, 0.0, 1.0]])
-    else:
-        turn = rot2d(np.pi / 4)
-    return SuperquadricParams(size=size, eps=eps, rotation=params.rotation @ turn,
-                              translation=params.translation)
+    return _pi4_turn(params)
 
 
 def _log_section_area(e: float) -> float:
@@ -359,30 +477,56 @@ def _log_section_area(e: float) -> float:
 
 
 def select_min_volume(candidates: Sequence[SuperquadricParams], eofs: Sequence[float],
-                      rel_tol: float | None = None) -> int:
+                      rel_tol: float | None = None, *, noise: float | None = None) -> int:
     """Index of the minimum-volume candidate among those that fit equally well.
 
     Parameters
     ----------
     candidates : sequence of SuperquadricParams
-        Fits of the same data (e.g. the polished multi-start solutions).
+        Fits of the same data (e.g. the polished multi-start solutions), all in one frame.
     eofs : sequence of float
         Their errors of fit (lower is better), same length.
     rel_tol : float, optional
         Candidates with ``eof <= min(eofs) * (1 + rel_tol)`` are equally good; default
-        ``CANON.eof_rel``.  Ties in volume go to the lower EOF, then the lower index.
+        ``CANON.eof_rel``.
+    noise : float, optional
+        The data's residual level as a fraction of the largest semi-axis (e.g.
+        :func:`relative_noise` of the best candidate on the points).  Volumes within
+        ``max(CANON.volume_rel, CANON.noise_volume * dim * noise)`` of the smallest count as
+        equal; default the floor ``CANON.volume_rel``.
+
+    Returns
+    -------
+    int
+        Among the equally good candidates, those of (equally) smallest volume; of these the
+        one with the smallest bounding box ``prod(size)`` (of the pi/4 pair, whose volumes
+        agree to 1e-4, the square-ish member: its box is half the diamond's), then the lower
+        EOF, then the lower index.  The answer does not depend on the candidates' order
+        (up to exact ties).
     """
     if len(candidates) != len(eofs) or not len(candidates):
         raise InvalidParameterError(
             f"candidates and eofs must be non-empty and of equal length, got {len(candidates)} "
             f"and {len(eofs)}")
     tol = CANON.eof_rel if rel_tol is None else float(rel_tol)
-    if tol < 0:
+    if not tol >= 0:
         raise InvalidParameterError(f"rel_tol must be >= 0, got {rel_tol}")
+    vol_tol = CANON.volume_rel
+    if noise is not None:
+        n = float(noise)
+        if not np.isfinite(n) or n < 0:
+            raise InvalidParameterError(f"noise must be a finite number >= 0, got {noise!r}")
+        vol_tol = max(vol_tol, CANON.noise_volume * candidates[0].dim * n)
     e = np.asarray(eofs, float)
+    if not np.all(np.isfinite(e)):
+        raise InvalidParameterError("eofs must be finite")
     best = float(np.min(e))
     ok = [i for i in range(len(e)) if e[i] <= best * (1.0 + tol) + 1e-300]
-    return min(ok, key=lambda i: (volume(candidates[i]), e[i], i))
+    vols = {i: volume(candidates[i]) for i in ok}
+    v_min = min(vols.values())
+    small = [i for i in ok if vols[i] <= v_min * (1.0 + vol_tol)]
+    return min(small, key=lambda i: (float(np.prod(candidates[i].size)), e[i], i))
 
 
-__all__ = ["CANON", "CanonicalTolerances", "canonical", "pi4_alternative", "select_min_volume"]
+__all__ = ["CANON", "CanonicalTolerances", "canonical", "pi4_alternative", "pi4_gap",
+           "relative_noise", "select_min_volume"]

@@ -137,3 +137,55 @@ class Tolerances:
 
 
 TOL = Tolerances()
+
+
+@dataclass(frozen=True)
+class CanonicalTolerances:
+    """Tolerances of the canonical form and of the minimum-volume choice
+    (:mod:`shapelib.canonical`).
+
+    Equalities are judged at ``max(floor, factor * noise)``, with ``noise`` the data's residual
+    level as a fraction of the largest semi-axis (``FitResult.canonical`` passes
+    ``rms_radial / max(size)``); a bare parameter set has no noise and gets the floors.  Two
+    surfaces that differ by less than the data's noise are one surface to the data.
+
+    Attributes
+    ----------
+    size_equal : float
+        Floor: two semi-axes are equal when they differ by at most this fraction of the larger.
+    eps_equal : float
+        Floor: two exponents (or an exponent and 1) are equal when they differ by at most this.
+    noise_size : float
+        Sizes are equal within ``noise_size * noise`` (relative): a size change of ``d`` moves
+        the surface by at most ``d`` of the size.
+    noise_eps : float
+        Exponents are equal within ``noise_eps * noise``: an exponent change ``d`` moves the
+        surface by at most ``log(2)/2 * d`` (relative, on the diagonals), so
+        ``1 / (log(2)/2) = 2.885``.
+    noise_pi4 : float
+        The diamond-ish member (section exponent above 1) of the pi/4 pair is replaced by the
+        square-ish one when the pair's RMS radial gap is at most ``noise_pi4 * noise``.
+    eof_rel : float
+        Candidate fits whose EOF is within this fraction of the best are "equally good" for
+        :func:`~shapelib.canonical.select_min_volume` (2 %: the spread of EOF between the pi/4
+        pair at 1 % noise).
+    volume_rel : float
+        Floor: volumes within this fraction of the smallest are equal for
+        ``select_min_volume`` (the pi/4 pair's areas agree to 1e-4 in theory and to 5e-4 in
+        fits at 1 % noise, so a smaller difference cannot tell the pair apart).
+    noise_volume : float
+        Volumes are equal within ``noise_volume * dim * noise``: moving the surface by the
+        noise changes the volume by ``dim * noise`` (relative).
+    """
+
+    size_equal: float = 1e-6
+    eps_equal: float = 1e-6
+    noise_size: float = 1.0
+    noise_eps: float = 2.885
+    noise_pi4: float = 1.0
+    eof_rel: float = 0.02
+    volume_rel: float = 2e-3
+    noise_volume: float = 1.0
+
+
+CANON = CanonicalTolerances()

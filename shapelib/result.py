@@ -140,11 +140,26 @@ class FitResult:
 
     # -------------------------------------------------------------- signatures
     def canonical(self) -> SuperquadricParams:
-        """Canonical parameters (see :mod:`shapelib.canonical`): the same surface, one
-        representative per shape."""
+        """Canonical parameters (see :mod:`shapelib.canonical`): one representative per
+        surface, equalities judged within the fit's noise.
+
+        The noise is ``metrics["rms_radial"] / max(size)``: sizes and exponents that differ
+        by less than it count as equal, and a diamond-ish fit (section exponent above 1,
+        square section) closer than it to its pi/4-turned square-ish partner is reported as
+        that partner, so every pose and seed of one noisy shape gets one answer.
+        """
         from .canonical import canonical
 
-        return canonical(self.params)
+        return canonical(self.params, noise=self.noise_level)
+
+    @property
+    def noise_level(self) -> float:
+        """The fit's residual level: ``metrics["rms_radial"] / max(params.size)`` (0 when the
+        metrics do not hold it)."""
+        rms = self.metrics.get("rms_radial")
+        if rms is None or not np.isfinite(rms):
+            return 0.0
+        return float(rms) / float(np.max(self.params.size))
 
     @cached_property
     def signature(self) -> np.ndarray:
