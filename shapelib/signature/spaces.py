@@ -1,0 +1,197 @@
+"""The registry of signature spaces: their names, versions, components and standardisation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import InvalidParameterError
+from .constants import (
+    _COARSE_NAMES,
+    _COARSE_OFFSET,
+    _COARSE_SPREAD,
+    _ETA_SAMPLES,
+    _EXPONENT_UNIT,
+    _FINE_KEEP,
+    _FINE_OFFSET,
+    _FINE_SPREAD,
+    _FINE_WEIGHT,
+    _N_DATA,
+    _OMEGA_SAMPLES,
+    _THETA_SAMPLES,
+    DATA_WEIGHT,
+    _fine_names,
+)
+from .model import _is_extended, _unpack
+
+
+@dataclass(frozen=True)
+class SignatureSpace:
+    """A named, versioned signature space.
+
+    Attributes
+    ----------
+    name : str
+        E.g. ``"superquadric-3d-v1"``.
+    version : int
+    model : str
+        ``"superquadric"``, ``"superellipse"`` or ``"extended"``.
+    spatial_dim : int
+    components : tuple of str
+        One name per vector component.
+    description : str
+    levels : dict of str -> int
+        End offset of each level (``coarse``, [``model``,] ``fine``).
+    offset, spread, weight : (dim,) float
+        Standardisation ``weight * (raw - offset) / spread``.
+    projection : str, optional
+        Name of the fixed linear map that makes the raw ``data`` level from the cloud
+        descriptors (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`).
+    """
+
+    name: str
+    version: int
+    model: str
+    spatial_dim: int
+    components: tuple[str, ...]
+    description: str
+    levels: dict[str, int]
+    offset: np.ndarray = field(repr=False)
+    spread: np.ndarray = field(repr=False)
+    weight: np.ndarray = field(repr=False)
+    projection: str | None = None
+
+    @property
+    def dim(self) -> int:
+        """Vector length."""
+        return len(self.components)
+
+    def public(self) -> dict[str, Any]:
+        """The JSON-ready description listed by :func:`signature_spaces`."""
+        return {"name": self.name, "dim": self.dim, "version": self.version,
+                "model": self.model, "spatial_dim": self.spatial_dim,
+                "components": list(self.components), "description": self.description,
+                "levels": dict(self.levels)}
+
+
+def _build_spaces() -> dict[str, SignatureSpace]:
+    spaces: dict[str, SignatureSpace] = {}
+    for dim, model in ((3, "superquadric"), (2, "superellipse")):
+        cn = _COARSE_NAMES[dim]
+        keep = _FINE_KEEP[dim]
+        fn = [_fine_names(dim)[i] for i in keep]
+        k0 = len(cn)
+        off = np.concatenate([_COARSE_OFFSET[dim], _FINE_OFFSET[dim][keep]])
+        spr = np.concatenate([_COARSE_SPREAD[dim], _FINE_SPREAD[dim][keep]])
+        wt = np.concatenate([np.ones(k0), np.full(len(fn), _FINE_WEIGHT[dim])])
+        plain = SignatureSpace(
+            name=f"{model}-{dim}d-v1", version=1, model=model, spatial_dim=dim,
+            components=tuple(cn + fn),
+            description=(
+                f"Plain {model} ({dim}D). coarse: {k0} rotation invariants of the fitted "
+                "model's solid moments (scale-free); fine: the residual profile of the data "
+                "about the model (quantiles of the log radial ratio, and "
+                + ("the fraction of points, " if dim == 3 else "")
+                + "the mean and RMS log radial ratio per direction region). Each component "
+                "standardised; Euclidean distance is the shape distance."),
+            levels={"coarse": k0, "fine": k0 + len(fn)}, offset=off, spread=spr, weight=wt)
+        spaces[plain.name] = plain
+        if dim == 3:
+            mn = ([f"f_eta_{int(round(np.degrees(t)))}" for t in _ETA_SAMPLES]
+                  + [f"g_omega_{int(round(np.degrees(t)))}" for t in _OMEGA_SAMPLES])
+        else:
+            mn = [f"g_theta_{int(round(np.degrees(t)))}" for t in _THETA_SAMPLES]
+        km = len(mn)
+        ext = SignatureSpace(
+            name=f"extended-{dim}d-v1", version=1, model="extended", spatial_dim=dim,
+            components=tuple(cn + mn + fn),
+            description=(
+                f"Extended superquadric ({dim}D). coarse: as {plain.name}, computed from the "
+                "representative superquadric (the fit's sizes, exponents the mean of the "
+                "exponent functions); model: the exponent functions minus their mean, "
+                "resampled at fixed folded angles and averaged over the frame's flip group, "
+                f"in units of {_EXPONENT_UNIT}; fine: as {plain.name}, about the "
+                "representative superquadric."),
+            levels={"coarse": k0, "model": k0 + km, "fine": k0 + km + len(fn)},
+            offset=np.concatenate([_COARSE_OFFSET[dim], np.zeros(km), off[k0:]]),
+            spread=np.concatenate([_COARSE_SPREAD[dim], np.full(km, _EXPONENT_UNIT),
+                                   spr[k0:]]),
+            weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
+        spaces[ext.name] = ext
+    v2 = _build_v2()
+    spaces[v2.name] = v2
+    for s in spaces.values():
+        for arr in (s.offset, s.spread, s.weight):
+            arr.setflags(write=False)
+    return spaces
+
+
+def _build_v2() -> SignatureSpace:
+    """``superquadric-3d-v2``: the v1 coarse level, then the projected cloud descriptors."""
+    cn = _COARSE_NAMES[3]
+    k0 = len(cn)
+    dn = [f"shape_{k:02d}" for k in range(_N_DATA)]
+    return SignatureSpace(
+        name="superquadric-3d-v2", version=2, model="superquadric", spatial_dim=3,
+        components=tuple(cn + dn),
+        description=(
+            f"Plain superquadric (3D). coarse: the {k0} rotation invariants of the fitted "
+            "model's solid moments, exactly as superquadric-3d-v1; data: "
+            f"{_N_DATA} linear combinations of 41 pose-invariant descriptors of the points "
+            "themselves (moment invariants of orders 2-4, spherical-harmonic energies of "
+            "the directions from the centroid, radial moments; shapelib.descriptors), "
+            "standardised and projected on the directions that best separate different "
+            "shapes from resampled copies of one shape (no labels used), ordered by that "
+            f"ratio and weighted {DATA_WEIGHT:g}. The residual profile is not used: on "
+            "real collections the fit's basin, hence the profile, moves with the input's "
+            "orientation and sampling."),
+        levels={"coarse": k0, "data": k0 + _N_DATA},
+        offset=np.concatenate([_COARSE_OFFSET[3], np.zeros(_N_DATA)]),
+        spread=np.concatenate([_COARSE_SPREAD[3], np.ones(_N_DATA)]),
+        weight=np.concatenate([np.ones(k0), np.full(_N_DATA, DATA_WEIGHT)]),
+        projection="superquadric-3d-v2")
+
+
+_SPACES: dict[str, SignatureSpace] | None = None
+
+
+def _spaces() -> dict[str, SignatureSpace]:
+    global _SPACES
+    if _SPACES is None:
+        _SPACES = _build_spaces()
+    return _SPACES
+
+
+def signature_spaces() -> dict[str, dict[str, Any]]:
+    """Every signature space: name -> {"name", "dim", "version", "model", "spatial_dim",
+    "components", "description", "levels"}."""
+    return {name: s.public() for name, s in sorted(_spaces().items())}
+
+
+def get_space(name: str) -> SignatureSpace:
+    """The :class:`SignatureSpace` called ``name``."""
+    try:
+        return _spaces()[name]
+    except KeyError:
+        raise InvalidParameterError(
+            f"space must be one of {', '.join(sorted(_spaces()))}; got {name!r}") from None
+
+
+#: Default space of plain fits per dimension.  3D stays v1: v2 is better on PSB retrieval
+#: and on the real scans, equal on the invariance benchmark, but worse on the index's
+#: six-class synthetic library (precision@5 0.82 against 1.0: its cubes and octahedra
+#: differ in proportions by +-7 %, and v2 weights proportions above the fourth-order
+#: "squareness" that tells them apart), so it is not better everywhere.
+DEFAULT_SPACES = {3: "superquadric-3d-v1", 2: "superellipse-2d-v1"}
+
+
+def space_for(obj: Any) -> str:
+    """Name of the default signature space of a fit result or parameter set."""
+    params, res = _unpack(obj)
+    extended = _is_extended(params) or (res is not None and res.model == "extended")
+    dim = int(params.dim)
+    if extended:
+        return f"extended-{dim}d-v1"
+    return DEFAULT_SPACES[dim]
