@@ -26,7 +26,6 @@ from .deps import LRU, BodyLimitMiddleware, Services
 from .errors import install_handlers
 from .jobs import JobRunner, JobStore
 from .routes import ROUTERS
-from .routes.search import LeanSearchRoute
 from .routes.ui import STATIC, swagger_dir
 from .settings import ApiSettings, load_api_settings
 from .storage import Library
@@ -103,9 +102,6 @@ def create_app(settings: ApiSettings | None = None) -> FastAPI:
     app.state.services = services
     install_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
-    # the plain GET /search first: it matches only what the documented route would accept
-    # and answers it without FastAPI's per-request machinery (see LeanSearchRoute)
-    app.router.routes.append(LeanSearchRoute())
     for router in ROUTERS:
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 from typing import Any
 
@@ -59,34 +58,15 @@ def serve(host: str | None, port: int | None, db_path: str | None, index_dir: st
     click.echo(f"shapelib serving http://{settings.host}:{settings.port}/ui "
                f"(API docs at /docs, {settings.workers} worker process"
                f"{'es' if settings.workers > 1 else ''})", err=True)
-    extra: dict[str, Any] = {}
-    board = None
-    if settings.workers > 1:  # spread keep-alive connections evenly (see api._accept)
-        import tempfile
-
-        from .._accept import BOARD_ENV, BalancedHttpToolsProtocol, create_board
-
-        fd, board = tempfile.mkstemp(prefix="shapelib-accept-", suffix=".board")
-        os.close(fd)
-        create_board(board)
-        os.environ[BOARD_ENV] = board  # the spawned workers inherit it
-        extra["http"] = BalancedHttpToolsProtocol
-    try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
-                    access_log=log_level == "debug", workers=settings.workers,
-                    factory=settings.workers > 1, **extra)
-    finally:
-        if board is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(board)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
+                access_log=log_level == "debug", workers=settings.workers,
+                factory=settings.workers > 1)
 
 
 def _worker_factory(settings: Any) -> str:
     """Prepare ``settings.workers`` processes: check and migrate the database once here (not
     in every worker at the same moment), and hand the settings to the workers through the
     environment they inherit.  Returns the import string of the app factory."""
-    import os
-
     from index import BadRequest, ShapeDB, load_settings
 
     store = load_settings(settings.db, index_dir=settings.index_dir)

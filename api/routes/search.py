@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 from typing import Annotated, Any
-from urllib.parse import parse_qsl
 
 from fastapi import APIRouter, File, Form, Query, UploadFile
 from starlette.concurrency import run_in_threadpool
-from starlette.requests import Request
-from starlette.routing import Match, Route
-from starlette.types import Scope
 
 import shapelib
 from index.errors import BadRequest
@@ -40,94 +36,17 @@ async def search_by_fit(
     label: Annotated[str | None, Query(max_length=LABEL_MAX)] = None,
 ) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
-    "label", "distance", "rank", ...}]}``; the query fit itself is left out."""
-    return await _search_response(svc.library, fit_id, k, label)
+    "label", "distance", "rank", ...}]}``; the query fit itself is left out.
 
-
-async def _search_response(lib: Any, fit_id: int, k: int, label: str | None
-                           ) -> FastJSONResponse:
-    """The body of ``GET /search`` (both routes)."""
-    # The hot path: answered on the event loop when the index is current (a fraction of a
-    # millisecond), else in a thread (it may have to catch up with SQL first).
+    Answered on the event loop when the index is current (a fraction of a millisecond), else
+    in a thread (the index may first have to catch up with SQL)."""
+    lib = svc.library
     body = lib.search_by_fit_now(fit_id, k=k, label=label)
     if body is None:
         body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label)
     _decorate(body["results"])
     # plain JSON types already, so skip FastAPI's response encoding
     return FastJSONResponse(body)
-
-
-# ----------------------------------------------------------------------------- lean path
-_SCOPE_KEY = "shapelib.search_by_fit"
-
-
-def _plain_query(scope: Scope) -> tuple[int, int, str | None] | None:
-    """``(fit_id, k, label)`` when the request is a plain ``GET /search``, else None.
-
-    Plain: method GET; the query string holds ``fit_id`` and optionally ``k`` and ``label``,
-    each once, the numbers as unsigned ASCII decimals within the route's bounds and the label
-    1 to 255 characters (decoded as Starlette decodes it), and nothing else; reads need no key
-    and no dependency is overridden (``app.dependency_overrides``).
-    Every such request is one that :func:`search_by_fit` accepts, with the same values; any
-    other (an empty label, a bad number, a key to check...) is left to it, so its validation
-    and errors stay FastAPI's.
-    """
-    if scope["method"] != "GET":
-        return None
-    app = scope.get("app")
-    svc = getattr(getattr(app, "state", None), "services", None)
-    if svc is None or svc.settings.api_key_reads or getattr(app, "dependency_overrides", None):
-        return None  # a key to check, or dependencies replaced (auth among them): FastAPI's
-    try:  # as starlette.datastructures.QueryParams parses it, but refusing malformed fields
-        pairs = parse_qsl(scope.get("query_string", b"").decode("latin-1"),
-                          keep_blank_values=True, strict_parsing=True)
-    except ValueError:
-        return None
-    got: dict[str, str] = {}
-    for key, value in pairs:
-        if key not in ("fit_id", "k", "label") or key in got:
-            return None
-        if key != "label" and not (value.isascii() and value.isdigit()):
-            return None
-        got[key] = value
-    if "fit_id" not in got or len(got["fit_id"]) > 19 or len(got.get("k", "")) > 4:
-        return None
-    fit_id, k = int(got["fit_id"]), int(got.get("k", "10"))
-    label = got.get("label")
-    if not (1 <= fit_id <= MAX_INT and 1 <= k <= K_MAX):
-        return None
-    if label is not None and not 1 <= len(label) <= LABEL_MAX:
-        return None
-    return fit_id, k, label
-
-
-class LeanSearchRoute(Route):
-    """``GET /search?fit_id=&k=&label=`` without FastAPI's per-request dependency and parameter
-    machinery (about 0.2 ms of the ~1 ms a search costs the server; the benchmark's 16
-    clients queue on it).
-
-    It matches only the plain requests of :func:`_plain_query` and answers them exactly as
-    :func:`search_by_fit` would (same body, same response class); every other request
-    falls through to that route.  Not in the OpenAPI schema: the documented route is the
-    one it stands in for.
-    """
-
-    def __init__(self) -> None:
-        super().__init__("/search", self._endpoint, methods=["GET"], include_in_schema=False)
-
-    def matches(self, scope: Scope) -> tuple[Match, Scope]:
-        match, child = super().matches(scope)
-        if match is not Match.FULL:
-            return Match.NONE, {}
-        plain = _plain_query(scope)
-        if plain is None:
-            return Match.NONE, {}
-        return Match.FULL, {**child, _SCOPE_KEY: plain}
-
-    @staticmethod
-    async def _endpoint(request: Request) -> FastJSONResponse:
-        fit_id, k, label = request.scope[_SCOPE_KEY]
-        return await _search_response(request.app.state.services.library, fit_id, k, label)
 
 
 def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,

@@ -102,7 +102,7 @@ def test_serve_workers_refuses_an_in_memory_database():
     assert "Traceback" not in out.output
 
 
-def _serve_two_workers(tmp_path, **env_extra):
+def _serve_two_workers(tmp_path):
     """``shapelib serve --workers 2`` as a real subprocess on a free loopback port, clean env:
     ``(process, port)``."""
     import os
@@ -117,7 +117,6 @@ def _serve_two_workers(tmp_path, **env_extra):
         port = sock.getsockname()[1]
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
     env["PYTHONPATH"] = str(repo)
-    env.update(env_extra)
     proc = subprocess.Popen(
         [sys.executable, "-c", "from api.cli import main; main()", "serve", "--db",
          str(tmp_path / "w.db"), "--port", str(port), "--workers", "2",
@@ -153,91 +152,6 @@ def test_serve_with_two_workers_answers(tmp_path):
     finally:
         proc.terminate()
         proc.wait(30)
-
-
-def _worker_pids(pid: int) -> list[int]:
-    from pathlib import Path
-
-    f = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(c) for c in f.read_text().split()] if f.exists() else []
-
-
-def _fd_targets(pid: int) -> list[str]:
-    import contextlib
-    import os
-
-    out = []
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        with contextlib.suppress(OSError):  # closed since the listing
-            out.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
-    return out
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not __import__("os").path.exists("/proc/net/tcp"), reason="needs Linux /proc")
-def test_serve_workers_share_keep_alive_connections_evenly(tmp_path):
-    """16 clients connecting at once to ``serve --workers 2`` end up about 8 and 8 (they were
-    11/5 in two of three trials before the accept board); the board file goes with the server."""
-    import asyncio
-    import collections
-    import glob
-    import time
-    from pathlib import Path
-
-    proc, port = _serve_two_workers(tmp_path, TMPDIR=str(tmp_path))
-    try:
-        deadline = time.monotonic() + 180
-        while True:  # both workers up, each holding the board
-            assert proc.poll() is None, "the server exited"
-            kids = _worker_pids(proc.pid)
-            boards = [k for k in kids
-                      if any(t.endswith(".board") for t in _fd_targets(k))]
-            if len(boards) >= 2:
-                break
-            assert time.monotonic() < deadline, "the workers did not start"
-            time.sleep(0.2)
-        import httpx
-
-        while True:  # and answering
-            try:
-                if httpx.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline, "the server did not answer"
-            time.sleep(0.2)
-        time.sleep(1.0)  # let the other worker finish starting too
-
-        async def connect():
-            r, w = await asyncio.open_connection("127.0.0.1", port)
-            w.write(b"GET /health HTTP/1.1\r\nHost: t\r\n\r\n")
-            await w.drain()
-            assert (await r.readline()).startswith(b"HTTP/1.1 200")
-            return r, w
-
-        async def spread():
-            conns = await asyncio.gather(*[connect() for _ in range(16)])
-            inode_of = {}
-            for kid in boards:
-                for t in _fd_targets(kid):
-                    if t.startswith("socket:["):
-                        inode_of[t[8:-1]] = kid
-            per = collections.Counter()
-            for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
-                f = line.split()
-                if int(f[1].split(":")[1], 16) == port and f[3] == "01" and f[9] in inode_of:
-                    per[inode_of[f[9]]] += 1
-            for _, w in conns:
-                w.close()
-            return per
-
-        per = asyncio.run(spread())
-        assert sum(per.values()) == 16, per
-        assert max(per.values()) <= 10 and len(per) == 2, per
-    finally:
-        proc.terminate()
-        proc.wait(30)
-    assert glob.glob(str(tmp_path / "shapelib-accept-*")) == []
 
 
 def test_internal_errors_are_500_in_the_error_shape(make_client, h, monkeypatch):
