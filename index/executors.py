@@ -11,13 +11,18 @@ Executors
 ---------
 ``local`` (default)
     ``jobs == 1``: in process.  ``jobs > 1``: ``jobs`` fits at a time, this process and a
-    ``ProcessPoolExecutor`` of ``jobs - 1`` workers (``forkserver`` start method on POSIX,
-    so no worker inherits this process's threads, locks or database connections).  This
-    process fits whatever the workers have not taken yet when it has nothing to write: it
-    works from the first input on, while the forkserver starts (importing numpy, scipy,
-    numba, trimesh and the store and loading the compiled kernels takes ~2.5 s of CPU, once:
-    the forkserver preloads them and every worker forks from it warm), and the two cores stay
-    busy without a third process.
+    ``ProcessPoolExecutor`` of ``jobs - 1`` workers.  The workers start from the standard
+    ``forkserver`` (``spawn`` where there is none), so none inherits this process's threads,
+    locks or database connections; the forkserver imports the worker's modules once
+    (:data:`WORKER_PRELOAD`) and every worker forks from it with them loaded.  Workers exit
+    when this process is gone, even after ``kill -9``.  This process fits whatever the workers
+    have not taken yet when it has nothing to write, from the first input on while the
+    workers start, so the two cores stay busy without a third process.
+
+    Like every ``multiprocessing`` worker, a worker imports the main script of this process
+    (as ``__mp_main__``): a script that calls ``ingest(jobs > 1)`` at its top level must do so
+    under ``if __name__ == "__main__":``.  Without the guard the worker refuses to ingest, and
+    the ingest fails with a :class:`~index.errors.StoreError` saying so.
 ``dask``
     A ``distributed`` cluster: the scheduler at ``scheduler`` (``tcp://host:8786``), or, when
     no address is given, a ``LocalCluster`` of ``max(jobs, 2)`` single-threaded worker
@@ -34,15 +39,16 @@ import os
 import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import ExitStack
-from multiprocessing import get_context
+from multiprocessing import current_process, get_all_start_methods, get_context
 from multiprocessing.context import BaseContext
 from typing import Any
 
 from sqlalchemy import Engine
 
-from .errors import BadRequest
-from .worker import FileTask, Prepared, init_worker, prepare
+from .errors import BadRequest, StoreError
+from .worker import FileTask, Prepared, init_pool_worker, init_worker, prepare
 
 EXECUTORS = ("local", "dask")
 #: Workers of the LocalCluster started by ``executor="dask"`` without a scheduler address.
@@ -54,10 +60,9 @@ DASK_CONNECT_TIMEOUT_S = 20
 #: instead of 8787 (``dashboard_address=None`` alone still binds 127.0.0.1:8787).
 SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
 
-#: Modules the forkserver imports before it forks any worker (then :mod:`index._forkserver`
-#: warms the core and loads this process's main script there).  Without them every worker
-#: imported the store and the core itself: ~1.2 s of CPU per worker before the core's numba
-#: kernels, ~2.5 s with them.  Modules that cannot be imported are skipped by the forkserver.
+#: Modules the forkserver imports before it forks any worker, so that workers start with the
+#: store's worker side and the core loaded (~1.2-2.5 s of CPU each otherwise).  The forkserver
+#: skips modules that cannot be imported.
 WORKER_PRELOAD = ("index.worker",)
 #: Modules a core imports on first use, preloaded too when it is the core.
 CORE_PRELOAD = {"shapelib": ("shapelib.fit", "shapelib.io", "shapelib.signature",
@@ -90,31 +95,24 @@ def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: i
 
 
 def _context(core: str) -> BaseContext:
-    """The start method of the local pool; on POSIX, starts the forkserver with the worker's
-    modules preloaded, the core warmed up and this process's main script loaded (see
-    :mod:`index._forkserver`).  Only the first start in a process decides what it holds."""
-    if os.name != "posix":
+    """The start method of the local pool: ``forkserver`` with the worker's modules preloaded
+    where the platform has it, else ``spawn``.  The preload list counts only when the
+    forkserver first starts in this process."""
+    if "forkserver" not in get_all_start_methods():
         return get_context("spawn")
-    from multiprocessing import forkserver, spawn
-
-    from ._forkserver import CORE_ENV, MAIN_ENV
-
     ctx = get_context("forkserver")
-    main = spawn.get_preparation_data("ingest").get("init_main_from_path")
-    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ()),
-                                "index._forkserver"])
-    env = {CORE_ENV: core, **({MAIN_ENV: main} if main else {})}
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        forkserver.ensure_running()  # returns once started; the preloading goes on there
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
     return ctx
+
+
+def check_main_process(jobs: int) -> None:
+    """Refuse a parallel ingest in a ``multiprocessing`` child: it is a worker importing the
+    caller's unguarded main script (see the module doc), or a nested pool."""
+    name = current_process().name
+    if jobs > 1 and name != "MainProcess":
+        raise BadRequest(f"ingest with jobs={jobs} called in the worker process {name}: a "
+                         "script that ingests with jobs > 1 must do so under "
+                         "'if __name__ == \"__main__\":' (workers import the main script)")
 
 
 def _ready(_: int) -> int:
@@ -126,17 +124,17 @@ def _pool(tasks: list[FileTask], names: list[str], *, jobs: int, engine: Engine)
     n_workers = jobs - 1
     ctx = _context(tasks[0].core)
     with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx,
-                             initializer=init_worker) as pool:
-        # Starting the workers blocks until the forkserver has imported everything; do it
-        # on a thread so that this one fits meanwhile.
+                             initializer=init_pool_worker) as pool:
+        # Starting a worker blocks until the forkserver has imported the preloaded modules;
+        # do it on a thread so that this one fits meanwhile.
         started = threading.Event()
-        failed: list[BaseException] = []
+        failed: list[Exception] = []
 
         def start() -> None:
             try:
                 for f in [pool.submit(_ready, i) for i in range(n_workers)]:
                     f.result()
-            except BaseException as exc:  # noqa: BLE001 - re-raised by the coordinator
+            except Exception as exc:  # noqa: BLE001 - re-raised by the coordinator
                 failed.append(exc)
             finally:
                 started.set()
@@ -147,6 +145,11 @@ def _pool(tasks: list[FileTask], names: list[str], *, jobs: int, engine: Engine)
             yield from _shared(tasks, names, submit=lambda t: pool.submit(prepare, t),
                                local=lambda t: prepare(t, engine), started=started,
                                failed=failed, window=4 * n_workers)
+        except BrokenProcessPool as exc:
+            raise StoreError(
+                "an ingest worker process exited unexpectedly (killed, out of memory, or it "
+                "refused to start: a script that ingests with jobs > 1 must do so under "
+                "'if __name__ == \"__main__\":')") from exc
         finally:
             starter.join()
 

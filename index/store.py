@@ -186,6 +186,8 @@ class ShapeDB:
         """
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
+        if executor == "local":
+            executors.check_main_process(jobs)
         files = expand_paths(paths)
         if names is not None and len(names) != len(files):
             raise BadRequest(f"names has {len(names)} entries for {len(files)} files")

@@ -8,7 +8,10 @@ to one thread per worker.
 from __future__ import annotations
 
 import gc
+import multiprocessing
+import multiprocessing.connection
 import os
+import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -60,16 +63,33 @@ class Prepared:
 
 
 def init_worker() -> None:
-    """Process-pool initializer: one BLAS/OpenMP thread per worker; the modules the worker
-    started with (preloaded by the forkserver) are left out of garbage collection."""
+    """Worker setup (local pool and Dask): one BLAS/OpenMP thread per worker; the modules the
+    worker started with are left out of garbage collection."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
-    # ~10^5 long-lived objects (numpy, scipy, trimesh, SQLAlchemy) that every full
-    # collection would otherwise walk again: measured ~2.5 ms of GC per 4,000-point scan
+    # ~10^5 long-lived objects (numpy, scipy, trimesh, SQLAlchemy) that every full collection
+    # would otherwise walk again (a few ms of GC per scan); this is the worker's own process
     gc.freeze()
+
+
+def init_pool_worker() -> None:
+    """Initializer of the local pool's workers: :func:`init_worker`, and exit as soon as the
+    process that started the pool is gone (after ``kill -9`` it cannot stop its workers)."""
+    init_worker()
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+    sentinel = parent.sentinel
+
+    def exit_with_parent() -> None:
+        multiprocessing.connection.wait([sentinel])  # ready when the parent has exited
+        os._exit(1)
+
+    threading.Thread(target=exit_with_parent, name="shapelib-exit-with-parent",
+                     daemon=True).start()
 
 
 @lru_cache(maxsize=4)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 from store_helpers import snapshot, write_clouds
 
+from index import ShapeDB
 from index.executors import LOCAL_AHEAD, _shared
 from index.worker import FileTask, Prepared
 
@@ -94,8 +96,6 @@ def test_a_pool_that_cannot_start_is_reported() -> None:
 
 
 def test_parallel_ingest_fits_in_this_process_and_a_worker(env: Path, backend: Any) -> None:
-    import os
-
     write_clouds(env / "warm", 2, start=100, prefix="w")
     write_clouds(env / "in", 12)
     with backend.open("w") as db:
@@ -126,3 +126,130 @@ def test_signature_dimension_conflict_stores_nothing(db: Any, tmp_path: Path,
     assert rep["failed"] == 1 and "dimension 4" in rep["items"][0]["error"]
     db.index.save()
     assert snapshot(db) == before
+
+
+# -- worker processes, as a script sees them ----------------------------------------------------
+SCRIPT = r"""
+import os, sys
+from index import ShapeDB
+print("ran", os.getpid(), flush=True)
+
+def main():
+    with ShapeDB(sys.argv[1], core="store_fakecore") as db:
+        rep = db.ingest(sys.argv[3:], jobs=2, options={"delay": float(sys.argv[2])},
+                        progress=lambda item: print("stored", os.getpid(), flush=True))
+    print("done", rep["stored"], flush=True)
+
+{call}
+"""
+
+
+def _script(tmp_path: Path, guarded: bool) -> Path:
+    call = 'if __name__ == "__main__":\n    main()' if guarded else "main()"
+    p = tmp_path / ("guarded.py" if guarded else "unguarded.py")
+    p.write_text(SCRIPT.replace("{call}", call))
+    return p
+
+
+def _popen(args: list[str], **kw: Any) -> Any:
+    import subprocess
+    import sys
+
+    from store_helpers import HERE, REPO
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
+    env["PYTHONPATH"] = f"{HERE}:{REPO}"
+    return subprocess.Popen([sys.executable, *args], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+@pytest.mark.slow
+def test_a_guarded_script_ingests_in_parallel(tmp_path: Path) -> None:
+    files = write_clouds(tmp_path / "in", 6)
+    proc = _popen([str(_script(tmp_path, True)), str(tmp_path / "g.db"), "0.05",
+                   *map(str, files)])
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    lines = out.splitlines()
+    assert lines[-1] == "done 6"
+    # the worker imported the script (the multiprocessing rule) but ran no ingest of its own
+    assert [ln for ln in lines if ln.startswith("stored")] == [f"stored {proc.pid}"] * 6
+
+
+@pytest.mark.slow
+def test_an_unguarded_script_fails_cleanly_and_its_worker_stores_nothing(
+        tmp_path: Path) -> None:
+    # 40 x 0.25 s of fits: the parent is still fitting when the worker has started (~3 s on
+    # busy cores), refused and so broken the pool
+    files = write_clouds(tmp_path / "in", 40)
+    proc = _popen([str(_script(tmp_path, False)), str(tmp_path / "u.db"), "0.25",
+                   *map(str, files)])
+    out, err = proc.communicate(timeout=300)
+    assert "BadRequest: ingest with jobs=2 called in the worker process" in err, err
+    assert proc.returncode != 0 and "done" not in out
+    assert "StoreError: an ingest worker process exited" in err and "__name__" in err, err
+    lines = out.splitlines()
+    assert len([ln for ln in lines if ln.startswith("ran")]) == 2  # the worker imported it
+    # and refused before ingesting anything: all that is stored is the parent's own work
+    stored = [ln for ln in lines if ln.startswith("stored")]
+    assert set(stored) <= {f"stored {proc.pid}"} and len(stored) < 40
+    with ShapeDB(tmp_path / "u.db", core="store_fakecore") as db:
+        assert len(db.list_fits()) == len(stored)
+
+
+def _descendants(pid: int) -> set[int]:
+    out: set[int] = set()
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            kids = Path(f"/proc/{p}/task/{p}/children").read_text().split()
+        except OSError:
+            continue
+        todo += [int(k) for k in kids if int(k) not in out]
+        out.update(int(k) for k in kids)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:  # a zombie has exited; only init can still reap it
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_workers_exit_after_kill9_of_the_ingesting_process(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    files = write_clouds(tmp_path / "in", 40)
+    proc = _popen([str(_script(tmp_path, True)), str(tmp_path / "k.db"), "0.5",
+                   *map(str, files)])
+    kids: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while True:  # a worker is up: a grandchild (script -> forkserver -> worker)
+            kids = _descendants(proc.pid)
+            direct = set(map(int, Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+                             .read_text().split()))
+            if kids - direct:
+                break
+            assert proc.poll() is None, proc.communicate()[1]
+            assert time.monotonic() < deadline, "no worker started"
+            time.sleep(0.1)
+        assert proc.stdout is not None
+        while not proc.stdout.readline().startswith("stored"):  # until it is ingesting
+            assert proc.poll() is None, proc.communicate()[1]
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        deadline = time.monotonic() + 30
+        while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [p for p in kids if _alive(p)], "processes outlived the ingest"
+    finally:
+        proc.kill()
+        for p in kids:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
