@@ -12,8 +12,6 @@ memory.  So the server keeps two :class:`~index.ShapeDB` instances on the same d
 An in-memory database (``sqlite://``) cannot be opened twice, so there one instance serves
 both and writes take the exclusive lock.
 
-Also here: the few reads the HTTP API needs that :class:`~index.ShapeDB` does not offer
-(a specimen by id, the stored points of a scan, the signature of a fit).
 """
 
 from __future__ import annotations
@@ -25,15 +23,9 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select
 
-from index import Conflict, NotFound, ShapeDB, load_settings
-from index.codec import decompress_points, signature_array
-from index.db import read_session
+from index import BadRequest, Conflict, ShapeDB, load_settings
 from index.defaults import DEFAULTS
-from index.errors import BadRequest
-from index.models import Experiment, Scan, Specimen
-from index.query import choose_space, describe, reference_config
 from index.vectors import id_selector
 
 from .settings import ApiSettings
@@ -165,10 +157,9 @@ class Library:
     def _check_label(self, name: str | None, label: str | None) -> None:
         if name is None or label is None:
             return
-        with self.writer.engine.connect() as c:
-            row = c.execute(select(Specimen.label).where(Specimen.name == name)).first()
-        if row is not None and row[0] != label:
-            raise Conflict(f"specimen {name!r} exists with label {row[0]!r}, not {label!r}")
+        exists, stored = self.writer.specimen_label(name)
+        if exists and stored != label:
+            raise Conflict(f"specimen {name!r} exists with label {stored!r}, not {label!r}")
 
     def delete_specimen(self, specimen_id: int) -> dict[str, Any]:
         with self.writing() as db:
@@ -192,59 +183,23 @@ class Library:
         return self.reader.spaces()
 
     def get_specimen(self, specimen_id: int) -> dict[str, Any]:
-        """One specimen with its scans and fits.
-
-        Raises
-        ------
-        index.NotFound
-        """
-        from index.catalog import iso
-
-        with read_session(self.reader.engine) as s:
-            sp = s.get(Specimen, int(specimen_id))
-            if sp is None:
-                raise NotFound(f"no specimen with id {specimen_id}")
-            scans = [{"id": sc.id, "sha256": sc.sha256, "n_points": sc.n_points, "dim": sc.dim,
-                      "source_name": sc.source_name, "source_format": sc.source_format,
-                      "sampling": sc.sampling, "created_at": iso(sc.created_at)}
-                     for sc in s.scalars(select(Scan).where(Scan.specimen_id == sp.id)
-                                         .order_by(Scan.id))]
-            out = {"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
-                   "created_at": iso(sp.created_at), "scans": scans}
-        out["fits"] = self.reader.list_fits(specimen_id=int(specimen_id))
-        return out
+        return self.reader.get_specimen(specimen_id)
 
     def scan_points(self, scan_id: int) -> np.ndarray:
-        """The stored points ``(n, d)`` of a scan, exactly as fitted."""
-        with read_session(self.reader.engine) as s:
-            sc = s.get(Scan, int(scan_id))
-            if sc is None:
-                raise NotFound(f"no scan with id {scan_id}")
-            return decompress_points(sc.points, sc.n_points, sc.dim, sc.points_codec)
+        return self.reader.scan_points(scan_id)
 
     def fit_signature(self, fit_id: int) -> tuple[str, np.ndarray]:
-        """Signature space and vector of a stored fit."""
-        fast = self.reader.fast
-        if fast is not None:
-            row = fast.signature(int(fit_id))
-        else:
-            with self.reader.engine.connect() as c:
-                row = c.execute(select(Experiment.signature_space, Experiment.signature)
-                                .where(Experiment.id == int(fit_id))).first()
-        if row is None:
-            raise NotFound(f"no fit with id {fit_id}")
-        return str(row[0]), signature_array(row[1])
+        return self.reader.fit_signature(fit_id)
 
     def count_fits(self) -> int:
-        with self.reader.engine.connect() as c:
-            return int(c.execute(select(func.count()).select_from(Experiment)).scalar() or 0)
+        return self.reader.count_fits()
 
     # -- search -----------------------------------------------------------------------------
     def query_config(self, *, space: str | None, dim: int | None) -> tuple[str, dict[str, Any]]:
         """Signature space for a query of ``dim``-D points and the reference fit config
         (``fit_kwargs``, ``sampling``, ``dim``) its stored fits were made with."""
-        chosen = choose_space(self.reader, space=space, point_dim=dim)
-        return chosen, reference_config(self.reader, chosen)
+        chosen = self.reader.choose_space(space=space, point_dim=dim)
+        return chosen, self.reader.reference_config(chosen)
 
     def search(self, signature: np.ndarray, *, space: str, k: int = 10,
                label: str | None = None, exclude: Sequence[int] = ()) -> list[dict[str, Any]]:
@@ -317,7 +272,7 @@ class Library:
         d2, ids = vi.search(sig[None, :], int(k) + len(excl), selector=selector)
         hits = [(i, d) for i, d in zip(ids[0].tolist(), d2[0].tolist(), strict=True)
                 if i >= 0 and i not in excl][: int(k)]
-        info = describe(self.reader, [i for i, _ in hits], epoch=(space, state[0], state[2]))
+        info = self.reader.describe([i for i, _ in hits], epoch=(space, state[0], state[2]))
         out = []
         for rank, (i, d) in enumerate(hits, start=1):
             if i in info:  # deleted since the index was synced
@@ -351,11 +306,7 @@ class Library:
             hit = self._subsets.get(key)
             if hit is not None:
                 return hit
-            stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
-                    .join(Specimen, Scan.specimen_id == Specimen.id)
-                    .where(Experiment.signature_space == space, Specimen.label == label))
-            with self.reader.engine.connect() as c:
-                ids = np.fromiter(c.execute(stmt).scalars(), np.int64)
+            ids = self.reader.fit_ids(space=space, label=label)
             out = (ids, id_selector(ids))
             with self._subset_lock:
                 while len(self._subsets) >= SUBSET_CACHE:

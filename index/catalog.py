@@ -1,13 +1,14 @@
-"""Read-only views of the store: fit summaries, full fit records, specimen pages, spaces."""
+"""Read-only views of the store: fit summaries, full fit records, specimens, scans, spaces."""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from sqlalchemy import func, select
 
-from .codec import signature_array
+from .codec import decompress_points, signature_array
 from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
@@ -108,6 +109,45 @@ def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None =
     page = [{"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
              "created_at": iso(sp.created_at), "n_fits": n} for sp, n in rows[:limit]]
     return {"specimens": page, "next_after": page[-1]["id"] if len(rows) > limit else None}
+
+
+def get_specimen(db: ShapeDB, *, specimen_id: int) -> dict[str, Any]:
+    """One specimen with its scans (without points) and the summaries of its fits."""
+    with read_session(db.engine) as s:
+        sp = s.get(Specimen, int(specimen_id))
+        if sp is None:
+            raise NotFound(f"no specimen with id {specimen_id}")
+        scans = [{"id": sc.id, "sha256": sc.sha256, "n_points": sc.n_points, "dim": sc.dim,
+                  "source_name": sc.source_name, "source_format": sc.source_format,
+                  "sampling": sc.sampling, "created_at": iso(sc.created_at)}
+                 for sc in s.scalars(select(Scan).where(Scan.specimen_id == sp.id)
+                                     .order_by(Scan.id))]
+        out = {"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
+               "created_at": iso(sp.created_at), "scans": scans}
+    out["fits"] = list_fits(db, specimen_id=int(specimen_id))
+    return out
+
+
+def specimen_label(db: ShapeDB, *, name: str) -> tuple[bool, str | None]:
+    """``(exists, label)`` of the specimen called ``name``."""
+    with db.engine.connect() as c:
+        row = c.execute(select(Specimen.label).where(Specimen.name == name)).first()
+    return (False, None) if row is None else (True, row.label)
+
+
+def scan_points(db: ShapeDB, *, scan_id: int) -> np.ndarray:
+    """The stored points ``(n, d)`` float64 of a scan, exactly as fitted."""
+    with read_session(db.engine) as s:
+        sc = s.get(Scan, int(scan_id))
+        if sc is None:
+            raise NotFound(f"no scan with id {scan_id}")
+        return decompress_points(sc.points, sc.n_points, sc.dim, sc.points_codec)
+
+
+def count_fits(db: ShapeDB) -> int:
+    """Number of stored fits (all spaces)."""
+    with db.engine.connect() as c:
+        return int(c.execute(select(func.count()).select_from(Experiment)).scalar() or 0)
 
 
 def spaces(db: ShapeDB) -> list[dict[str, Any]]:

@@ -21,23 +21,42 @@ import sqlite3
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-#: The summary row of a fit, as :func:`index.query.describe` returns it (column order).
+
+class Summary(NamedTuple):
+    """The summary row of a fit, as a search result reports it (field names are its keys)."""
+
+    fit_id: int
+    specimen_id: int
+    name: str
+    label: str | None
+    scan_id: int
+    source: str | None
+    model: str
+    signature_space: str
+    eof: float | None
+    rerun_of: int | None
+
+
+#: The SQL column of each :class:`Summary` field (``e``: experiments, ``s``: scans,
+#: ``sp``: specimens).
+SUMMARY_COLUMNS = {"fit_id": "e.id", "specimen_id": "sp.id", "name": "sp.name",
+                   "label": "sp.label", "scan_id": "s.id", "source": "s.source_name",
+                   "model": "e.model", "signature_space": "e.signature_space", "eof": "e.eof",
+                   "rerun_of": "e.rerun_of"}
 DESCRIBE_SQL = (
-    "SELECT e.id, e.model, e.signature_space, e.eof, e.rerun_of, s.id, s.source_name, sp.id, "
-    "sp.name, sp.label FROM experiments e JOIN scans s ON e.scan_id = s.id "
+    "SELECT " + ", ".join(f"{SUMMARY_COLUMNS[f]} AS {f}" for f in Summary._fields)
+    + " FROM experiments e JOIN scans s ON e.scan_id = s.id "
     "JOIN specimens sp ON s.specimen_id = sp.id WHERE e.id IN ({})")
 STATE_SQL = "SELECT uid, seq, delete_seq FROM index_state WHERE space = ?"
 ALL_STATES_SQL = "SELECT space, uid, seq, delete_seq FROM index_state ORDER BY space"
 SIGNATURE_SQL = "SELECT signature_space, signature FROM experiments WHERE id = ?"
 
 
-def row_dict(r: Sequence[Any]) -> dict[str, Any]:
-    """A :data:`DESCRIBE_SQL` row as the summary dict of a search result."""
-    return {"fit_id": r[0], "specimen_id": r[7], "name": r[8], "label": r[9], "scan_id": r[5],
-            "source": r[6], "model": r[1], "signature_space": r[2], "eof": r[3],
-            "rerun_of": r[4]}
+def row_dict(r: Summary) -> dict[str, Any]:
+    """A summary row as the dict of a search result."""
+    return r._asdict()
 
 
 class FastReads:
@@ -65,31 +84,39 @@ class FastReads:
         # check_same_thread=False only so that close() may close it; one thread uses it
         c = sqlite3.connect(self.uri, uri=True, check_same_thread=False, timeout=30.0)
         c.execute("PRAGMA query_only = ON")
+        c.row_factory = sqlite3.Row  # columns by name
         with self._lock:
             self._all.append(c)
             self._local.conn = (self._generation, c)
         return c
 
-    def one(self, sql: str, args: Sequence[Any]) -> Any:
+    def one(self, sql: str, args: Sequence[Any]) -> sqlite3.Row | None:
         return self._conn().execute(sql, tuple(args)).fetchone()
 
-    def all(self, sql: str, args: Sequence[Any]) -> list[Any]:
+    def all(self, sql: str, args: Sequence[Any]) -> list[sqlite3.Row]:
         return self._conn().execute(sql, tuple(args)).fetchall()
 
     def state(self, space: str) -> tuple[str, int, int] | None:
         """``(uid, seq, delete_seq)`` of ``space``'s ``index_state`` row, or ``None``."""
         row = self.one(STATE_SQL, (space,))
-        return None if row is None else (row[0], int(row[1]), int(row[2]))
+        return None if row is None else (row["uid"], int(row["seq"]), int(row["delete_seq"]))
+
+    def all_states(self) -> list[tuple[str, str, int, int]]:
+        """``(space, uid, seq, delete_seq)`` of every ``index_state`` row, by space."""
+        return [(r["space"], r["uid"], int(r["seq"]), int(r["delete_seq"]))
+                for r in self.all(ALL_STATES_SQL, ())]
 
     def signature(self, fit_id: int) -> tuple[str, bytes] | None:
         """``(signature space, signature bytes)`` of a stored fit, or ``None``."""
-        return self.one(SIGNATURE_SQL, (int(fit_id),))
+        row = self.one(SIGNATURE_SQL, (int(fit_id),))
+        return None if row is None else (row["signature_space"], row["signature"])
 
-    def describe(self, ids: Sequence[int]) -> list[Any]:
-        """:data:`DESCRIBE_SQL` rows of ``ids`` (any order; missing ids are absent)."""
+    def describe(self, ids: Sequence[int]) -> list[Summary]:
+        """Summary rows of ``ids`` (any order; missing ids are absent)."""
         if not ids:
             return []
-        return self.all(DESCRIBE_SQL.format(",".join("?" * len(ids))), [int(i) for i in ids])
+        rows = self.all(DESCRIBE_SQL.format(",".join("?" * len(ids))), [int(i) for i in ids])
+        return [Summary(**{f: r[f] for f in Summary._fields}) for r in rows]
 
     def close(self) -> None:
         """Close every thread's connection (like an engine's ``dispose``: a later use opens a
@@ -162,4 +189,5 @@ class Memo:
             self._d[key] = value
 
 
-__all__ = ["ALL_STATES_SQL", "DESCRIBE_SQL", "FastReads", "Memo", "RowCache", "row_dict"]
+__all__ = ["DESCRIBE_SQL", "SUMMARY_COLUMNS", "FastReads", "Memo", "RowCache", "Summary",
+           "row_dict"]

@@ -128,10 +128,10 @@ def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,
                          .where(Scan.specimen_id == spec.id)).all()
         n_scans = s.scalar(select(func.count()).select_from(Scan)
                            .where(Scan.specimen_id == spec.id))
-        per_space = Counter(sp for _, sp in rows)
+        per_space = Counter(r.signature_space for r in rows)
         for sp, n in per_space.items():
             bump_state(s, space=sp, dim=0, version=0, deleted=True, count=n)
-        fit_ids = [r[0] for r in rows]
+        fit_ids = [r.id for r in rows]
         # Children first: do not rely on the backend's ON DELETE CASCADE being enabled.
         scan_ids = select(Scan.id).where(Scan.specimen_id == spec.id)
         s.execute(delete(Experiment).where(Experiment.scan_id.in_(scan_ids),

@@ -21,7 +21,7 @@ from .codec import canonical_points, signature_array
 from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
-from .fastread import ALL_STATES_SQL, row_dict
+from .fastread import Summary, row_dict
 from .models import Experiment, IndexState, Scan, Specimen
 from .records import load_core, signature_in
 
@@ -56,14 +56,15 @@ def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
 def _reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
     with read_session(db.engine) as s:
         row = s.execute(
-            select(Experiment.dedup_key, func.count().label("n"), func.max(Experiment.id))
+            select(Experiment.dedup_key, func.count().label("n"),
+                   func.max(Experiment.id).label("last_id"))
             .where(Experiment.signature_space == space, Experiment.dedup_key.is_not(None))
             .group_by(Experiment.dedup_key).order_by(func.count().desc(), Experiment.dedup_key)
             .limit(1)
         ).first()
         if row is None:
             raise NotFound(f"no original fits in signature space {space!r}")
-        exp = s.get(Experiment, row[2])
+        exp = s.get(Experiment, row.last_id)
         assert exp is not None
         scan = s.get(Scan, exp.scan_id)
         assert scan is not None
@@ -74,12 +75,11 @@ def _reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
 def _all_states(db: ShapeDB) -> tuple[tuple[str, str, int, int], ...]:
     """``(space, uid, seq, delete_seq)`` of every space, by name."""
     if db.fast is not None:
-        rows = db.fast.all(ALL_STATES_SQL, ())
-    else:
-        with db.engine.connect() as c:
-            rows = list(c.execute(select(IndexState.space, IndexState.uid, IndexState.seq,
-                                         IndexState.delete_seq).order_by(IndexState.space)))
-    return tuple((r[0], r[1], int(r[2]), int(r[3])) for r in rows)
+        return tuple(db.fast.all_states())
+    with db.engine.connect() as c:
+        rows = c.execute(select(IndexState.space, IndexState.uid, IndexState.seq,
+                                IndexState.delete_seq).order_by(IndexState.space))
+        return tuple((r.space, r.uid, int(r.seq), int(r.delete_seq)) for r in rows)
 
 
 def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> str:
@@ -89,7 +89,7 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
     ``db.memo`` while no space's index state changes.
     """
     states = _all_states(db)
-    names = [st[0] for st in states]
+    names = [space_name for space_name, *_ in states]
     if space is not None:
         if space not in names:
             raise NotFound(f"no fits in signature space {space!r}")
@@ -115,10 +115,10 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
     return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
 
 
-def _candidates(db: ShapeDB, *, space: str, label: str | None,
-                where: dict[str, str] | None) -> np.ndarray | None:
-    if label is None and not where:
-        return None
+def fit_ids(db: ShapeDB, *, space: str, label: str | None = None,
+            where: dict[str, str] | None = None) -> np.ndarray:
+    """Ids (int64) of the fits in ``space`` whose specimen has ``label`` and the ``where``
+    metadata values."""
     stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
             .join(Specimen, Scan.specimen_id == Specimen.id)
             .where(Experiment.signature_space == space))
@@ -126,8 +126,22 @@ def _candidates(db: ShapeDB, *, space: str, label: str | None,
         stmt = stmt.where(Specimen.label == label)
     for key, value in (where or {}).items():
         stmt = stmt.where(Specimen.meta[key].as_string() == str(value))
-    with read_session(db.engine) as s:
-        return np.fromiter(s.scalars(stmt), np.int64)
+    with db.engine.connect() as c:
+        return np.fromiter(c.execute(stmt).scalars(), np.int64)
+
+
+def fit_signature(db: ShapeDB, fit_id: int) -> tuple[str, np.ndarray]:
+    """``(signature space, signature (dim,) float32)`` of a stored fit."""
+    if db.fast is not None:
+        row = db.fast.signature(int(fit_id))
+    else:
+        with db.engine.connect() as c:
+            found = c.execute(select(Experiment.signature_space, Experiment.signature)
+                              .where(Experiment.id == int(fit_id))).first()
+        row = None if found is None else (found.signature_space, found.signature)
+    if row is None:
+        raise NotFound(f"no fit with id {fit_id}")
+    return str(row[0]), signature_array(row[1])
 
 
 def describe(db: ShapeDB, ids: list[int], *,
@@ -143,7 +157,7 @@ def describe(db: ShapeDB, ids: list[int], *,
     if epoch is not None and db.rows.capacity > 0:
         cached = db.rows.rows(epoch[0], (epoch[1], epoch[2]))
     missing = [i for i in ids if i not in cached]
-    new = {r[0]: _compact(r) for r in _describe_rows(db, missing)} if missing else {}
+    new = {r.fit_id: _compact(r) for r in _describe_rows(db, missing)} if missing else {}
     if new and epoch is not None:
         db.rows.put(cached, new)
     out = {}
@@ -154,27 +168,31 @@ def describe(db: ShapeDB, ids: list[int], *,
     return out
 
 
-def _compact(r: Any) -> tuple[Any, ...]:
+def _compact(r: Summary) -> Summary:
     """A row to keep: repeated strings (model, space, label) shared, not copied per row."""
-    return (r[0], _intern(r[1]), _intern(r[2]), r[3], r[4], r[5], r[6], r[7], r[8],
-            _intern(r[9]))
+    return r._replace(model=_intern(r.model), signature_space=_intern(r.signature_space),
+                      label=_intern(r.label))
 
 
 def _intern(v: Any) -> Any:
     return sys.intern(v) if isinstance(v, str) else v
 
 
-def _describe_rows(db: ShapeDB, ids: list[int]) -> list[Any]:
+_SUMMARY_COLUMNS = {"fit_id": Experiment.id, "specimen_id": Specimen.id, "name": Specimen.name,
+                    "label": Specimen.label, "scan_id": Scan.id, "source": Scan.source_name,
+                    "model": Experiment.model, "signature_space": Experiment.signature_space,
+                    "eof": Experiment.eof, "rerun_of": Experiment.rerun_of}
+
+
+def _describe_rows(db: ShapeDB, ids: list[int]) -> list[Summary]:
     if db.fast is not None:
         return db.fast.describe(ids)
-    stmt = (select(Experiment.id, Experiment.model, Experiment.signature_space, Experiment.eof,
-                   Experiment.rerun_of, Scan.id, Scan.source_name, Specimen.id, Specimen.name,
-                   Specimen.label)
+    stmt = (select(*(_SUMMARY_COLUMNS[f].label(f) for f in Summary._fields))
             .join(Scan, Experiment.scan_id == Scan.id)
             .join(Specimen, Scan.specimen_id == Specimen.id)
             .where(Experiment.id.in_(ids)))
     with db.engine.connect() as c:
-        return list(c.execute(stmt).all())
+        return [Summary(**r._mapping) for r in c.execute(stmt)]
 
 
 def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
@@ -187,7 +205,8 @@ def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
     sig = np.asarray(signature, np.float32).ravel()
     if sig.size != vi.dim or not np.all(np.isfinite(sig)):
         raise BadRequest(f"signature must be {vi.dim} finite numbers for space {space!r}")
-    subset = _candidates(db, space=space, label=label, where=where)
+    subset = (fit_ids(db, space=space, label=label, where=where)
+              if label is not None or where else None)
     excl = {int(e) for e in exclude}
     if subset is not None:
         subset = subset[~np.isin(subset, list(excl))] if excl else subset
@@ -225,13 +244,10 @@ def query(
         raise BadRequest("give exactly one of path, points or fit_id")
     q: dict[str, Any]
     if fit_id is not None:
-        with read_session(db.engine) as s:
-            exp = s.get(Experiment, int(fit_id))
-            if exp is None:
-                raise NotFound(f"no fit with id {fit_id}")
-            if space is not None and space != exp.signature_space:
-                raise BadRequest(f"fit {fit_id} is in space {exp.signature_space!r}, not {space!r}")
-            space, sig = exp.signature_space, signature_array(exp.signature)
+        fit_space, sig = fit_signature(db, int(fit_id))
+        if space is not None and space != fit_space:
+            raise BadRequest(f"fit {fit_id} is in space {fit_space!r}, not {space!r}")
+        space = fit_space
         q = {"fit_id": int(fit_id)}
         results = query_vector(db, sig, space=space, k=k, label=label, where=where,
                                exclude=[int(fit_id)])

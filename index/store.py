@@ -398,6 +398,44 @@ class ShapeDB:
         """Signature spaces with fits, their dimension, count and index type."""
         return catalog.spaces(self)
 
+    def get_specimen(self, specimen_id: int) -> dict[str, Any]:
+        """One specimen with its scans and fits; see :func:`index.catalog.get_specimen`."""
+        return catalog.get_specimen(self, specimen_id=specimen_id)
+
+    def specimen_label(self, name: str) -> tuple[bool, str | None]:
+        """``(exists, label)`` of the specimen called ``name``."""
+        return catalog.specimen_label(self, name=name)
+
+    def scan_points(self, scan_id: int) -> np.ndarray:
+        """The stored points ``(n, d)`` float64 of a scan, exactly as fitted."""
+        return catalog.scan_points(self, scan_id=scan_id)
+
+    def count_fits(self) -> int:
+        """Number of stored fits."""
+        return catalog.count_fits(self)
+
+    def fit_signature(self, fit_id: int) -> tuple[str, np.ndarray]:
+        """Signature space and vector ``(dim,)`` float32 of a stored fit."""
+        return query.fit_signature(self, fit_id)
+
+    def fit_ids(self, *, space: str, label: str | None = None,
+                where: dict[str, str] | None = None) -> np.ndarray:
+        """Ids of the fits of ``space`` filtered by specimen label and metadata."""
+        return query.fit_ids(self, space=space, label=label, where=where)
+
+    def choose_space(self, *, space: str | None = None, point_dim: int | None = None) -> str:
+        """The space a query searches; see :func:`index.query.choose_space`."""
+        return query.choose_space(self, space=space, point_dim=point_dim)
+
+    def reference_config(self, space: str) -> dict[str, Any]:
+        """Fit kwargs and sampling of most stored fits of ``space`` (queries use them)."""
+        return query.reference_config(self, space)
+
+    def describe(self, ids: list[int], *,
+                 epoch: tuple[str, str, int] | None = None) -> dict[int, dict[str, Any]]:
+        """Summary rows of fits by id; see :func:`index.query.describe`."""
+        return query.describe(self, ids, epoch=epoch)
+
     def export(self, path: str | os.PathLike[str], *, label: str | None = None) -> dict[str, Any]:
         """Write specimens, scans (points) and fits as JSON lines; see :mod:`index.exchange`."""
         return exchange.export(self, path=path, label=label)

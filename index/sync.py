@@ -72,12 +72,12 @@ def _vectors(session: Session, space: str, dim: int, where: Any) -> tuple[np.nda
         select(Experiment.id, Experiment.signature)
         .where(Experiment.signature_space == space, where).order_by(Experiment.id)
     ).all()
-    ids = np.fromiter((r[0] for r in rows), np.int64, len(rows))
+    ids = np.fromiter((r.id for r in rows), np.int64, len(rows))
     vecs = np.zeros((len(rows), dim), np.float32)
     for i, r in enumerate(rows):
-        v = signature_array(r[1])
+        v = signature_array(r.signature)
         if v.size != dim:
-            raise IndexCorrupt(f"experiment {r[0]} has a signature of length {v.size}, not {dim}")
+            raise IndexCorrupt(f"experiment {r.id} has a signature of length {v.size}, not {dim}")
         vecs[i] = v
     return ids, vecs
 
@@ -126,7 +126,7 @@ class IndexManager:
         with self.engine.connect() as c:
             row = c.execute(select(IndexState.uid, IndexState.seq, IndexState.delete_seq)
                             .where(IndexState.space == space)).first()
-        return None if row is None else (row[0], int(row[1]), int(row[2]))
+        return None if row is None else (row.uid, int(row.seq), int(row.delete_seq))
 
     @staticmethod
     def current(vi: VectorIndex, state: tuple[str, int, int] | None) -> bool:
