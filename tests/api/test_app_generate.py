@@ -45,7 +45,8 @@ def test_generate_bad_parameters_are_422(client, h, params, word):
 
 
 def test_outline_from_image(client, h):
-    pytest.importorskip("skimage")
+    pytest.importorskip("skimage", reason="the image extra (scikit-image) is not installed")
+    pytest.importorskip("matplotlib", reason="the plot extra (matplotlib) is not installed")
     from matplotlib.image import imsave
 
     img = np.full((80, 120), 255, np.uint8)

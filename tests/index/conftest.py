@@ -24,7 +24,6 @@ from store_helpers import (  # noqa: E402
     PG_URL,
     REPO,
     Backend,
-    _import_cli,
 )
 
 
@@ -63,8 +62,7 @@ def db(backend: Backend) -> Any:
 def cli_runner() -> Any:
     from click.testing import CliRunner
 
-    _import_cli()
-    import api.cli.db_cmds  # noqa: F401
+    import api.cli  # noqa: F401  (registers every command)
     from api.cli.common import cli
 
     runner = CliRunner()

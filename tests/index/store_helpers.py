@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
-import types
 import uuid
 from pathlib import Path
 from typing import Any
@@ -24,31 +23,6 @@ if str(HERE) not in sys.path:  # the fake core must be importable by worker proc
     sys.path.insert(0, str(HERE))
 
 FAKE = "store_fakecore"
-
-
-def _import_cli() -> None:
-    # api.cli imports the fit commands of the core; until they exist, stand in for them so the
-    # storage commands can be tested alone.
-    try:
-        import api.cli  # noqa: F401
-    except ImportError as exc:
-        if "fit_cmds" not in str(exc):
-            raise
-        for name in [m for m in sys.modules if m == "api.cli" or m.startswith("api.cli.")]:
-            del sys.modules[name]
-        sys.modules["api.cli.fit_cmds"] = types.ModuleType("api.cli.fit_cmds")
-        import api.cli  # noqa: F401
-
-
-def real_core_ready() -> bool:
-    """True when shapelib implements the whole contract the store needs."""
-    try:
-        import shapelib
-
-        shapelib.signature_spaces()
-        return hasattr(shapelib, "fit") and hasattr(shapelib, "load_points_info")
-    except (ImportError, AttributeError):
-        return False
 
 
 #: URL of a PostgreSQL database whose role may create databases (unset: SQLite only).

@@ -17,7 +17,8 @@ from store_helpers import write_clouds
 from index import BadRequest
 from index.executors import SCHEDULER_KWARGS
 
-distributed = pytest.importorskip("distributed")
+distributed = pytest.importorskip(
+    "distributed", reason="the dask extra (dask[distributed]) is not installed")
 
 
 @pytest.fixture(scope="module")

@@ -6,13 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from store_helpers import REPO, real_core_ready
+from store_helpers import REPO
 
 from index import ShapeDB
 from index.demo import build_library
 from index.errors import BadRequest
 
-pytestmark = pytest.mark.skipif(not real_core_ready(), reason="shapelib core incomplete")
 DATA = REPO.parent / "shared" / "data"
 
 
