@@ -54,22 +54,18 @@ def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
 
 
 def _reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
-    with read_session(db.engine) as s:
-        row = s.execute(
-            select(Experiment.dedup_key, func.count().label("n"),
-                   func.max(Experiment.id).label("last_id"))
-            .where(Experiment.signature_space == space, Experiment.dedup_key.is_not(None))
-            .group_by(Experiment.dedup_key).order_by(func.count().desc(), Experiment.dedup_key)
-            .limit(1)
-        ).first()
-        if row is None:
-            raise NotFound(f"no original fits in signature space {space!r}")
-        exp = s.get(Experiment, row.last_id)
-        assert exp is not None
-        scan = s.get(Scan, exp.scan_id)
-        assert scan is not None
-        return {"fit_kwargs": dict(exp.fit_kwargs), "sampling": dict(scan.sampling),
-                "dim": scan.dim}
+    # the newest fit of the most common dedup key (model, options, seed) of the space
+    newest = (select(func.max(Experiment.id))
+              .where(Experiment.signature_space == space, Experiment.dedup_key.is_not(None))
+              .group_by(Experiment.dedup_key)
+              .order_by(func.count().desc(), Experiment.dedup_key).limit(1).scalar_subquery())
+    with db.engine.connect() as c:
+        row = c.execute(select(Experiment.fit_kwargs, Scan.sampling, Scan.dim)
+                        .join(Scan, Experiment.scan_id == Scan.id)
+                        .where(Experiment.id == newest)).first()
+    if row is None:
+        raise NotFound(f"no original fits in signature space {space!r}")
+    return {"fit_kwargs": dict(row.fit_kwargs), "sampling": dict(row.sampling), "dim": row.dim}
 
 
 def _all_states(db: ShapeDB) -> tuple[tuple[str, str, int, int], ...]:
