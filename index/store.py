@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import CursorResult, bindparam, insert, select
-from sqlalchemy.exc import DatabaseError, IntegrityError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
 from . import catalog, exchange, executors, maintenance, query
@@ -93,13 +93,17 @@ class ShapeDB:
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
-        except Exception as exc:  # noqa: BLE001 - SQLAlchemy raises ArgumentError on bad URLs
+        except (ArgumentError, ValueError) as exc:  # make_url's errors on a bad URL
             raise BadRequest(f"invalid database {url!r}: {exc}") from None
         path = self.settings.sqlite_path
         if path is not None and not path.parent.is_dir():
             raise BadRequest(f"directory of database {path} does not exist")
         self.core = core or self.settings.core
-        self.engine = make_engine(self.settings.url, busy_timeout_s=self.settings.busy_timeout_s)
+        try:
+            self.engine = make_engine(self.settings.url,
+                                      busy_timeout_s=self.settings.busy_timeout_s)
+        except ArgumentError as exc:  # an unknown dialect or driver
+            raise BadRequest(f"invalid database {self.settings.url!r}: {exc}") from None
         try:
             self.revision = ensure_schema(self.engine, upgrade=upgrade)
         except (OperationalError, DatabaseError) as exc:

@@ -48,3 +48,8 @@ def test_memory_database() -> None:
         item = db.ingest_points(np.random.default_rng(0).standard_normal((50, 3)), name="m")
         assert item["status"] == "stored"
         assert db.check()["ok"]
+
+
+def test_an_unknown_database_dialect_is_a_bad_request() -> None:
+    with pytest.raises(BadRequest, match="invalid database 'foo://'.*foo"):
+        ShapeDB("foo://")
