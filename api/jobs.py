@@ -90,11 +90,12 @@ class JobStore:
         self._conn = sqlite3.connect(":memory:" if path is None else str(path),
                                      check_same_thread=False, isolation_level=None,
                                      timeout=30.0)
+        self._conn.row_factory = sqlite3.Row  # columns by name
         with self._lock:
             if path is not None:
                 self._conn.execute("PRAGMA journal_mode = WAL")
             self._conn.executescript(_SCHEMA)
-            cols = {r[1] for r in self._conn.execute("PRAGMA table_info(jobs)")}
+            cols = {r["name"] for r in self._conn.execute("PRAGMA table_info(jobs)")}
             if "runner" not in cols:  # a jobs file written before runners had ids
                 self._conn.execute("ALTER TABLE jobs ADD COLUMN runner TEXT")
 
@@ -129,11 +130,13 @@ class JobStore:
                 "progress, result, error, attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
         if row is None:
             raise NotFound(f"no job with id {job_id}")
-        return {"job_id": row[0], "kind": row[1], "status": row[2], "created_at": row[3],
-                "updated_at": row[4], "request": json.loads(row[5]), "n_points": row[6],
-                "dim": row[7], "progress": json.loads(row[8] or "{}"),
-                "result": json.loads(row[9]) if row[9] else None,
-                "error": json.loads(row[10]) if row[10] else None, "attempts": row[11]}
+        return {"job_id": row["id"], "kind": row["kind"], "status": row["status"],
+                "created_at": row["created_at"], "updated_at": row["updated_at"],
+                "request": json.loads(row["request"]), "n_points": row["n_points"],
+                "dim": row["dim"], "progress": json.loads(row["progress"] or "{}"),
+                "result": json.loads(row["result"]) if row["result"] else None,
+                "error": json.loads(row["error"]) if row["error"] else None,
+                "attempts": row["attempts"]}
 
     def points(self, job_id: str) -> np.ndarray:
         with self._lock:
@@ -141,7 +144,8 @@ class JobStore:
                                      (job_id,)).fetchone()
         if row is None:
             raise NotFound(f"no job with id {job_id}")
-        return np.frombuffer(zlib.decompress(row[2]), "<f8").reshape(row[0], row[1]).copy()
+        return (np.frombuffer(zlib.decompress(row["points"]), "<f8")
+                .reshape(row["n_points"], row["dim"]).copy())
 
     def update(self, job_id: str, **fields: Any) -> None:
         """Set ``status``, ``progress``, ``result`` or ``error`` (JSON-encoded here)."""
@@ -162,7 +166,7 @@ class JobStore:
         with self._lock:
             rows = self._conn.execute("SELECT id, runner FROM jobs WHERE status IN "
                                       "('queued', 'running') ORDER BY created_at").fetchall()
-        return [(r[0], r[1]) for r in rows]
+        return [(r["id"], r["runner"]) for r in rows]
 
     def claim(self, job_id: str, old: str | None, new: str) -> bool:
         """Make ``new`` the owner of an unfinished job still owned by ``old`` (atomic)."""
