@@ -1,0 +1,44 @@
+"""numba decorators shared by the kernel modules (plain functions when numba is missing)."""
+
+from __future__ import annotations
+
+import os
+
+from ..defaults import TOL
+
+try:  # numba is a core dependency; the numpy path covers platforms without wheels
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    numba = None  # type: ignore[assignment]
+    HAVE_NUMBA = False
+
+TINY = TOL.tiny
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are in use (numba present, not switched off)."""
+    return HAVE_NUMBA and os.environ.get("SHAPELIB_KERNELS", "numba").lower() != "numpy"
+
+
+def jit(f):  # type: ignore[no-untyped-def]
+    """A compiled entry point or helper (cached machine code, no GIL)."""
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(f)
+
+
+def jit_fast(f):  # type: ignore[no-untyped-def]
+    """:func:`jit` allowing reassociation (for reductions LLVM should vectorise)."""
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy",
+                      fastmath={"reassoc", "contract", "nsz"})(f)
+
+
+def inline(f):  # type: ignore[no-untyped-def]
+    """A helper inlined into its callers (so their point loops stay vectorisable)."""
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(f)

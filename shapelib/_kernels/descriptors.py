@@ -1,0 +1,129 @@
+"""Compiled helpers of the descriptors and the noise estimate (no EOF involved)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+
+
+@jit
+def harmonic_power(u, g, lmax, weight, out):  # type: ignore[no-untyped-def]
+    """Spherical-harmonic power of weighted directions (the kernel of
+    :func:`shapelib.descriptors.harmonic_energies`).
+
+    ``out[k, l - 1] += sum_m weight[l, m] |sum_i g[i, k] Pbar_l^m(u_iz) (u_ix + i u_iy)^m|^2``
+    for ``l = 1..lmax``, ``m = 0..l``, with ``Pbar`` the sign-free associated-Legendre
+    polynomials of the numpy implementation (same recurrences), one pass over the points.
+    u (N, 3), g (N, K), weight (lmax + 1, lmax + 1), out (K, lmax).
+    """
+    n = u.shape[0]
+    nk = g.shape[1]
+    sre = np.zeros((nk, lmax + 1, lmax + 1))
+    sim = np.zeros((nk, lmax + 1, lmax + 1))
+    for i in range(n):
+        z = u[i, 2]
+        cx = u[i, 0]
+        cy = u[i, 1]
+        pmm = 1.0
+        cre = 1.0
+        cim = 0.0
+        for m in range(lmax + 1):
+            if m > 0:
+                pmm *= 2 * m - 1
+                cre, cim = cre * cx - cim * cy, cre * cy + cim * cx
+            prev = 0.0
+            cur = pmm
+            for deg in range(m, lmax + 1):
+                if deg > m:
+                    prev, cur = cur, ((2 * deg - 1) * z * cur - (deg + m - 1) * prev) / (deg - m)
+                if deg == 0:
+                    continue
+                vr = cur * cre
+                vi = cur * cim
+                for k in range(nk):
+                    sre[k, deg, m] += g[i, k] * vr
+                    sim[k, deg, m] += g[i, k] * vi
+    for k in range(nk):
+        for deg in range(1, lmax + 1):
+            acc = 0.0
+            for m in range(deg + 1):
+                acc += weight[deg, m] * (sre[k, deg, m] ** 2 + sim[k, deg, m] ** 2)
+            out[k, deg - 1] += acc
+
+
+@jit
+def plane_variance(x, nb, out):  # type: ignore[no-untyped-def]
+    """Smallest covariance eigenvalue of each neighbourhood (the kernel of
+    :func:`shapelib.fit_lsq.local_noise`).
+
+    ``out[i]`` = smallest eigenvalue of the covariance (divided by k) of the points
+    ``x[nb[i, :]]``: the mean squared distance of the k neighbours to their best-fit plane
+    (line in 2D).  Closed form: the quadratic's root in 2D, the trigonometric solution of the
+    characteristic cubic in 3D, accurate to rounding (~1e-15 of the largest eigenvalue) except
+    where the two smallest eigenvalues coincide (neighbours on a line), where the cubic's
+    double root costs half the digits (~1e-8 of the largest): a noise estimate of 1e-4 of the
+    neighbourhood's size at worst, far below any noise the estimate is compared with.
+    x (N, d) with d in {2, 3}, nb (M, k) int, out (M,).
+    """
+    d = x.shape[1]
+    k = nb.shape[1]
+    for i in range(nb.shape[0]):
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for j in range(k):
+            p = nb[i, j]
+            m0 += x[p, 0]
+            m1 += x[p, 1]
+            if d == 3:
+                m2 += x[p, 2]
+        m0 /= k
+        m1 /= k
+        m2 /= k
+        c00 = 0.0
+        c01 = 0.0
+        c02 = 0.0
+        c11 = 0.0
+        c12 = 0.0
+        c22 = 0.0
+        for j in range(k):
+            p = nb[i, j]
+            a = x[p, 0] - m0
+            b = x[p, 1] - m1
+            c00 += a * a
+            c01 += a * b
+            c11 += b * b
+            if d == 3:
+                c = x[p, 2] - m2
+                c02 += a * c
+                c12 += b * c
+                c22 += c * c
+        c00 /= k
+        c01 /= k
+        c02 /= k
+        c11 /= k
+        c12 /= k
+        c22 /= k
+        if d == 2:
+            h = 0.5 * (c00 - c11)
+            out[i] = 0.5 * (c00 + c11) - math.sqrt(h * h + c01 * c01)
+            continue
+        q = (c00 + c11 + c22) / 3.0
+        p1 = c01 * c01 + c02 * c02 + c12 * c12
+        a00 = c00 - q
+        a11 = c11 - q
+        a22 = c22 - q
+        p2 = a00 * a00 + a11 * a11 + a22 * a22 + 2.0 * p1
+        if p2 <= 0.0:  # a multiple of the identity
+            out[i] = q
+            continue
+        pp = math.sqrt(p2 / 6.0)
+        det = (a00 * (a11 * a22 - c12 * c12) - c01 * (c01 * a22 - c12 * c02)
+               + c02 * (c01 * c12 - a11 * c02))
+        r = 0.5 * det / (pp * pp * pp)
+        r = min(max(r, -1.0), 1.0)
+        phi = math.acos(r) / 3.0
+        out[i] = q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
