@@ -137,3 +137,60 @@ class Tolerances:
 
 
 TOL = Tolerances()
+
+
+@dataclass(frozen=True)
+class ExtendedDefaults:
+    """Defaults of the progressive extended fit (one documented place).
+
+    Attributes
+    ----------
+    control_points : (int, int)
+        Minimum and maximum control values per exponent function.
+    rel_tol : float
+        A level "improves" when the EOF drops by at least this fraction.  Measured: on 4,000
+        points with 0.5% noise the EOF gain of a level that adds no shape is below 0.3%.
+    patience : int
+        Consecutive non-improving levels before stopping.  Levels are not nested (p and p + 1
+        equally spaced knots), so one level can miss and the next one recover.
+    level_max_nfev : int
+        LM evaluation budget of each level.
+    ga_population, ga_generations : int
+        GA settings of each level (optimizer "ga" / "hybrid").
+    ga_points : int
+        Subsample used by the GA objective.
+    size_max : float
+        Largest semi-axis in the normalised frame (unit RMS radius).  Exponents stay below 2,
+        so the surface passes through ``(+-a1, 0, 0)`` etc. and a good fit has every semi-axis
+        within the cloud's reach; without the bound a poorly fitting cloud (several parts) can
+        drift to slabs hundreds of times its size.
+    frame_levels : int
+        3D: levels that every starting frame (:func:`_frames`) runs before only the best one
+        goes on.  The wrong frame shows by then; measured on the 3D benchmark shapes: the same
+        errors as running every frame to the end at about 0.65x the time.  2D frames differ
+        in the knots' phase, which matters at every level (pruning after two levels raised
+        the mean Momocs contour error at p = 10 from 0.051 to 0.052 and at p = 6 from 0.060
+        to 0.065), and 2D levels are cheap, so both run to the end.
+    turn_ratio : float
+        3D: equatorial semi-axes closer than this ratio leave the frame's orientation about
+        its latitude axis ill-determined; :func:`_frames` then adds starts turned by +-pi/4.
+    level_points : int
+        Points (a seeded subsample) each level is fitted on; the chosen level is then polished
+        on every point.  Measured on 4,000-point clouds: the same final error as fitting every
+        level on all points, at about a third of the time.
+    """
+
+    control_points: tuple[int, int] = (1, 10)
+    rel_tol: float = 0.01
+    patience: int = 2
+    level_max_nfev: int = 60
+    ga_population: int = 32
+    ga_generations: int = 40
+    ga_points: int = 600
+    level_points: int = 1000
+    turn_ratio: float = 1.1
+    frame_levels: int = 2
+    size_max: float = 4.0
+
+
+EXT = ExtendedDefaults()

@@ -1,0 +1,248 @@
+"""The least-squares problem of an extended model on fixed data, and its bounded polish.
+
+:class:`ExtendedProblem` evaluates the residuals and the analytic Jacobian (through the
+exponent splines) of every EOF of :mod:`shapelib.eof` and, in 2D, of ``"orthogonal"``: the
+signed distance to the nearest curve point (:mod:`shapelib.contour`).  :func:`polish_ext`
+refines a parameter vector by :func:`scipy.optimize.least_squares` (``trf``).
+
+Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3)]`` (rotation
+``R0 exp(v)``); 2D: ``[ln a (2), c (p), phi, t (2)]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .contour import orthogonal_residuals
+from .defaults import EXT, TOL
+from .eof import EOF_NAMES, check_eof
+from .errors import InvalidParameterError
+from .extended import ExtendedParams, log_implicit_ext
+from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
+
+#: EOFs of the extended fit: those of :mod:`shapelib.eof` and, in 2D, ``"orthogonal"``, the
+#: signed distance from each point to the nearest curve point (:mod:`shapelib.contour`).
+EXT_EOF_NAMES = (*EOF_NAMES, "orthogonal")
+
+
+def check_ext_eof(name: str | None, dim: int) -> str:
+    """Validate the EOF of an extended fit; ``None`` gives the default (3D ``"eof3"``, 2D
+    ``"orthogonal"``)."""
+    if name is None:
+        return "eof3" if dim == 3 else "orthogonal"
+    key = str(name).lower()
+    if key == "orthogonal":
+        if dim != 2:
+            raise InvalidParameterError("eof 'orthogonal' is defined for 2D (extended "
+                                        "superellipse) fits only")
+        return key
+    if key not in EXT_EOF_NAMES:
+        raise InvalidParameterError(f"eof must be one of {', '.join(EXT_EOF_NAMES)}; got "
+                                    f"{name!r}")
+    return check_eof(key)
+
+
+# ------------------------------------------------------------------------------ problem
+def pose_derivatives(dim: int, rot_param: np.ndarray, y: np.ndarray, g: np.ndarray,
+                     rot: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """d(scalar)/d(rotation params) and d/d(translation) from ``g = d scalar / d p``.
+
+    ``p = R^T (x - t)`` with ``R = R0 exp(v)`` (3D) or ``rot2d(phi)`` (2D); see
+    :meth:`shapelib.eof.Problem._pose_derivs` for the derivation.
+    """
+    if dim == 3:
+        c = np.empty_like(g)
+        c[:, 0] = g[:, 1] * p[:, 2] - g[:, 2] * p[:, 1]
+        c[:, 1] = g[:, 2] * p[:, 0] - g[:, 0] * p[:, 2]
+        c[:, 2] = g[:, 0] * p[:, 1] - g[:, 1] * p[:, 0]
+        d_rot = c @ right_jacobian_so3(rot_param)
+    else:
+        d_rot = np.einsum("nj,jk,nk->n", y, d_rot2d(float(rot_param[0])), g)[:, None]
+    return d_rot, -(g @ rot.T)
+
+
+@dataclass
+class ExtendedProblem:
+    """Least-squares problem of an extended model on fixed data.
+
+    Parameters
+    ----------
+    x : (N, d) float
+        Data points.
+    eof : str
+        One of :data:`shapelib.eof.EOF_NAMES`.
+    counts : tuple of int
+        Control values per spline (3D ``(p_eta, p_omega)``, 2D ``(p,)``).
+    r0 : (3, 3) float
+        Reference rotation (3D).
+    sqrt_w : (N,) float, optional
+        Square roots of the point weights.
+    """
+
+    x: np.ndarray
+    eof: str
+    counts: tuple[int, ...]
+    r0: np.ndarray = field(default_factory=lambda: np.eye(3))
+    sqrt_w: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        return int(self.x.shape[1])
+
+    @property
+    def n(self) -> int:
+        return (9 if self.dim == 3 else 5) + sum(self.counts)
+
+    def _slices(self) -> tuple[list[slice], slice]:
+        d = self.dim
+        out, k = [], d
+        for c in self.counts:
+            out.append(slice(k, k + c))
+            k += c
+        return out, slice(k, k + (3 if d == 3 else 1))
+
+    def pack(self, params: ExtendedParams) -> np.ndarray:
+        if self.dim == 3:
+            rp = log_so3(self.r0.T @ params.rotation)
+        else:
+            rp = np.array([angle2d(params.rotation)])
+        return np.concatenate([np.log(params.size), *params.control_lists, rp,
+                               params.translation])
+
+    def rotation(self, theta: np.ndarray) -> np.ndarray:
+        _, sr = self._slices()
+        if self.dim == 3:
+            return self.r0 @ exp_so3(theta[sr])
+        return rot2d(float(theta[sr][0]))
+
+    def unpack(self, theta: np.ndarray) -> ExtendedParams:
+        d = self.dim
+        sc, _ = self._slices()
+        cs = [theta[s] for s in sc]
+        rot, tr = self.rotation(theta), theta[-d:]
+        if d == 3:
+            return ExtendedParams(size=np.exp(theta[:d]), controls_eta=cs[0],
+                                  controls_omega=cs[1], rotation=rot, translation=tr)
+        return ExtendedParams(size=np.exp(theta[:d]), controls=cs[0], rotation=rot,
+                              translation=tr)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.dim
+        nc = sum(self.counts)
+        nr = 3 if d == 3 else 1
+        lo = np.concatenate([np.full(d, np.log(TOL.size_min_rel)), np.full(nc, TOL.eps_min),
+                             np.full(nr + d, -np.inf)])
+        hi = np.concatenate([np.full(d, np.log(EXT.size_max)), np.full(nc, TOL.eps_max),
+                             np.full(nr + d, np.inf)])
+        return lo, hi
+
+    def residuals(self, theta: np.ndarray) -> np.ndarray:
+        return self.evaluate(theta, jacobian=False)[0]
+
+    def cost(self, theta: np.ndarray) -> float:
+        r = self.residuals(theta)
+        return float(r @ r)
+
+    def evaluate(self, theta: np.ndarray, jacobian: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (N,) and, if asked, the analytic Jacobian (N, n)."""
+        theta = np.asarray(theta, dtype=float)
+        d = self.dim
+        sc, sr = self._slices()
+        size = np.exp(theta[:d])
+        rot = self.rotation(theta)
+        y = self.x - theta[-d:]
+        p = y @ rot
+        jac = np.empty((0, self.n))
+        if self.eof == "orthogonal":  # 2D only: signed distance to the nearest curve point
+            o = orthogonal_residuals(p, size, theta[sc[0]], derivatives=jacobian)
+            r = o.r
+            if jacobian:
+                d_rot, d_t = pose_derivatives(d, theta[sr], y, o.normal, rot, p)
+                jac = np.hstack([o.d_lnsize, o.d_c, d_rot, d_t])
+            if self.sqrt_w is not None:
+                r = r * self.sqrt_w
+                if jacobian:
+                    jac = jac * self.sqrt_w[:, None]
+            return r, jac
+        li = log_implicit_ext(p, size, [theta[s] for s in sc], derivatives=jacobian)
+        lf, e = li.lf, li.e
+        if self.eof == "eof1":
+            f = np.exp(np.minimum(lf, 700.0))
+            r = 1.0 - f
+            if jacobian:
+                jac = self._assemble(theta, y, rot, p, li.d_p, li.d_lnsize, li.d_c, -f)
+        elif self.eof in ("eof2", "eof3"):
+            g = np.exp(np.minimum(e * lf, 700.0))
+            r = 1.0 - g
+            if jacobian:  # d(e lf) = e dlf + lf de
+                gp, gl, gc = self._product(e, lf, li)
+                jac = self._assemble(theta, y, rot, p, gp, gl, gc, -g)
+            if self.eof == "eof3":
+                s = float(np.exp(np.sum(theta[:d]) / 4.0))
+                if jacobian:
+                    jac = s * jac
+                    jac[:, :d] += (0.25 * s) * r[:, None]
+                r = s * r
+        else:  # radial: |p| (1 - exp(-e lf / 2))
+            rho = np.linalg.norm(p, axis=1)
+            h = np.exp(-0.5 * e * lf)
+            r = rho * (1.0 - h)
+            if jacobian:
+                gp, gl, gc = self._product(e, lf, li)
+                coef = 0.5 * rho * h
+                phat = p / np.maximum(rho, 1e-300)[:, None]
+                gp = coef[:, None] * gp + (1.0 - h)[:, None] * phat
+                jac = self._assemble(theta, y, rot, p, gp, coef[:, None] * gl,
+                                     [coef[:, None] * c for c in gc], None)
+        if self.sqrt_w is not None:
+            r = r * self.sqrt_w
+            if jacobian:
+                jac = jac * self.sqrt_w[:, None]
+        return r, jac
+
+    @staticmethod
+    def _product(e: np.ndarray, lf: np.ndarray, li) -> tuple[np.ndarray, np.ndarray, list]:
+        """Derivatives of ``e * lf`` (object point, log sizes, controls)."""
+        gp = e[:, None] * li.d_p + lf[:, None] * li.de_p
+        gl = e[:, None] * li.d_lnsize + lf[:, None] * li.de_lnsize
+        gc = [e[:, None] * c for c in li.d_c]
+        gc[0] = gc[0] + lf[:, None] * li.de_c
+        return gp, gl, gc
+
+    def _assemble(self, theta: np.ndarray, y: np.ndarray, rot: np.ndarray, p: np.ndarray,
+                  gp: np.ndarray, gl: np.ndarray, gc: list[np.ndarray],
+                  scale: np.ndarray | None) -> np.ndarray:
+        _, sr = self._slices()
+        d_rot, d_t = pose_derivatives(self.dim, theta[sr], y, gp, rot, p)
+        jac = np.hstack([gl, *gc, d_rot, d_t])
+        return jac if scale is None else scale[:, None] * jac
+
+
+def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
+               ) -> tuple[np.ndarray, int, bool, str]:
+    """Bounded trust-region LM from ``theta0``; returns theta, nfev, success, message."""
+    lo, hi = prob.bounds()
+    theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    cache: dict[str, np.ndarray] = {}
+
+    def fun(t: np.ndarray) -> np.ndarray:
+        r, j = prob.evaluate(t)
+        cache["t"], cache["j"] = t.copy(), j
+        return r
+
+    def jac(t: np.ndarray) -> np.ndarray:
+        if "t" in cache and np.array_equal(cache["t"], t):
+            return cache["j"]
+        return prob.evaluate(t)[1]
+
+    sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                        ftol=1e-8, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+    return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
+
+
+__all__ = ["EXT_EOF_NAMES", "ExtendedProblem", "check_ext_eof", "polish_ext",
+           "pose_derivatives"]
