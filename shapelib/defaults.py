@@ -178,6 +178,9 @@ class ExtendedDefaults:
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
         level on all points, at about a third of the time.
+    lm_rtol : float
+        The compiled level polish stops when an accepted step lowers the EOF by less than this
+        fraction (the ``ftol`` of the scipy path it replaces).
     """
 
     control_points: tuple[int, int] = (1, 10)
@@ -191,6 +194,7 @@ class ExtendedDefaults:
     turn_ratio: float = 1.1
     frame_levels: int = 2
     size_max: float = 4.0
+    lm_rtol: float = 1e-8
 
 
 EXT = ExtendedDefaults()

@@ -2,8 +2,10 @@
 
 :class:`ExtendedProblem` evaluates the residuals and the analytic Jacobian (through the
 exponent splines) of every EOF of :mod:`shapelib.eof` and, in 2D, of ``"orthogonal"``: the
-signed distance to the nearest curve point (:mod:`shapelib.contour`).  :func:`polish_ext`
-refines a parameter vector by :func:`scipy.optimize.least_squares` (``trf``).
+signed distance to the nearest curve point (:mod:`shapelib.contour`).  With the compiled
+kernels (:mod:`shapelib._kernels`) both come from one pass over the points and
+:func:`polish_ext` runs the compiled Marquardt loop of the plain fit; without them, the numpy
+reference :meth:`ExtendedProblem.evaluate_numpy` and :func:`scipy.optimize.least_squares`.
 
 Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3)]`` (rotation
 ``R0 exp(v)``); 2D: ``[ln a (2), c (p), phi, t (2)]``.
@@ -12,16 +14,28 @@ Parameter vector ``theta``, 3D: ``[ln a (3), c_eta (p), c_omega (p), v (3), t (3
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from .contour import orthogonal_residuals
+from . import _kernels
+from .contour import FOOT_GRID, FOOT_STEPS, orthogonal_residuals
 from .defaults import EXT, TOL
 from .eof import EOF_NAMES, check_eof
 from .errors import InvalidParameterError
-from .extended import ExtendedParams, log_implicit_ext
+from .extended import EPS_FLOOR, ExtendedParams, log_implicit_ext
 from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
+from .spline import _second_derivative_map, latitude_spline, longitude_spline
+
+_EMPTY = np.empty(0)
+#: Messages of the compiled polish by its status (see :func:`shapelib._kernels.lm`).
+_POLISH_MESSAGES = {
+    0: "iteration budget (max_nfev) reached before convergence",
+    1: "converged: relative EOF decrease below EXT.lm_rtol, or parameters settled",
+    2: "converged: no damped step lowers the EOF further",
+}
+
 
 #: EOFs of the extended fit: those of :mod:`shapelib.eof` and, in 2D, ``"orthogonal"``, the
 #: signed distance from each point to the nearest curve point (:mod:`shapelib.contour`).
@@ -88,9 +102,43 @@ class ExtendedProblem:
     r0: np.ndarray = field(default_factory=lambda: np.eye(3))
     sqrt_w: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        # contiguous float64 copies (views when they already are) in the kernels' layout
+        self.x = np.ascontiguousarray(self.x, dtype=float)
+        self.xt = np.ascontiguousarray(self.x.T)
+        self.r0 = np.array(self.r0, dtype=float, order="C")  # writable: one kernel signature
+        if self.sqrt_w is not None:
+            self.sqrt_w = np.ascontiguousarray(self.sqrt_w, dtype=float)
+
     @property
     def dim(self) -> int:
         return int(self.x.shape[1])
+
+    @property
+    def code(self) -> int:
+        """The EOF's code in :mod:`shapelib._kernels`."""
+        if self.eof == "orthogonal":
+            return _kernels.ORTHOGONAL
+        return _kernels.EOF_CODES[self.eof]
+
+    @property
+    def sw(self) -> np.ndarray:
+        """``sqrt_w``, or an empty array for unit weights (the kernels' convention)."""
+        return _EMPTY if self.sqrt_w is None else self.sqrt_w
+
+    @cached_property
+    def kernel_spec(self) -> tuple:
+        """The ``ext`` tuple of :mod:`shapelib._kernels.extended`: spline maps, exponent floor,
+        foot-search grid and steps."""
+        splines = ([latitude_spline(self.counts[0]), longitude_spline(self.counts[1])]
+                   if self.dim == 3 else [longitude_spline(self.counts[0])])
+        # writable copies (the cached maps are read-only): one kernel signature
+        maps = [np.ones((1, 1)) if s.p == 1 else
+                np.array(_second_derivative_map(s.p, s.periodic, s.h), order="C")
+                for s in splines]
+        if len(maps) == 1:
+            maps.append(np.zeros((1, 1)))
+        return (maps[0], maps[1], float(EPS_FLOOR), int(FOOT_GRID), int(FOOT_STEPS))
 
     @property
     def n(self) -> int:
@@ -148,7 +196,23 @@ class ExtendedProblem:
 
     def evaluate(self, theta: np.ndarray, jacobian: bool = True
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (N,) and, if asked, the analytic Jacobian (N, n)."""
+        """Residuals (N,) and, if asked, the analytic Jacobian (N, n).
+
+        Runs the compiled kernel when the kernels are enabled, else :meth:`evaluate_numpy`
+        (the two agree to rounding; the tests check it).
+        """
+        if not _kernels.enabled():
+            return self.evaluate_numpy(theta, jacobian)
+        theta = np.ascontiguousarray(theta, dtype=float)
+        r = np.empty(len(self.x))
+        jac_t = np.empty((self.n, len(self.x)))  # written only when ``jacobian``
+        _kernels.ext_residuals_jacobian(self.xt, self.sw, theta, self.r0, self.code,
+                                        self.kernel_spec, jacobian, r, jac_t)
+        return r, (jac_t.T if jacobian else np.empty((0, self.n)))
+
+    def evaluate_numpy(self, theta: np.ndarray, jacobian: bool = True
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The numpy reference implementation of :meth:`evaluate`."""
         theta = np.asarray(theta, dtype=float)
         d = self.dim
         sc, sr = self._slices()
@@ -224,9 +288,20 @@ class ExtendedProblem:
 
 def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
                ) -> tuple[np.ndarray, int, bool, str]:
-    """Bounded trust-region LM from ``theta0``; returns theta, nfev, success, message."""
+    """Bounded LM from ``theta0``; returns theta, nfev, success, message.
+
+    With the compiled kernels: the projected Marquardt loop of the plain fit, until an accepted
+    step lowers the EOF by less than ``EXT.lm_rtol`` or no damped step lowers it (at most
+    ``max_nfev`` steps).  Without them: :func:`scipy.optimize.least_squares` (``trf``).
+    """
     lo, hi = prob.bounds()
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    if _kernels.enabled() and len(prob.x) > prob.n:
+        th, _, nfev, status = _kernels.lm_ext(
+            prob.xt, prob.sw, np.ascontiguousarray(theta0), prob.r0, prob.code,
+            prob.kernel_spec, np.where(np.isfinite(lo), lo, -1e6),
+            np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, EXT.lm_rtol)
+        return th, int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
     cache: dict[str, np.ndarray] = {}
 
     def fun(t: np.ndarray) -> np.ndarray:

@@ -6,8 +6,8 @@ The pipeline (the method's progressive recovery, Table 1):
    robust EM weights).  It is the extended model with constant exponent functions.
 2. Levels ``p = 2, 3, ...``: each exponent spline is resampled to ``p`` control values (a warm
    start from the previous level's curve) and every parameter is re-fitted by bounded LM
-   (:func:`~shapelib.extended_problem.polish_ext`: scipy's ``trf``) with the analytic
-   Jacobian through the splines
+   (:func:`~shapelib.extended_problem.polish_ext`: the compiled Marquardt loop, or scipy's
+   ``trf`` without the kernels) with the analytic Jacobian through the splines
    (:class:`~shapelib.extended_problem.ExtendedProblem`), by the GA, or by GA then LM.
 3. Stop at the maximum ``p``, when the EOF falls below ``target``, or when it improved by less
    than ``rel_tol`` (relative) for ``patience`` consecutive levels.  The best level (at least

@@ -8,9 +8,10 @@ Marquardt loops, which run compiled as well).  The numpy path remains the refere
 fallback, chosen with ``SHAPELIB_KERNELS=numpy`` or when numba is missing.
 
 Modules: :mod:`._jit` (decorators, the switch), :mod:`.vecmath` (vectorisable exp/log),
-:mod:`.pose` (rotations), :mod:`.eof_columns` (plain EOFs), :mod:`.marquardt` (normal
-equations, the LM loop), :mod:`.orthogonal` (3D foot points), :mod:`.descriptors` (harmonic
-power, plane variance), :mod:`.warmup`.
+:mod:`.pose` (rotations), :mod:`.eof_columns` (plain EOFs), :mod:`.spline_eof` and
+:mod:`.contour` (extended EOFs, 2D orthogonal distance; entry points in :mod:`.extended`),
+:mod:`.marquardt` (normal equations, the LM loop), :mod:`.orthogonal` (3D foot points),
+:mod:`.descriptors` (harmonic power, plane variance), :mod:`.warmup`.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ from __future__ import annotations
 from ._jit import HAVE_NUMBA, enabled
 from .descriptors import harmonic_power, plane_variance
 from .eof_columns import EOF_CODES, costs, radial_distance, residuals_jacobian
-from .marquardt import lm, lm_many, normal_equations
+from .extended import ORTHOGONAL, ext_residuals_jacobian
+from .marquardt import ext_normal_equations, lm, lm_ext, lm_many, marquardt, normal_equations
 from .orthogonal import orthogonal3
 from .vecmath import vexp_array, vlog_array
 from .warmup import warmup
 
-__all__ = ["EOF_CODES", "HAVE_NUMBA", "costs", "enabled", "harmonic_power", "lm", "lm_many",
+__all__ = ["EOF_CODES", "HAVE_NUMBA", "ORTHOGONAL", "costs", "enabled", "ext_normal_equations",
+           "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext", "lm_many", "marquardt",
            "normal_equations", "orthogonal3", "plane_variance", "radial_distance",
            "residuals_jacobian", "vexp_array", "vlog_array", "warmup"]

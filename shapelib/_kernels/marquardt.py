@@ -13,6 +13,7 @@ import numpy as np
 
 from ._jit import inline, jit, jit_fast
 from .eof_columns import EMPTY, columns
+from .extended import _ext_columns
 from .pose import prepare
 
 #: The non-batch Marquardt loop also stops when an accepted step moves no parameter by more
@@ -61,6 +62,17 @@ def normal_equations(xt, sw, theta, r0, code, jtj, g):  # type: ignore[no-untype
     return _fold(jc, r, sw, jtj, g)
 
 
+@jit
+def ext_normal_equations(xt, sw, theta, r0, code, ext, jtj, g):  # type: ignore[no-untyped-def]
+    """:func:`normal_equations` of an extended model (arguments of
+    :func:`.extended.ext_residuals_jacobian`)."""
+    n_pts = xt.shape[1]
+    r = np.empty(n_pts)
+    jc = np.empty((theta.shape[0], n_pts))
+    _ext_columns(xt, theta, r0, code, ext, True, r, jc)
+    return _fold(jc, r, sw, jtj, g)
+
+
 @inline
 def _fold(jc, r, sw, jtj, g):  # type: ignore[no-untyped-def]
     """``J^T J`` (both triangles) and ``J^T r`` of unweighted columns; returns ``sum r^2``."""
@@ -72,6 +84,13 @@ def _fold(jc, r, sw, jtj, g):  # type: ignore[no-untyped-def]
         for b in range(a):
             jtj[a, b] = jtj[b, a]
     return cost
+
+
+@jit
+def _normal(kind, xt, sw, theta, r0, code, ext, jtj, g):  # type: ignore[no-untyped-def]
+    if kind == 0:
+        return normal_equations(xt, sw, theta, r0, code, jtj, g)
+    return ext_normal_equations(xt, sw, theta, r0, code, ext, jtj, g)
 
 
 @jit
@@ -112,6 +131,21 @@ def _solve_damped(jtj, g, lam, step):  # type: ignore[no-untyped-def]
 
 
 @inline
+def _hold_active(theta, lower, upper, jtj, g, jtj_a, g_a):  # type: ignore[no-untyped-def]
+    """``jtj_a``, ``g_a``: the normal equations with the parameters on a bound whose descent
+    ``-g`` leaves the box decoupled (unit row and column, zero gradient: a zero step)."""
+    n = g.shape[0]
+    jtj_a[:, :] = jtj
+    g_a[:] = g
+    for m in range(n):
+        if (theta[m] <= lower[m] and g[m] > 0.0) or (theta[m] >= upper[m] and g[m] < 0.0):
+            jtj_a[m, :] = 0.0
+            jtj_a[:, m] = 0.0
+            jtj_a[m, m] = 1.0
+            g_a[m] = 0.0
+
+
+@inline
 def _reject(lam, batch):  # type: ignore[no-untyped-def]
     """Damping after a rejected step: ``(lam, stop)``.  Batch mode caps it at 1e8 and goes
     on; otherwise it grows until it passes 1e8, which stops the loop."""
@@ -122,8 +156,13 @@ def _reject(lam, batch):  # type: ignore[no-untyped-def]
 
 
 @jit
-def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]
+def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]
     """Marquardt steps with box projection; see :func:`shapelib.lm.lm_probe`.
+
+    ``kind`` 0 is a plain model (``ext`` unused), 1 an extended one (see
+    :mod:`.extended`).  The extended loop also holds every parameter that sits on a bound and
+    whose descent direction points out of the box (an active set): clipping the full step
+    instead left it crawling along the bound (the exponent controls often sit on theirs).
     ``batch`` selects the damping rule of :func:`shapelib.lm.lm_probe_batch` (a rejected step
     caps the damping at 1e8 and goes on, no early stop); otherwise that of ``lm_probe``
     (stop when the relative decrease falls below ``rtol`` or the damping passes 1e8).
@@ -142,12 +181,19 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     g_c = np.empty(n)
     step = np.empty(n)
     cand = np.empty(n)
-    cost = normal_equations(xt, sw, theta, r0, code, jtj, g)
+    cost = _normal(kind, xt, sw, theta, r0, code, ext, jtj, g)
     nfev = 1
     lam = lam0
     status = 0
+    jtj_a = np.empty((n, n))
+    g_a = np.empty(n)
     for _ in range(iters):
-        if not _solve_damped(jtj, g, lam, step):
+        if kind == 1:
+            _hold_active(theta, lower, upper, jtj, g, jtj_a, g_a)
+            ok = _solve_damped(jtj_a, g_a, lam, step)
+        else:
+            ok = _solve_damped(jtj, g, lam, step)
+        if not ok:
             lam, stop = _reject(lam, batch)
             if stop:
                 status = 2
@@ -155,7 +201,7 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
             continue
         for m in range(n):
             cand[m] = min(max(theta[m] + step[m], lower[m]), upper[m])
-        c_c = normal_equations(xt, sw, cand, r0, code, jtj_c, g_c)
+        c_c = _normal(kind, xt, sw, cand, r0, code, ext, jtj_c, g_c)
         nfev += 1
         if math.isfinite(c_c) and c_c < cost:
             rel = (cost - c_c) / max(cost, 1e-300)
@@ -180,7 +226,22 @@ def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # typ
     return theta, cost, nfev, status
 
 
-# Plain Python over the compiled lm (see eof_columns.costs).
+# Plain Python over the compiled loop: one compiled loop serves every model.
+_NO_EXT = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, 0, 0)
+
+
+def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]
+    """:func:`marquardt` on a plain model (arguments of :func:`.eof_columns.residuals_jacobian`);
+    ``(theta, cost, nfev, status)``."""
+    return marquardt(0, xt, sw, theta0, r0, code, _NO_EXT, lower, upper, iters, lam0, rtol,
+                     batch)
+
+
+def lm_ext(xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rtol):  # type: ignore[no-untyped-def]
+    """:func:`marquardt` (non-batch) on an extended model (see :mod:`.extended`)."""
+    return marquardt(1, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rtol, False)
+
+
 def lm_many(xt, thetas0, r0s, code, lower, upper, iters, lam0):  # type: ignore[no-untyped-def]
     """:func:`lm` in batch mode for K starts on the same points; ``(thetas, costs, nfev)``."""
     kk, n = thetas0.shape

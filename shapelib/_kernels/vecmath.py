@@ -75,16 +75,22 @@ def vlog(v):  # type: ignore[no-untyped-def]
     return e * _LN2_HI + (2.0 * f + f * s + e * _LN2_LO)
 
 
-@inline
-def logaddexp(a, b):  # type: ignore[no-untyped-def]
-    """``(log(e^a + e^b), w_a)``: the log-sum-exp and the weight ``e^a / (e^a + e^b)``.
+def _logaddexp(exp, log):  # type: ignore[no-untyped-def]
+    @inline
+    def lse(a, b):  # type: ignore[no-untyped-def]
+        d = a - b
+        ex = exp(-abs(d))
+        inv = 1.0 / (1.0 + ex)
+        return max(a, b) + log(1.0 + ex), (inv if d >= 0.0 else ex * inv)
+    return lse
 
-    ``w_a`` is the derivative of the sum with respect to ``a`` (``1 - w_a`` that for ``b``).
-    """
-    d = a - b
-    ex = vexp(-abs(d))
-    inv = 1.0 / (1.0 + ex)
-    return max(a, b) + vlog(1.0 + ex), (inv if d >= 0.0 else ex * inv)
+
+#: ``logaddexp(a, b) -> (log(e^a + e^b), w_a)``: the log-sum-exp and the weight
+#: ``e^a / (e^a + e^b)``, its derivative with respect to ``a`` (``1 - w_a`` that for ``b``).
+#: This one vectorises (for the plain EOFs' point loops); ``logaddexp_libm`` calls libm, which
+#: is twice as fast where the loop does not vectorise anyway (atan2, foot searches).
+logaddexp = _logaddexp(vexp, vlog)
+logaddexp_libm = _logaddexp(math.exp, math.log)
 
 
 @jit

@@ -9,7 +9,8 @@ import numpy as np
 from ._jit import HAVE_NUMBA
 from .descriptors import harmonic_power, plane_variance
 from .eof_columns import residuals_jacobian
-from .marquardt import lm
+from .extended import ORTHOGONAL, ext_residuals_jacobian
+from .marquardt import lm, lm_ext
 from .orthogonal import orthogonal3
 
 
@@ -37,6 +38,19 @@ def warmup() -> float:
         residuals_jacobian(xt, np.ones(16), theta, r0, 2, False, r, jac)
         lm(xt, sw, theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
         lm(xt, np.ones(16), theta, r0, 2, lo, hi, 1, 1e-3, 1e-6, False)
+    # extended models (shapelib.extended_problem): 3D spline EOFs, 2D ones, 2D orthogonal
+    for d, pe, po, codes in ((3, 2, 3, (2,)), (2, 3, 0, (1, ORTHOGONAL))):
+        xt = np.ascontiguousarray(rng.normal(size=(d, 16)))
+        n = (9 if d == 3 else 5) + pe + po
+        theta = np.zeros(n)
+        theta[d:d + pe + po] = 1.0
+        spec = (np.eye(pe), np.eye(po) if d == 3 else np.zeros((1, 1)), 0.05, 16, 1)
+        lo, hi = np.full(n, -1e6), np.full(n, 1e6)
+        for code in codes:
+            for sw in (np.empty(0), np.ones(16)):
+                ext_residuals_jacobian(xt, sw, theta, np.eye(3), code, spec, True,
+                                       np.empty(16), np.empty((n, 16)))
+                lm_ext(xt, sw, theta, np.eye(3), code, spec, lo, hi, 1, 1e-3, 1e-6)
     xt = np.ascontiguousarray(rng.normal(size=(3, 16)))
     theta = np.zeros(11)
     theta[3:5] = 1.0

@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 
 from shapelib import _kernels as K
 from shapelib.eof import EOF_NAMES, Problem
+from shapelib.extended import ExtendedParams, generate_extended
+from shapelib.fit_extended import ExtendedProblem, ext_eof_value, polish_ext
 from shapelib.lm import lm_probe, lm_probe_batch, lm_problem, lm_starts
 from shapelib.params import SuperquadricParams
 from shapelib.rotation import exp_so3, rot2d
@@ -158,8 +160,14 @@ def test_fits_use_only_the_kernel_signatures_warmup_compiles():
     if not _kernels.enabled():
         pytest.skip("numba kernels off")
     shapelib.warmup()
-    disp = {k: v for k, v in vars(_kernels).items()
-            if isinstance(v, numba.core.registry.CPUDispatcher)}
+    import importlib
+    import pkgutil
+
+    disp = {}  # every compiled function of every kernel module, entry point or not
+    for info in pkgutil.iter_modules(_kernels.__path__):
+        mod = importlib.import_module(f"{_kernels.__name__}.{info.name}")
+        disp.update({f"{info.name}.{k}": v for k, v in vars(mod).items()
+                     if isinstance(v, numba.core.registry.CPUDispatcher)})
     before = {k: set(v.signatures) for k, v in disp.items()}
     rng = np.random.default_rng(5)
     for kw in ({}, {"noise": 0.01, "outliers": 0.2}, {"noise": 0.01, "partial": True}):
@@ -171,6 +179,13 @@ def test_fits_use_only_the_kernel_signatures_warmup_compiles():
         shapelib.fit(shapelib.generate("superellipse", size=rng.uniform(0.3, 1, 2),
                                        eps=rng.uniform(0.2, 1.8, 1), n=500, noise=0.01,
                                        seed=1000 + i))
+    for i, kw in enumerate(({"size": [0.9, 0.6, 0.5]}, {"size": [1.0, 0.6]})):  # extended
+        pts, _ = generate_extended(n=600, noise=0.01, seed=i, **kw)
+        for eof in (None, "eof2", "radial"):
+            w = (np.ones(len(pts)), None)[i]
+            _ = shapelib.fit(pts, model="extended", eof=eof, control_points=(1, 3)).signature
+            ext_eof_value(shapelib.fit(pts, model="extended", control_points=2).params, pts,
+                          eof or ("eof3" if len(kw["size"]) == 3 else "orthogonal"), w)
     new = {k: set(v.signatures) - before[k] for k, v in disp.items()}
     assert not any(new.values()), new
 
@@ -230,3 +245,91 @@ def test_plane_variance_refuses_indices_outside_the_points(bad):
     nb[1, 5] = bad
     with pytest.raises(IndexError, match="neighbour indices"):
         _plane_variance(x, nb)
+
+
+def _ext_case(seed: int, dim: int, eof: str, p: int, weighted: bool, n: int = 250):
+    """An extended problem on noisy samples of a random model, and a nearby parameter vector."""
+    rng = np.random.default_rng(seed)
+    if dim == 3:
+        pts, truth = generate_extended(size=rng.uniform(0.4, 1.0, 3),
+                                       controls_eta=rng.uniform(0.3, 1.7, 3),
+                                       controls_omega=rng.uniform(0.3, 1.7, 4), n=n,
+                                       noise=0.03, seed=seed)
+        start = truth.with_controls(p, p + 1)
+        counts: tuple[int, ...] = (p, p + 1)
+        r0 = truth.rotation @ exp_so3(rng.normal(size=3) * 0.2)
+    else:
+        pts, truth = generate_extended(size=rng.uniform(0.4, 1.0, 2),
+                                       controls=rng.uniform(0.3, 1.7, 4), n=n, noise=0.03,
+                                       seed=seed)
+        start, counts, r0 = truth.with_controls(p), (p,), np.eye(3)
+    sw = rng.uniform(0.1, 1.0, n) if weighted else None
+    prob = ExtendedProblem(x=pts, eof=eof, counts=counts, r0=r0, sqrt_w=sw)
+    theta = prob.pack(start)
+    theta[:dim] += rng.normal(size=dim) * 0.1  # sizes and pose off the truth
+    theta[-dim:] += rng.normal(size=dim) * 0.05
+    return prob, theta
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), dim=st.sampled_from([2, 3]),
+       eof=st.sampled_from([*EOF_NAMES, "orthogonal"]), p=st.integers(1, 7),
+       weighted=st.booleans())
+def test_extended_kernel_residuals_and_jacobian_match_numpy(seed, dim, eof, p, weighted):
+    if eof == "orthogonal" and dim == 3:
+        eof = "eof3"
+    prob, theta = _ext_case(seed, dim, eof, p, weighted)
+    r_ref, j_ref = prob.evaluate_numpy(theta)
+    r, j = prob.evaluate(theta)
+    assert j.shape == j_ref.shape == (len(prob.x), prob.n)
+    np.testing.assert_allclose(r, r_ref, rtol=1e-11, atol=1e-12 * np.abs(r_ref).max())
+    # column by column: each relative to its own scale (sizes, controls, pose differ a lot)
+    scale = np.maximum(np.abs(j_ref).max(axis=0), 1e-300)
+    np.testing.assert_allclose(j / scale, j_ref / scale, rtol=0, atol=1e-9)
+    r2, j2 = prob.evaluate(theta, jacobian=False)
+    np.testing.assert_array_equal(r2, r)
+    assert j2.shape == (0, prob.n)
+
+
+@pytest.mark.parametrize(("dim", "eof"), [(3, "eof3"), (3, "radial"), (2, "orthogonal"),
+                                          (2, "eof2")])
+def test_compiled_extended_polish_reaches_the_scipy_minimum(dim, eof, monkeypatch):
+    # the compiled Marquardt loop (with its active set on the bounds) against scipy's trf
+    prob, theta = _ext_case(11, dim, eof, 4, weighted=False, n=400)
+    th_k, nfev_k, ok_k, _ = polish_ext(prob, theta, 200)
+    monkeypatch.setenv("SHAPELIB_KERNELS", "numpy")
+    th_s, _, ok_s, _ = polish_ext(prob, theta, 200)
+    c_k, c_s = prob.cost(th_k), prob.cost(th_s)
+    assert ok_k and ok_s and nfev_k < 200
+    assert c_k <= c_s * (1 + 1e-6)
+    assert c_s <= c_k * (1 + 1e-3)  # same minimum: neither lands far above the other
+    np.testing.assert_allclose(th_k, th_s, rtol=0, atol=2e-3)
+
+
+def test_compiled_extended_polish_holds_parameters_on_their_bounds():
+    # controls driven onto TOL.eps_min: the active set keeps them there and the rest converges
+    from shapelib.defaults import TOL
+
+    truth = ExtendedParams(size=[1.0, 0.6], controls=[TOL.eps_min, 1.0, TOL.eps_min, 1.4])
+    pts = truth.sample_surface(300, seed=2)
+    prob = ExtendedProblem(x=pts, eof="orthogonal", counts=(4,))
+    theta = prob.pack(truth.replace(controls=[0.3, 1.1, 0.3, 1.2], size=[1.05, 0.55]))
+    th, nfev, ok, _ = polish_ext(prob, theta, 200)
+    assert ok and nfev < 100
+    assert prob.cost(th) < 1e-12 * len(pts)
+    np.testing.assert_allclose(th[2:6], truth.controls, atol=1e-5)
+
+
+def test_switching_kernels_off_gives_the_same_extended_fit(monkeypatch):
+    import shapelib
+
+    pts, _ = generate_extended(size=[1.0, 0.5], controls=[0.4, 1.5, 0.8, 1.2], n=300,
+                               noise=0.005, pose="random", seed=3)
+    a = shapelib.fit(pts, model="extended", control_points=(1, 6), seed=0)
+    monkeypatch.setenv("SHAPELIB_KERNELS", "numpy")
+    b = shapelib.fit(pts, model="extended", control_points=(1, 6), seed=0)
+    assert a.metrics["control_points"] == b.metrics["control_points"]
+    assert a.eof == pytest.approx(b.eof, rel=1e-3)
+    np.testing.assert_allclose(a.params.size, b.params.size, rtol=1e-3)
+    np.testing.assert_allclose(a.params.controls, b.params.controls, atol=5e-3)
+
