@@ -19,6 +19,9 @@ from .pose import prepare
 #: The non-batch Marquardt loop also stops when an accepted step moves no parameter by more
 #: than this fraction of (1 + |value|) (MINPACK's xtol test, in the same spirit).
 _XTOL = 1e-9
+#: The extended loop divides the damping by this after an accepted step (the plain one by 10):
+#: dividing by 10 there made every other step fail on the Momocs outlines.
+_EXT_DOWN = 3.0
 
 
 @jit_fast
@@ -212,7 +215,7 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
             jtj[:, :] = jtj_c
             g[:] = g_c
             cost = c_c
-            lam = max(lam / 10.0, 1e-9)
+            lam = max(lam / (10.0 if kind == 0 else _EXT_DOWN), 1e-9)
             # converged: the cost stopped falling, or (exact data, where the cost falls by
             # a constant factor down to rounding) the parameters stopped moving
             if not batch and (rel < rtol or moved < _XTOL):

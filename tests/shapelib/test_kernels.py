@@ -330,6 +330,8 @@ def test_switching_kernels_off_gives_the_same_extended_fit(monkeypatch):
     b = shapelib.fit(pts, model="extended", control_points=(1, 6), seed=0)
     assert a.metrics["control_points"] == b.metrics["control_points"]
     assert a.eof == pytest.approx(b.eof, rel=1e-3)
-    np.testing.assert_allclose(a.params.size, b.params.size, rtol=1e-3)
-    np.testing.assert_allclose(a.params.controls, b.params.controls, atol=5e-3)
+    # the same curve (possibly in the other, quarter-turned frame): compare the geometry
+    np.testing.assert_allclose(a.params.translation, b.params.translation, atol=1e-4)
+    np.testing.assert_allclose(a.params.radial_distance(pts), b.params.radial_distance(pts),
+                               atol=1e-4)
 
