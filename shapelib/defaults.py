@@ -69,7 +69,7 @@ class Tolerances:
         EM stops when no inlier probability moved by more than this.
     em_sigma_factor : float
         EM's Gaussian spread (radial distance) is at most this multiple of the local surface
-        noise (:func:`~shapelib.fit_lsq.local_noise`): radial distance overstates the normal
+        noise (:func:`~shapelib.fit_noise.local_noise`): radial distance overstates the normal
         one by up to 1.4x on pinched shapes (see ``escalate_factor``).  Measured: 1.5, 2, 3
         and 5 all recover the 20 benchmark clouds with 20% strays (unbounded: 19), 2 also 60
         others (unbounded: 59) and 14 of 30 with 40% strays (unbounded: none).

@@ -57,7 +57,7 @@ def harmonic_power(u, g, lmax, weight, out):  # type: ignore[no-untyped-def]
 @jit
 def plane_variance(x, nb, out):  # type: ignore[no-untyped-def]
     """Smallest covariance eigenvalue of each neighbourhood (the kernel of
-    :func:`shapelib.fit_lsq.local_noise`).
+    :func:`shapelib.fit_noise.local_noise`).
 
     ``out[i]`` = smallest eigenvalue of the covariance (divided by k) of the points
     ``x[nb[i, :]]``: the mean squared distance of the k neighbours to their best-fit plane
