@@ -231,11 +231,22 @@ def _far_above(rms: float, noise: float) -> bool:
     return rms > TOL.escalate_factor * noise + TOL.escalate_floor
 
 
-def plain_stage(x: np.ndarray, finalists: list[SuperquadricParams], pick: np.ndarray,
-                eof: str, searching: bool, knn: Any, max_nfev: int,
-                rng: np.random.Generator) -> Fit:
-    """Stages 3-4 without strays: converge the finalists, escalate a fit far above the noise."""
-    cur, nfev, ok, msg = staged_polish(x, finalists, eof, None, max_nfev, rng)
+def plain_stage(x: np.ndarray, primary: SuperquadricParams,
+                finalists: list[SuperquadricParams], pick: np.ndarray, eof: str,
+                searching: bool, knn: Any, max_nfev: int, rng: np.random.Generator) -> Fit:
+    """Stages 3-4 without strays: converge the primary start, then let the probe's finalists
+    and, for a fit far above the noise, the wide start set challenge it.
+
+    The primary start (the unturned moment frame) is the fit's default path; a challenger
+    replaces it only when significantly better (:func:`~shapelib.fit_select.choose` with the
+    incumbent), so near-tied basins of a real shape do not flip with a resampling.
+    """
+    cur, nfev, ok, msg = staged_polish(x, primary, eof, None, max_nfev, rng)
+    if searching and finalists:
+        alt, k, ok2, msg2 = staged_polish(x, finalists, eof, None, max_nfev, rng)
+        nfev += k
+        if choose([cur, alt], x, eof, incumbent=0) == 1:
+            cur, ok, msg = alt, ok2, msg2
     n_wide = 0
     rms = _rms(cur, x)  # the noise estimate only when the floor alone does not settle it
     if searching and rms > TOL.escalate_floor and _far_above(
@@ -246,7 +257,7 @@ def plain_stage(x: np.ndarray, finalists: list[SuperquadricParams], pick: np.nda
         nfev += k
         new, k, ok2, msg2 = staged_polish(x, [r[1] for r in ranked], eof, None, max_nfev, rng)
         nfev += k
-        if choose([cur, new], x, eof) == 1:
+        if choose([cur, new], x, eof, incumbent=0) == 1:
             cur, ok, msg = new, ok2, msg2
     return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide)
 
@@ -359,7 +370,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         ranked, nfev = probe(x[pick], starts, eof)
         finalists = [r[1] for r in ranked[:TOL.finalists]]
     if strays.w0 is None:
-        fit = plain_stage(x, finalists, pick, eof, searching, strays.knn, max_nfev, rng)
+        fit = plain_stage(x, starts[0], finalists if len(starts) > 1 else [], pick, eof,
+                          searching, strays.knn, max_nfev, rng)
     else:
         fit = robust_stage(x, finalists[0], eof, strays, len(starts),
                            searching and len(starts) > 1, max_nfev, rng)

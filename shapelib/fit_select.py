@@ -22,14 +22,15 @@ def consensus(params: SuperquadricParams, x: np.ndarray, tol: float) -> int:
     return int(np.count_nonzero(np.abs(radial_distance(params, x)) < tol))
 
 
-def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> int:
-    """Index of the minimum-volume candidate among those that fit ``x`` equally well.
+def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
+           incumbent: int | None = None) -> int:
+    """Index of the chosen candidate among fits of the same points ``x``.
 
-    "Equally well" is a paired test on the points' squared EOF residuals: a candidate ties
-    with the best (lowest EOF) unless the mean of its per-point excess over the best is more
-    than ``TOL.tie_z`` standard errors above zero.  Near-ties of basins that a resampling
-    of the data could reorder are thus settled by volume (the minimum-volume member, as in
-    the EOF's own volume factor), not by which basin happened to score lower.
+    Candidates tie with the best (lowest EOF) unless the mean of their per-point excess of
+    squared EOF residuals over it is more than ``TOL.tie_z`` standard errors above zero (a
+    paired test: a resampling of the points could reorder the tied ones).  The
+    ``incumbent``, if it ties, is kept; otherwise the minimum-volume tied candidate wins (the
+    EOF's own volume factor's preference).
     """
     if len(cands) == 1:
         return 0
@@ -44,6 +45,8 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> int:
     excess = r2 - r2[best]
     se = excess.std(axis=1) / np.sqrt(r2.shape[1])
     tie = excess.mean(axis=1) <= TOL.tie_z * se + 1e-300
+    if incumbent is not None and tie[incumbent]:
+        return incumbent
     return min(np.flatnonzero(tie).tolist(), key=lambda i: (volume(cands[i]), i))
 
 
