@@ -163,12 +163,14 @@ def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
 
 def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
                   eof: str, weights: np.ndarray | None, max_nfev: int,
-                  rng: np.random.Generator) -> tuple[SuperquadricParams, int, bool, str]:
+                  rng: np.random.Generator, incumbent: int | None = None
+                  ) -> tuple[SuperquadricParams, int, bool, str]:
     """Converge on seeded subsamples, then polish on all points.
 
     Given several starts, each converges on one shared subsample (``TOL.final_points``) and
-    :func:`~shapelib.fit_select.choose` keeps one; it converges on ``TOL.polish_points`` and
-    the final :func:`polish` on all points starts next to their optimum.
+    :func:`~shapelib.fit_select.choose` keeps one (the ``incumbent`` unless another is
+    significantly better); it converges on ``TOL.polish_points`` and the final
+    :func:`polish` on all points starts next to their optimum.
     """
     dim = x.shape[1]
     nfev = 0
@@ -191,7 +193,7 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricPa
     if len(cands) > 1:
         idx = pick(TOL.final_points)
         done = [converge(c, idx, 15) for c in cands]
-        cur = done[choose(done, x[idx], eof)]
+        cur = done[choose(done, x[idx], eof, incumbent=incumbent)]
     if n > 1.5 * TOL.polish_points:
         cur = converge(cur, pick(TOL.polish_points), 40)
     sw = None if weights is None else np.sqrt(weights)
@@ -241,12 +243,8 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
     replaces it only when significantly better (:func:`~shapelib.fit_select.choose` with the
     incumbent), so near-tied basins of a real shape do not flip with a resampling.
     """
-    cur, nfev, ok, msg = staged_polish(x, primary, eof, None, max_nfev, rng)
-    if searching and finalists:
-        alt, k, ok2, msg2 = staged_polish(x, finalists, eof, None, max_nfev, rng)
-        nfev += k
-        if choose([cur, alt], x, eof, incumbent=0) == 1:
-            cur, ok, msg = alt, ok2, msg2
+    cands = [primary] + (finalists if searching else [])
+    cur, nfev, ok, msg = staged_polish(x, cands, eof, None, max_nfev, rng, incumbent=0)
     n_wide = 0
     rms = _rms(cur, x)  # the noise estimate only when the floor alone does not settle it
     if searching and rms > TOL.escalate_floor and _far_above(
@@ -389,15 +387,14 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                "unweighted fit is reported")
         weights = np.ones(len(x))
         stages["robust_fallback"] = True
-    if partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights):
-        # kept only where the model then explains the view down to its noise: a real whole
-        # shape's centroid is off its fit's centre too, and there it made fits less stable
-        ortho, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
+    # only where the model explains the view down to its noise: a real whole shape's
+    # centroid is off its fit's centre too, and there the finish made fits less stable
+    if (partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights)
+            and adequate(cur, x, weights, rng)):
+        cur, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
         nfev += k
-        if adequate(ortho, x, weights, rng):
-            cur = ortho
-            msg = f"{msg}; partial view: refined in the orthogonal distance"
-            stages["orthogonal_finish"] = True
+        msg = f"{msg}; partial view: refined in the orthogonal distance"
+        stages["orthogonal_finish"] = True
     n_starts = len(starts) + fit.n_wide
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=n_starts, robust_iters=fit.robust_iters,

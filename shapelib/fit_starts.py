@@ -120,9 +120,8 @@ def wide_starts(x: np.ndarray) -> list[SuperquadricParams]:
     probe: a square section (e2 ~ 0.2) is often only found from a blunt start, a diamond or a
     pinched profile (~1.7) from a sharp one.
     """
-    out = []
-    for e0 in TOL.escalate_eps:
-        out += moment_starts(x, all_turns=True, eps0=e0)
+    frames = moment_starts(x, all_turns=True)  # the exponent levels share sizes and poses
+    out = [s.replace(eps=np.full_like(s.eps, e0)) for e0 in TOL.escalate_eps for s in frames]
     return out + partial_starts(x)
 
 
