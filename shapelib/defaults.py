@@ -245,6 +245,8 @@ class ExtendedDefaults:
     turn_ratio : float
         3D: equatorial semi-axes closer than this ratio leave the frame's orientation about
         its latitude axis ill-determined; :func:`_frames` then adds starts turned by +-pi/4.
+        The plain fit's own ratio is uncertain by several percent: the two plain basins of
+        one near-spherical benchmark shape (true ratio 1.04) put it at 1.078 and 1.101.
     level_points : int
         Points (a seeded subsample) each level is fitted on; the chosen level is then polished
         on every point.  Measured on 4,000-point clouds: the same final error as fitting every
@@ -262,7 +264,7 @@ class ExtendedDefaults:
     ga_generations: int = 40
     ga_points: int = 600
     level_points: int = 1000
-    turn_ratio: float = 1.1
+    turn_ratio: float = 1.15
     frame_levels: int = 2
     size_max: float = 4.0
     lm_rtol: float = 1e-8

@@ -164,6 +164,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     """
     from .fit import OPTIMIZERS, versions
     from .fit import fit as plain_fit
+    from .fit_noise import heavy_tailed
     from .validate import check_points
 
     t0 = time.perf_counter()
@@ -205,7 +206,11 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     n = len(x)
     rng = np.random.default_rng(seed)
     weights = np.asarray(plain.weights, float)
-    use_weights = plain.metrics.get("robust_iters", 0) > 0
+    # the progression reweights (EM, below) when the plain stage found strays or, with
+    # robust="auto", when the plain fit's residuals are heavy tailed: misfit regions of a
+    # real outline then weigh less while the exponent functions grow
+    use_weights = plain.metrics.get("robust_iters", 0) > 0 or (
+        robust == "auto" and heavy_tailed(plain.radial_distance(x) / scale))
     if use_weights and np.mean(weights >= TOL.robust_min_weight) < 0.5:
         # Outliers are a minority by definition; a robust stage that rejected most points
         # (seen on Momocs outlines, whose uneven spacing trips the sparse-point test) has

@@ -22,6 +22,14 @@ def sparse_points(x: np.ndarray, k: int = 8, ratio: float = 2.0,
     return dk > ratio * np.median(dk)
 
 
+def heavy_tailed(d: np.ndarray) -> bool:
+    """True when residuals ``d`` (N,) have more far points than Gaussian noise would explain:
+    over 0.5% beyond 6 robust standard deviations (MAD)."""
+    mad = 1.4826 * np.median(np.abs(d - np.median(d)))
+    scale = max(mad, 1e-4)
+    return float(np.mean(np.abs(d) > 6.0 * scale)) > 0.005
+
+
 def local_noise(x: np.ndarray, rng: np.random.Generator, k: int = 12, m: int = 150,
                 nb: np.ndarray | None = None) -> float:
     """Robust estimate of the surface noise: distances of points to their neighbours' plane.
@@ -58,4 +66,4 @@ def _plane_variance(x: np.ndarray, nb: np.ndarray) -> np.ndarray:
 
 
 
-__all__ = ["local_noise", "sparse_points"]
+__all__ = ["heavy_tailed", "local_noise", "sparse_points"]
