@@ -26,7 +26,7 @@ from .eof import EOF_NAMES, check_eof
 from .errors import InvalidParameterError
 from .extended import EPS_FLOOR, ExtendedParams, log_implicit_ext
 from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
-from .spline import _second_derivative_map, latitude_spline, longitude_spline
+from .spline import latitude_spline, longitude_spline
 
 _EMPTY = np.empty(0)
 #: Messages of the compiled polish by its status (see :func:`shapelib._kernels.lm`).
@@ -134,7 +134,7 @@ class ExtendedProblem:
                    if self.dim == 3 else [longitude_spline(self.counts[0])])
         # writable copies (the cached maps are read-only): one kernel signature
         maps = [np.ones((1, 1)) if s.p == 1 else
-                np.array(_second_derivative_map(s.p, s.periodic, s.h), order="C")
+                np.array(s.curvature_map, order="C")
                 for s in splines]
         if len(maps) == 1:
             maps.append(np.zeros((1, 1)))

@@ -111,6 +111,12 @@ class AngleSpline:
             return span
         return span / self.p if self.periodic else span / (self.p - 1)
 
+    @property
+    def curvature_map(self) -> np.ndarray:
+        """Read-only matrix (p, p) taking control values to the knot second derivatives
+        (``p >= 2``; the compiled kernels evaluate the spline from it)."""
+        return _second_derivative_map(self.p, self.periodic, self.h)
+
     def basis(self, t: np.ndarray, derivative: bool = True
               ) -> tuple[np.ndarray, np.ndarray]:
         """Basis matrices at angles ``t``.

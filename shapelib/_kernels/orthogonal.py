@@ -8,18 +8,18 @@ import numpy as np
 
 from ._jit import TINY, inline, jit
 from .pose import pose3, unroll3
-from .vecmath import logaddexp, vlog
+from .vecmath import logaddexp_libm
 
 
 @inline
 def _lf3(a0, a1, a2, l0, l1, l2, k1, k2, ratio):  # type: ignore[no-untyped-def]
     """``log F`` at a first-octant object point and ``a_i d log F / d a_i`` (i = 0, 1, 2)."""
-    lx = k2 * (vlog(a0) - l0)
-    ly = k2 * (vlog(a1) - l1)
-    lz = k1 * (vlog(a2) - l2)
-    la_xy, sx = logaddexp(lx, ly)
+    lx = k2 * (math.log(a0) - l0)
+    ly = k2 * (math.log(a1) - l1)
+    lz = k1 * (math.log(a2) - l2)
+    la_xy, sx = logaddexp_libm(lx, ly)
     lt = la_xy * ratio
-    lf, qt = logaddexp(lt, lz)
+    lf, qt = logaddexp_libm(lt, lz)
     return lf, k1 * qt * sx, k1 * qt * (1.0 - sx), k1 * (1.0 - qt), lx, ly, lz, la_xy, lt
 
 

@@ -7,7 +7,7 @@ c_eta (pe), c_omega (po), v (3), t (3)]`` with rotation ``r0 @ exp(v)``; 2D ``[l
 c (p), phi, t (2)]``.  EOF codes are those of :data:`.eof_columns.EOF_CODES`.
 
 A spline is passed as its map ``smap`` (p, p) from control values to knot second derivatives
-(:func:`shapelib.spline._second_derivative_map`); ``p`` is its number of rows.
+(:attr:`shapelib.spline.AngleSpline.curvature_map`); ``p`` is its number of rows.
 """
 
 from __future__ import annotations
