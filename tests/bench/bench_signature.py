@@ -12,6 +12,13 @@ invariance
     in 0.1-10, fresh sampling (500-3000 points), shuffled points and 1 % Gaussian noise; every
     cloud is fitted with :func:`shapelib.fit` and leave-one-out nearest neighbour by Euclidean
     signature distance must find the same shape (target >= 99 %).
+ambiguous
+    Held-out ambiguous shapes only (another seed; every one equal sizes with a square-ish or
+    diamond-ish section, or equal exponents; 3D: 40 shapes x 5 poses; 2D: the 6 distinct ones
+    that fit x 20 poses), otherwise as ``invariance``.  Both sections put each miss down to
+    the fit when the query's or its match's fit is in a wrong basin (RMS residual above 1.5 %
+    of the size at 1 % noise) or the query's fitted surface is nearer (:func:`shape_gap`) the
+    matched shape's truth than its own, else to the signature.
 determinism
     The same cloud and seed, fitted twice, give bit-identical signatures.
 psb
@@ -109,28 +116,39 @@ def shape_gap(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]
                for r in _alignments(dim))
 
 
-def random_shapes(dim: int, n: int, rng: np.random.Generator, min_gap: float = 0.03
+GENERIC_MIX = ("generic", "square", "diamond", "equal", "generic")
+AMBIGUOUS = ("square", "diamond", "equal")
+
+
+def random_shapes(dim: int, n: int, rng: np.random.Generator, min_gap: float = 0.03,
+                  kinds: Sequence[str] = GENERIC_MIX
                   ) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """``n`` random (size, eps, kind) with a mix of generic and ambiguous shapes.
 
-    Kinds cycle through: generic, square (``a1 == a2``, section exponent 0.1-0.3), diamond
-    (``a1 == a2``, section exponent 1.6-1.9), equal exponents (3D) / equal sizes (2D), generic.
+    Kinds cycle through ``kinds``, by default: generic, square (``a1 == a2``, section exponent
+    0.1-0.3), diamond (``a1 == a2``, section exponent 1.6-1.9), equal exponents (3D) / equal
+    sizes (2D), generic.
     Semi-axes are log-uniform in [0.3, 1]; exponents uniform in [0.1, 1.9].  A draw closer
     than ``min_gap`` (RMS log radius, i.e. ~3 % -- three times the noise) to an earlier shape
     under the best axis-aligned or pi/4-turned alignment (:func:`shape_gap`) is redrawn, so
     the shapes are distinct as *surfaces* (a square with e2 = 0.15 and a diamond with
     e2 = 1.85 at the same proportions are one shape and may not both be drawn).  A kind that
-    finds no room in 50 draws falls back to generic (in 2D ``a1 == a2`` is a one-parameter
-    family with room for only a few distinct shapes).
+    finds no room in 50 draws falls back to generic when ``kinds`` has it, else hands over to
+    the next kind, and when every kind is full fewer than ``n`` shapes are returned (in 2D
+    ``a1 == a2`` is a one-parameter family with room for only a few distinct shapes).
     """
-    kinds = ["generic", "square", "diamond", "equal", "generic"]
     out: list[tuple[np.ndarray, np.ndarray, str]] = []
     tries = 0
     while len(out) < n:
-        kind = kinds[len(out) % len(kinds)]
         tries += 1
-        if tries > 50:  # that family is full (2D: a1 == a2 is one-parameter)
-            kind = "generic"
+        kind = kinds[len(out) % len(kinds)]
+        if "generic" in kinds:
+            if tries > 50:  # that family is full (2D: a1 == a2 is one-parameter)
+                kind = "generic"
+        elif tries > 50 * len(kinds):  # every family is full: fewer shapes
+            break
+        else:  # a full family hands over to the next
+            kind = kinds[(len(out) + tries // 50) % len(kinds)]
         a = np.exp(rng.uniform(np.log(0.3), 0.0, dim))
         e = rng.uniform(0.1, 1.9, 2 if dim == 3 else 1)
         if kind in ("square", "diamond"):  # 2D: near-equal, the exact family is tiny
@@ -147,11 +165,12 @@ def random_shapes(dim: int, n: int, rng: np.random.Generator, min_gap: float = 0
     return out
 
 
-def synthetic_clouds(dim: int, n_shapes: int, n_poses: int, seed: int, noise: float = 0.01
+def synthetic_clouds(dim: int, n_shapes: int, n_poses: int, seed: int, noise: float = 0.01,
+                     kinds: Sequence[str] = GENERIC_MIX
                      ) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
     """Clouds of random shapes in random poses: (clouds, shape index per cloud, kinds)."""
     rng = np.random.default_rng(seed)
-    shapes = random_shapes(dim, n_shapes, rng)
+    shapes = random_shapes(dim, n_shapes, rng, kinds=kinds)
     model = "superquadric" if dim == 3 else "superellipse"
     clouds, ids = [], []
     for s, (a, e, _) in enumerate(shapes):
@@ -305,9 +324,16 @@ def levels_table(results: Sequence[Any], labels: Sequence[Any], dim: int
     return out
 
 
-def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
-                     ) -> dict[str, Any]:
-    clouds, ids, kinds = synthetic_clouds(dim, n_shapes, n_poses, seed)
+def _gap_to(res: Any, shape: tuple[np.ndarray, np.ndarray, str]) -> float:
+    """:func:`shape_gap` between a fit's surface and a true shape."""
+    return shape_gap((res.params.size, res.params.eps), (shape[0], shape[1]))
+
+
+def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int,
+                     kinds: Sequence[str] = GENERIC_MIX) -> dict[str, Any]:
+    rng_shapes = np.random.default_rng(seed)  # the draw synthetic_clouds makes first
+    shapes = random_shapes(dim, n_shapes, rng_shapes, kinds=kinds)
+    clouds, ids, kinds = synthetic_clouds(dim, n_shapes, n_poses, seed, kinds=kinds)
     t0 = time.perf_counter()
     results = fit_all(clouds, jobs)
     t_fit = time.perf_counter() - t0
@@ -315,6 +341,9 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     crashes = _crashes(results)
     results = [results[i] for i in good]
     ids = ids[good]
+    # how far each fit's surface is from its truth (shape_gap: pi/4 turns and axis swaps
+    # allowed); distinct shapes are >= 0.03 apart
+    fit_gap = np.array([_gap_to(r, shapes[s]) for r, s in zip(results, ids, strict=True)])
     name = space_for(results[0])
     per_space = {}
     for sp in _spaces_for(dim):
@@ -326,20 +355,32 @@ def bench_invariance(dim: int, n_shapes: int, n_poses: int, jobs: int, seed: int
     np.fill_diagonal(d, np.inf)
     nn = np.argmin(d, axis=1)
     ok = ids[nn] == ids
+    kind_of = np.array([kinds[i] for i in ids])
+    by_kind = {k: float(ok[kind_of == k].mean()) for k in sorted(set(kind_of.tolist()))}
     rel_rms = np.array([r.metrics["rms_radial"] / float(np.max(r.params.size)) for r in results])
     fails = [{"cloud": int(i), "shape": int(ids[i]), "kind": kinds[ids[i]],
               "matched": int(ids[nn[i]]), "kind_matched": kinds[ids[nn[i]]],
-              "fit_rms_rel": float(rel_rms[i])}
+              "fit_rms_rel": float(rel_rms[i]), "fit_gap": float(fit_gap[i]),
+              "fit_gap_to_matched": _gap_to(results[i], shapes[ids[nn[i]]]),
+              "matched_fit_gap": float(fit_gap[nn[i]])}
              for i in np.flatnonzero(~ok)]
+    bad_fit = rel_rms > 1.5 * 0.01  # residual well above the 1 % noise: a wrong basin
+    for f in fails:  # the fit's fault: a wrong basin, or a surface nearer the other truth
+        wrong = bad_fit[f["cloud"]] or bad_fit[nn[f["cloud"]]]
+        nearer = f["fit_gap_to_matched"] <= f["fit_gap"]
+        f["cause"] = "fit" if wrong or nearer else "signature"
     intra = [float(d[i, j]) for i in range(len(ids)) for j in range(len(ids))
              if i < j and ids[i] == ids[j]]
     inter = d[ids[:, None] != ids[None, :]]
-    bad_fit = rel_rms > 1.5 * 0.01  # residual well above the 1 % noise: a wrong basin
     return {"space": name, "dim": dim, "n_clouds": len(ids), "loo_nn": float(ok.mean()),
-            "loo_nn_per_space": per_space,
+            "loo_nn_per_space": per_space, "loo_nn_by_kind": by_kind,
+            "n_shapes": len(kinds),
             "fit_crashes": crashes,
             "failures": fails, "fit_s_total": t_fit,
             "n_bad_fits": int(bad_fit.sum()),
+            "n_far_fits": int((fit_gap > 0.03).sum()),
+            "misses_due_to_fit": sum(f["cause"] == "fit" for f in fails),
+            "misses_due_to_signature": sum(f["cause"] == "signature" for f in fails),
             "loo_nn_good_fits": float(ok[~bad_fit].mean()) if (~bad_fit).any() else None,
             "intra_median": float(np.median(intra)), "intra_max": float(np.max(intra)),
             "inter_p01": float(np.percentile(inter, 1)), "inter_min": float(inter.min())}
@@ -501,6 +542,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         "invariance": lambda: {
             f"{d}d": bench_invariance(d, 20 if args.quick else 40, 5, args.jobs, args.seed + d)
             for d in (3, 2)},
+        # held-out ambiguous shapes only (issue 12): another seed, every kind ambiguous
+        "ambiguous": lambda: {
+            f"{d}d": bench_invariance(d, 10 if args.quick else 40, 5 if d == 3 else 20,
+                                      args.jobs, args.seed + 100 + d, kinds=AMBIGUOUS)
+            for d in (3, 2)},
         "determinism": lambda: bench_determinism(args.jobs),
         "psb": lambda: bench_psb(args.jobs, args.quick, args.extended),
         "outlines": lambda: bench_outlines(args.jobs, args.quick),
@@ -528,10 +574,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 
 def _report(rep: dict[str, Any]) -> None:
-    if "invariance" in rep:
-        print("\nInvariance (LOO nearest neighbour finds the same shape; target >= 0.99)")
-        for k, v in rep["invariance"].items():
+    for sec, title in (("invariance", "Invariance"), ("ambiguous", "Ambiguous shapes")):
+        if sec not in rep:
+            continue
+        print(f"\n{title} (LOO nearest neighbour finds the same shape; target >= 0.99)")
+        for k, v in rep[sec].items():
             print(f"  {k}: per space {v['loo_nn_per_space']}")
+            print(f"  {k}: {v['n_shapes']} shapes; per kind of query {v['loo_nn_by_kind']}")
             print(f"  {k}: {v['space']:22s} LOO-NN {v['loo_nn']:.3f} over {v['n_clouds']} "
                   f"clouds; intra median {v['intra_median']:.3f} max {v['intra_max']:.3f}; "
                   f"inter 1% {v['inter_p01']:.3f} min {v['inter_min']:.3f}; "
@@ -541,10 +590,15 @@ def _report(rep: dict[str, Any]) -> None:
                       f"{v['fit_crashes'][0]}")
             print(f"      {v['n_bad_fits']} fits with RMS residual > 1.5 % of the size "
                   f"(wrong basin); LOO-NN over the other clouds {v['loo_nn_good_fits']:.3f}")
+            print(f"      {v['n_far_fits']} fits farther than 0.03 from their truth; misses "
+                  f"due to the fit {v['misses_due_to_fit']}, to the signature "
+                  f"{v['misses_due_to_signature']}")
             for f in v["failures"]:
                 print(f"      cloud {f['cloud']} shape {f['shape']} ({f['kind']}) -> shape "
                       f"{f['matched']} ({f['kind_matched']}); fit RMS "
-                      f"{100 * f['fit_rms_rel']:.1f} % of size")
+                      f"{100 * f['fit_rms_rel']:.1f} % of size, gap to its truth "
+                      f"{f['fit_gap']:.3f}, to the matched truth {f['fit_gap_to_matched']:.3f} "
+                      f"(matched fit to its truth {f['matched_fit_gap']:.3f}): {f['cause']}")
     if "determinism" in rep:
         print(f"\nDeterminism (bit-identical signature for same cloud + seed): "
               f"{rep['determinism']}")
