@@ -35,12 +35,18 @@ CASES = {
     "1% noise": {"noise": 0.01},
     "1% noise + 20% outliers": {"noise": 0.01, "outliers": 0.2},
     "half-cut partial view + 1% noise": {"noise": 0.01, "partial": True},
+    "half view, cylinder (e 0.2, 1) + 1% noise": {"noise": 0.01, "partial": True,
+                                                  "eps": (0.2, 1.0)},
+    "half view, near-cube (e 0.1, 0.1) + 1% noise": {"noise": 0.01, "partial": True,
+                                                     "eps": (0.1, 0.1)},
 }
 TARGETS = {  # recovered fraction, median ms, p99 ms
     "clean": (1.0, 10, 40),
     "1% noise": (1.0, 10, 40),
     "1% noise + 20% outliers": (1.0, 25, 80),
     "half-cut partial view + 1% noise": (0.8, 25, None),
+    "half view, cylinder (e 0.2, 1) + 1% noise": (0.9, None, None),
+    "half view, near-cube (e 0.1, 0.1) + 1% noise": (0.9, None, None),
 }
 
 
@@ -51,7 +57,10 @@ def shapes(n: int, seed: int = 2026) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def run_case(name: str, kw: dict, n_shapes: int, fit_kw: dict) -> dict:
     times, cpu, errs = [], [], []
+    kw = dict(kw)
+    fixed = kw.pop("eps", None)  # the case's own exponents (random sizes and poses still)
     for i, (size, eps) in enumerate(shapes(n_shapes)):
+        eps = eps if fixed is None else np.asarray(fixed)
         pts, truth = shapelib.generate_with_truth(size=size, eps=eps, n=2000, seed=1000 + i, **kw)
         t, c = time.perf_counter(), time.thread_time()
         res = shapelib.fit(pts, seed=0, **fit_kw)
