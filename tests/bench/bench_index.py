@@ -84,15 +84,30 @@ def write_meshes(d: Path, n_scans: int, seed: int = 0) -> dict[str, Any]:
             "n_samples": INGEST_SAMPLES, "seed": seed}
 
 
+def _forkservers() -> list[int]:
+    """Pids of this process's children that run the multiprocessing forkserver (/proc)."""
+    me = os.getpid()
+    try:
+        kids = Path(f"/proc/{me}/task/{me}/children").read_text().split()
+    except OSError:
+        return []
+    out = []
+    for k in kids:
+        try:
+            cmd = Path(f"/proc/{k}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"forkserver" in cmd:
+            out.append(int(k))
+    return out
+
+
 def _cpu_seconds() -> float:
     """CPU time of this process, its reaped children, and the multiprocessing forkserver
     with the pool workers it reaped (Linux ``/proc``; the workers are its children)."""
-    import multiprocessing.forkserver as fs
-
     t = os.times()
     total = t.user + t.system + t.children_user + t.children_system
-    pid = getattr(getattr(fs, "_forkserver", None), "_forkserver_pid", None)
-    if pid:
+    for pid in _forkservers():
         for _ in range(50):  # until the forkserver has reaped the pool's workers
             try:
                 kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()

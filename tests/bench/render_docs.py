@@ -48,8 +48,9 @@ def real_section(before: dict[str, Any] | None, after: dict[str, Any] | None) ->
             "| section | figure | before | after | target | met |",
             "| --- | --- | --- | --- | --- | --- |"]
     for t in after["targets"]:
-        out.append(f"| {t['section']} | {t['figure']} | {_fmt(base.get((t['section'], t['figure'])))}"
-                   f" | {_fmt(t['value'])} | {t['target']} | {_fmt(t['met'])} |")
+        was = _fmt(base.get((t["section"], t["figure"])))
+        out.append(f"| {t['section']} | {t['figure']} | {was} | {_fmt(t['value'])} | "
+                   f"{t['target']} | {_fmt(t['met'])} |")
     st = after["stability"]
     out += ["", "Two-halves stability, for information (all levels of the default signature): "
             f"top-1% fraction {_fmt(st['full']['top1pct_fraction'])}, within/between "

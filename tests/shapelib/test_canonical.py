@@ -226,7 +226,8 @@ def test_fit_result_canonical():
 @settings(max_examples=10, deadline=None, derandomize=True, database=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([1, 3, 4, 5, 8]), st.sampled_from([2, 3]))
 def test_extended_canonical_same_surface_and_idempotent(seed, p_omega, dim):
-    ext = pytest.importorskip("shapelib.extended")
+    from shapelib import extended as ext
+
     rng = np.random.default_rng(seed)
     size = np.exp(rng.uniform(np.log(0.3), 0.0, dim))
     ctrl = rng.uniform(0.2, 1.8, p_omega)

@@ -84,7 +84,6 @@ def test_fit_kwargs_reproduce(asym):
 
 
 def test_signature_delegates(asym_fit):
-    pytest.importorskip("shapelib.signature")
     sig = asym_fit.signature
     assert np.ndim(sig) == 1 and np.all(np.isfinite(sig))
 

@@ -16,8 +16,6 @@ from shapelib.params import SuperquadricParams
 from shapelib.rotation import exp_so3, rot2d
 from shapelib.superquadric import radial_distance
 
-pytestmark = pytest.mark.skipif(not K.HAVE_NUMBA, reason="numba is not installed")
-
 
 def _case(seed: int, dim: int, eof: str, n: int = 300, weighted: bool = True):
     rng = np.random.default_rng(seed)

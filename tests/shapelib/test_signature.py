@@ -361,7 +361,8 @@ def test_representative_means():
 
 
 def test_real_extended_params_signature():
-    ext = pytest.importorskip("shapelib.extended")
+    from shapelib import extended as ext
+
     rng = np.random.default_rng(4)
     plain = SuperquadricParams(size=[1.0, 0.6, 0.4], eps=[0.5, 1.2],
                                rotation=random_rotation(rng, 3))
