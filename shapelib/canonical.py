@@ -332,7 +332,11 @@ _PLANE_TURNS = [np.array(m, float) for m in ([[1, 0], [0, 1]], [[0, -1], [1, 0]]
 
 
 def _knot_index(angle: np.ndarray, p: int) -> np.ndarray | None:
-    """Indices of the periodic knots ``-pi + 2 pi k / p`` at ``angle``, or None if off-knot."""
+    """Indices of the periodic knots ``-pi + 2 pi k / p`` at ``angle``, or None if off-knot.
+
+    A single control value is a constant function: every angle maps onto it."""
+    if p == 1:
+        return np.zeros(np.shape(angle), dtype=int)
     step = 2.0 * np.pi / p
     k = (np.asarray(angle) + np.pi) / step
     r = np.round(k)
