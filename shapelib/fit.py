@@ -87,7 +87,6 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     -------
     FitResult
     """
-    from .signature import residual_profile
     from .validate import check_count, check_points
 
     t0 = time.perf_counter()
@@ -161,16 +160,13 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "robust_iters": out.robust_iters,
         "stages": dict(out.stages),
         "normalisation": {"centre": centre.tolist(), "scale": scale},
-        # the data's level of the signature (see shapelib.signature), so res.signature needs
-        # no points later
-        "residual_profile": residual_profile(world, x).tolist(),
         "residual_profile_version": 1,
     }
     res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
-        n_points=len(x), config=config, metrics=metrics,
+        n_points=len(x), config=config, metrics=metrics, points=_ro(x),
     )
     return res
 

@@ -161,16 +161,15 @@ def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
     return sol.x, nfev + int(sol.nfev), bool(sol.status > 0), str(sol.message)
 
 
-def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
-                  eof: str, weights: np.ndarray | None, max_nfev: int,
-                  rng: np.random.Generator, incumbent: int | None = None
-                  ) -> tuple[SuperquadricParams, int, bool, str]:
-    """Converge on seeded subsamples, then polish on all points.
+def converge_subsampled(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
+                        eof: str, weights: np.ndarray | None, rng: np.random.Generator,
+                        incumbent: int | None = None) -> tuple[SuperquadricParams, int]:
+    """Converge starts on seeded subsamples and keep one; ``(fit, nfev)``.
 
     Given several starts, each converges on one shared subsample (``TOL.final_points``) and
     :func:`~shapelib.fit_select.choose` keeps one (the ``incumbent`` unless another is
-    significantly better); it converges on ``TOL.polish_points`` and the final
-    :func:`polish` on all points starts next to their optimum.
+    significantly better); it then converges on ``TOL.polish_points``, next to the optimum
+    that :func:`polish` on all points reaches in a few steps.
     """
     dim = x.shape[1]
     nfev = 0
@@ -196,10 +195,26 @@ def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricPa
         cur = done[choose(done, x[idx], eof, incumbent=incumbent)]
     if n > 1.5 * TOL.polish_points:
         cur = converge(cur, pick(TOL.polish_points), 40)
+    return cur, nfev
+
+
+def polish_all(x: np.ndarray, cur: SuperquadricParams, eof: str, weights: np.ndarray | None,
+               max_nfev: int) -> tuple[SuperquadricParams, int, bool, str]:
+    """:func:`polish` of ``cur`` on every point (weighted by ``weights`` if given)."""
     sw = None if weights is None else np.sqrt(weights)
-    prob = Problem(x=x, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3), sqrt_w=sw)
+    prob = Problem(x=x, eof=eof, r0=cur.rotation if x.shape[1] == 3 else np.eye(3), sqrt_w=sw)
     th, k, ok, msg = polish(prob, prob.pack(cur), max_nfev)
-    return prob.unpack(th), nfev + k, ok, msg
+    return prob.unpack(th), k, ok, msg
+
+
+def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
+                  eof: str, weights: np.ndarray | None, max_nfev: int,
+                  rng: np.random.Generator, incumbent: int | None = None
+                  ) -> tuple[SuperquadricParams, int, bool, str]:
+    """:func:`converge_subsampled`, then :func:`polish_all`; ``(fit, nfev, success, msg)``."""
+    cur, nfev = converge_subsampled(x, start, eof, weights, rng, incumbent)
+    cur, k, ok, msg = polish_all(x, cur, eof, weights, max_nfev)
+    return cur, nfev + k, ok, msg
 
 
 # ----------------------------------------------------------------------------- stages
@@ -243,8 +258,18 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
     replaces it only when significantly better (:func:`~shapelib.fit_select.choose` with the
     incumbent), so near-tied basins of a real shape do not flip with a resampling.
     """
-    cands = [primary] + (finalists if searching else [])
-    cur, nfev, ok, msg = staged_polish(x, cands, eof, None, max_nfev, rng, incumbent=0)
+    # a large cloud is polished on all points once, after the choice; a small one first
+    # (its subsample stage is a single 400-point one, too coarse to judge escalation by)
+    defer = len(x) > 1.5 * TOL.polish_points
+
+    def settle(cands: list[SuperquadricParams], incumbent: int | None
+               ) -> tuple[SuperquadricParams, int, tuple[bool, str] | None]:
+        if defer:
+            return (*converge_subsampled(x, cands, eof, None, rng, incumbent), None)
+        fit, k, ok, msg = staged_polish(x, cands, eof, None, max_nfev, rng, incumbent)
+        return fit, k, (ok, msg)
+
+    cur, nfev, status = settle([primary] + (finalists if searching else []), 0)
     n_wide = 0
     rms = _rms(cur, x)  # the noise estimate only when the floor alone does not settle it
     if searching and rms > TOL.escalate_floor and _far_above(
@@ -253,10 +278,15 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
         n_wide = len(wide)
         ranked, k = probe(x[pick], wide, eof, rounds=TOL.escalate_rounds)
         nfev += k
-        new, k, ok2, msg2 = staged_polish(x, [r[1] for r in ranked], eof, None, max_nfev, rng)
+        new, k, new_status = settle([r[1] for r in ranked], None)
         nfev += k
         if choose([cur, new], x, eof, incumbent=0) == 1:
-            cur, ok, msg = new, ok2, msg2
+            cur, status = new, new_status
+    if status is None:
+        cur, k, ok, msg = polish_all(x, cur, eof, None, max_nfev)
+        nfev += k
+    else:
+        ok, msg = status
     return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide)
 
 

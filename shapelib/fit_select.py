@@ -35,12 +35,12 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     if len(cands) == 1:
         return 0
     dim = x.shape[1]
-    r2 = []
+    rows = []
     for c in cands:
         pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
         r = pr.residuals(pr.pack(c))
-        r2.append(r * r)
-    r2 = np.asarray(r2)
+        rows.append(r * r)
+    r2 = np.asarray(rows)
     best = int(np.argmin(r2.sum(axis=1)))
     excess = r2 - r2[best]
     se = excess.std(axis=1) / np.sqrt(r2.shape[1])

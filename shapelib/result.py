@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -47,9 +47,12 @@ class FitResult:
         Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
         ``n_starts``, ``robust_iters``, ``stages`` (what each stage of the plain fit decided:
         ``robust``, ``escalated``, ``robust_fallback``, ``orthogonal_finish``),
-        ``residual_profile`` (what a signature needs from the points).
+        ``residual_profile`` when stored (else :meth:`residual_profile` computes it from
+        ``points``; ``to_dict()`` always includes it).
     history : tuple of dict
         Per-stage records (used by progressive extended fits).
+    points : (N, d) float, optional
+        The fitted points (world units, read-only), kept for :meth:`residual_profile`.
     """
 
     model: str
@@ -66,6 +69,27 @@ class FitResult:
     config: dict[str, Any]
     metrics: dict[str, Any]
     history: tuple[dict[str, Any], ...] = ()
+    points: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def residual_profile(self) -> np.ndarray:
+        """How the points deviate from the fitted model: the data's level of the signature.
+
+        See :func:`shapelib.signature.residual_profile`.  Read from ``metrics`` when stored
+        there, else computed from ``points`` (the plain fit keeps its points for this: the
+        profile costs about 2 ms for 2,000 3D points, a fifth of a fit, and a fit asked only for
+        its parameters does not pay it).
+        """
+        stored = self.metrics.get("residual_profile")
+        if stored is not None:
+            return np.asarray(stored, float)
+        if self.points is None:
+            from .errors import InvalidParameterError
+
+            raise InvalidParameterError("this result keeps no points and no stored "
+                                        "residual_profile; pass the points to signature()")
+        from .signature import residual_profile
+
+        return residual_profile(self.params, self.points)
 
     # -------------------------------------------------------------- geometry
     @property
@@ -144,6 +168,11 @@ class FitResult:
         return space_for(self)
 
     # -------------------------------------------------------------- export
+    def _full_metrics(self) -> dict[str, Any]:
+        if self.points is None or "residual_profile" in self.metrics:
+            return self.metrics
+        return {**self.metrics, "residual_profile": self.residual_profile().tolist()}
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary: model, dim, params, eof, volume, n_points, runtime_s, config..."""
         return {
@@ -159,7 +188,7 @@ class FitResult:
             "message": self.message,
             "nfev": int(self.nfev),
             "n_inliers": int(np.count_nonzero(self.inliers)),
-            "metrics": _jsonable(self.metrics),
+            "metrics": _jsonable(self._full_metrics()),
             "history": [_jsonable(h) for h in self.history],
             "config": _jsonable(self.config),
         }

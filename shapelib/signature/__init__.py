@@ -85,6 +85,8 @@ def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None,
         return residual_profile(params, points)
     if res is not None:
         stored = res.metrics.get("residual_profile") if isinstance(res.metrics, dict) else None
+        if stored is None and getattr(res, "points", None) is not None:
+            return residual_profile(params, res.points)  # a plain fit keeps its points
         if stored is not None:
             prof = np.asarray(stored, float)
             full, short = len(_fine_names(params.dim)), _n_residual(params.dim)

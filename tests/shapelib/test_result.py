@@ -1,4 +1,4 @@
-"""FitResult: a frozen record whose metrics carry what a signature needs from the points."""
+"""FitResult: a frozen record that keeps what a signature needs from the points."""
 
 from __future__ import annotations
 
@@ -18,19 +18,30 @@ def _fit(n: int = 600, seed: int = 3):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_fit_stores_the_residual_profile_of_its_points(dim):
+def test_residual_profile_is_that_of_the_fitted_points(dim):
     model = "superquadric" if dim == 3 else "superellipse"
     kw = {"size": (0.9, 0.6, 0.4), "eps": (0.6, 1.3)} if dim == 3 else {
         "size": (0.9, 0.5), "eps": (0.7,)}
     pts = shapelib.generate(model, n=800, noise=0.005, seed=4, **kw)
     res = shapelib.fit(pts, model=model)
     keep = pts.copy()
-    pts[:] = 0.0  # the caller reuses its buffer: the stored profile is already computed
-    prof = np.asarray(res.metrics["residual_profile"])
+    pts[:] = 0.0  # the caller reuses its buffer: the result kept its own copy
+    prof = res.residual_profile()
     np.testing.assert_array_equal(prof, residual_profile(res.params, keep))
-    assert type(res.metrics) is dict
-    d = json.loads(json.dumps(res.to_dict()))
+    assert "residual_profile" not in res.metrics  # a plain method, not a deferred entry
+    assert not res.points.flags.writeable
+    d = json.loads(json.dumps(res.to_dict()))  # what storage keeps: the profile included
     assert d["metrics"]["residual_profile"] == prof.tolist()
+
+
+def test_a_result_without_points_or_profile_says_so():
+    from dataclasses import replace
+
+    from shapelib.errors import InvalidParameterError
+
+    res, _ = _fit()
+    with pytest.raises(InvalidParameterError, match="no points"):
+        replace(res, points=None).residual_profile()
 
 
 def test_metrics_record_the_stages_the_fit_took():

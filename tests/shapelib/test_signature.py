@@ -93,7 +93,7 @@ def test_old_stored_profile_serves_v1_not_v2():
     res = fit(x, seed=0)
     n_res = 5 + 3 * 7
     old = replace(res, metrics={**res.metrics,
-                                "residual_profile": res.metrics["residual_profile"][:n_res]})
+                                "residual_profile": res.residual_profile()[:n_res].tolist()})
     np.testing.assert_array_equal(signature(old, V1), signature(res, V1))
     with pytest.raises(InvalidParameterError, match="residual_profile"):
         signature(old, V2)
@@ -255,9 +255,9 @@ def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
     assert res.signature_space == space_for(res) == V1
-    # fit() stores the data's profile (residuals and cloud descriptors), so res.signature
-    # needs no points, in either 3D space
-    assert len(res.metrics["residual_profile"]) == 5 + 3 * 7 + 41
+    # fit() keeps its points for the data's profile (residuals and cloud descriptors), so
+    # res.signature needs no points, in either 3D space
+    assert len(res.residual_profile()) == 5 + 3 * 7 + 41
     for space in (V1, V2):
         np.testing.assert_array_equal(signature(res, space), signature(res, space, points=x))
     np.testing.assert_array_equal(res.signature, signature(res, V1))
