@@ -299,7 +299,7 @@ class JobRunner:
                               progress={"stage": "failed", **keep,
                                         "elapsed_s": time.perf_counter() - t0})
             return
-        except Exception as exc:  # noqa: BLE001 - a job must end in a state, never vanish
+        except Exception as exc:  # a job must end in a state, never vanish
             log.exception("job %s failed", job_id)
             self.store.update(job_id, status="failed",
                               error={"code": "internal_error", "status": 500,

@@ -134,7 +134,7 @@ def _pool(tasks: list[FileTask], names: list[str], *, jobs: int, engine: Engine)
             try:
                 for f in [pool.submit(_ready, i) for i in range(n_workers)]:
                     f.result()
-            except Exception as exc:  # noqa: BLE001 - re-raised by the coordinator
+            except Exception as exc:  # re-raised by the coordinator
                 failed.append(exc)
             finally:
                 started.set()

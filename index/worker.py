@@ -161,6 +161,6 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
             out.blob = compress_points(a)
     except clean as exc:
         out.error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    except Exception as exc:  # noqa: BLE001 - a bad file must not stop the batch
+    except Exception as exc:  # a bad file must not stop the batch
         out.error = f"{type(exc).__name__}: {exc}"
     return out

@@ -73,6 +73,9 @@ class Tolerances:
         one by up to 1.4x on pinched shapes (see ``escalate_factor``).  Measured: 1.5, 2, 3
         and 5 all recover the 20 benchmark clouds with 20% strays (unbounded: 19), 2 also 60
         others (unbounded: 59) and 14 of 30 with 40% strays (unbounded: none).
+    em_prior_range : (float, float)
+        EM's prior inlier fraction stays in this range: a mixture with no strays, or no
+        surface, has no gradient to leave it by.
     density_points : int
         Seeded subsample on which stray points are detected (k-NN density) and the EM
         iterations run.
@@ -142,6 +145,7 @@ class Tolerances:
     em_steps: int = 5
     em_tol: float = 0.05
     em_sigma_factor: float = 2.0
+    em_prior_range: tuple[float, float] = (0.05, 0.999)
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5

@@ -87,7 +87,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     -------
     FitResult
     """
-    from .validate import check_count, check_points
+    from .validate import check_budget, check_count, check_optimizer, check_options, check_points
 
     t0 = time.perf_counter()
     arr = check_points(points)  # any array-like; raises the precise shape/value error
@@ -98,23 +98,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
 
         return fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
                             multistart=multistart, max_nfev=max_nfev, **options)
-    opt = str(optimizer).lower()
-    if opt not in OPTIMIZERS:
-        raise InvalidParameterError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; "
-                                    f"got {optimizer!r}")
+    opt = check_optimizer(optimizer, OPTIMIZERS)
     if robust not in ("auto", True, False):
         raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
     eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
-    ga_keys = {"population", "generations", "crossover", "mutation_rate", "bits"}
-    unknown = set(options) - ga_keys
-    if unknown:
-        raise InvalidParameterError(f"unknown option(s) for model {name!r}: "
-                                    f"{', '.join(sorted(unknown))}")
+    check_options(options, {"population", "generations", "crossover", "mutation_rate", "bits"},
+                  name)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise InvalidParameterError(f"seed must be an integer, got {seed!r}")
-    nfev_budget = int(max_nfev) if max_nfev is not None else TOL.lm_max_nfev
-    if nfev_budget < 1:
-        raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
+    nfev_budget = check_budget(max_nfev, TOL.lm_max_nfev)
     x = check_count(arr, n_params(dim))
     centre = x.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((x - centre) ** 2, axis=1))))

@@ -89,7 +89,7 @@ def em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
         inl = np.abs(ds) < 3 * 1.4826 * np.median(np.abs(ds))
     sigma = max(float(np.sqrt(np.mean(ds[inl] ** 2))) if inl.any() else 1e-2, 1e-4)
     sigma = min(sigma, sigma_max)
-    pi_in = float(np.clip(inl.mean(), 0.05, 0.99))
+    pi_in = float(np.clip(inl.mean(), *TOL.em_prior_range))
     w_prev = inl.astype(float)
     lo, hi = probe_bounds(dim, xs)
     nfev = 0
@@ -97,7 +97,7 @@ def em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     for it in range(1, TOL.robust_iters + 1):
         w = mixture_weights(ds, sigma, pi_in, _surface_area(cur), box)
         sigma = min(max(float(np.sqrt((w @ ds**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
-        pi_in = float(np.clip(w.mean(), 0.05, 0.999))
+        pi_in = float(np.clip(w.mean(), *TOL.em_prior_range))
         prob = Problem(x=xs, eof=eof, r0=cur.rotation if dim == 3 else np.eye(3),
                        sqrt_w=np.sqrt(w))
         th, _, k = lm_problem(prob, prob.pack(cur), lo, hi, iters=TOL.em_steps, rtol=1e-7)
@@ -128,7 +128,8 @@ def em_finish(x: np.ndarray, cur: SuperquadricParams, eof: str, w: np.ndarray,
     cur = prob.unpack(th)
     d = radial_distance(cur, x)
     sigma = min(max(float(np.sqrt((w @ d**2) / max(w.sum(), 1e-12))), 1e-4), sigma_max)
-    w = mixture_weights(d, sigma, float(np.clip(w.mean(), 0.05, 0.999)), _surface_area(cur), box)
+    pi_in = float(np.clip(w.mean(), *TOL.em_prior_range))
+    w = mixture_weights(d, sigma, pi_in, _surface_area(cur), box)
     return EMOutcome(cur, w, 0, k, ok, msg)
 
 

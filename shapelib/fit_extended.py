@@ -165,7 +165,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     from .fit import OPTIMIZERS, versions
     from .fit import fit as plain_fit
     from .fit_noise import heavy_tailed
-    from .validate import check_points
+    from .validate import check_budget, check_optimizer, check_options, check_points
 
     t0 = time.perf_counter()
     pmin, pmax = _control_range(control_points)
@@ -173,24 +173,15 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         raise InvalidParameterError(f"rel_tol must be a number >= 0, got {rel_tol!r}")
     if isinstance(patience, bool) or not isinstance(patience, int | np.integer) or patience < 1:
         raise InvalidParameterError(f"patience must be an integer >= 1, got {patience!r}")
-    opt = str(optimizer).lower()
-    if opt not in OPTIMIZERS:
-        raise InvalidParameterError(f"optimizer must be one of {', '.join(OPTIMIZERS)}"
-                                    f"; got {optimizer!r}")
-    ga_keys = {"crossover", "mutation_rate", "bits"}
-    unknown = set(options) - ga_keys
-    if unknown:
-        raise InvalidParameterError(f"unknown option(s) for model 'extended': "
-                                    f"{', '.join(sorted(unknown))}")
+    opt = check_optimizer(optimizer, OPTIMIZERS)
+    check_options(options, {"crossover", "mutation_rate", "bits"}, "extended")
     x = check_points(points)
     dim = x.shape[1]
     eof_name = check_ext_eof(eof, dim)
     # the plain stage knows the EOFs of shapelib.eof only; an orthogonal fit starts from the
     # exponent-corrected one and refines level 1 in the orthogonal distance
     plain_eof = "eof2" if eof_name == "orthogonal" else eof_name
-    level_nfev = int(max_nfev) if max_nfev is not None else EXT.level_max_nfev
-    if level_nfev < 1:
-        raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
+    level_nfev = check_budget(max_nfev, EXT.level_max_nfev)
     ga_opts: dict[str, Any] = dict(options)
     if population is not None:
         ga_opts["population"] = population

@@ -36,7 +36,7 @@ from .eof import Problem
 from .fit_em import EMOutcome, em, em_finish
 from .fit_noise import local_noise, sparse_points
 from .fit_select import adequate, choose, consensus, eof_cost, partial_view
-from .fit_starts import bounds, probe, probe_bounds, subsample, wide_starts
+from .fit_starts import bounds, finite, probe, probe_bounds, subsample, wide_starts
 from .lm import lm_problem
 from .moments import moment_starts
 from .params import SuperquadricParams
@@ -114,7 +114,7 @@ def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
     lo, hi = bounds(prob.dim, prob.x)
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     if _kernels.enabled() and len(prob.x) > prob.n:
-        plo, phi = probe_bounds(prob.dim, prob.x)
+        plo, phi = finite(lo, hi)
 
         def run(th: np.ndarray, steps: int) -> tuple[np.ndarray, float, int, int]:
             t, c, k, st = _kernels.lm(prob.xt, prob.sw, np.ascontiguousarray(th), prob.r0,

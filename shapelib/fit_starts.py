@@ -42,7 +42,11 @@ def bounds(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarra
 
 def probe_bounds(dim: int, x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`bounds` with the unbounded entries at +-1e6 (the compiled loop needs finite ones)."""
-    lo, hi = bounds(dim, x)
+    return finite(*bounds(dim, x))
+
+
+def finite(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds with infinite entries replaced by +-1e6."""
     return np.where(np.isfinite(lo), lo, -1e6), np.where(np.isfinite(hi), hi, 1e6)
 
 

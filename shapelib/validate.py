@@ -195,3 +195,28 @@ def _principal_spreads(arr: np.ndarray) -> np.ndarray:
 
 def _fmt_row(row: np.ndarray) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in row) + "]"
+
+
+def check_optimizer(optimizer: Any, allowed: tuple[str, ...]) -> str:
+    """``optimizer`` lower-cased, one of ``allowed``."""
+    opt = str(optimizer).lower()
+    if opt not in allowed:
+        raise InvalidParameterError(f"optimizer must be one of {', '.join(allowed)}; "
+                                    f"got {optimizer!r}")
+    return opt
+
+
+def check_options(options: dict[str, Any], allowed: set[str], model: str) -> None:
+    """No keyword option outside ``allowed`` (named in the error with the model)."""
+    unknown = set(options) - allowed
+    if unknown:
+        raise InvalidParameterError(f"unknown option(s) for model {model!r}: "
+                                    f"{', '.join(sorted(unknown))}")
+
+
+def check_budget(max_nfev: Any, default: int) -> int:
+    """``max_nfev`` as an int >= 1 (``default`` when None)."""
+    budget = int(max_nfev) if max_nfev is not None else default
+    if budget < 1:
+        raise InvalidParameterError(f"max_nfev must be >= 1, got {max_nfev}")
+    return budget
