@@ -22,6 +22,21 @@ EMPTY = np.empty(0)
 
 
 @inline
+def _eof_flags(code, e, s3):  # type: ignore[no-untyped-def]
+    """Per-EOF constants of the column kernels: ``(zf, rad, lin, s, qs)``.
+
+    ``zf`` is the exponent of the outer exp (eof1 ``exp(lf)``, eof2/3 ``exp(e lf)``, radial
+    ``exp(-e lf / 2)``), ``rad``/``lin`` select the radial and the linear (eof2/3) forms, ``s``
+    is EOF3's size factor and ``qs`` its ``d r / d ln a_i`` term per unit residual."""
+    zf = 1.0 if code == 0 else (-0.5 * e if code == 3 else e)
+    rad = 1.0 if code == 3 else 0.0
+    lin = 1.0 if code == 1 or code == 2 else 0.0
+    s = s3 if code == 2 else 1.0
+    qs = 0.25 * s if code == 2 else 0.0
+    return zf, rad, lin, s, qs
+
+
+@inline
 def _outer(zf, rad, lin, e, lf, rho):  # type: ignore[no-untyped-def]
     """The EOF's outer map of ``lf = log F`` at one point (``e`` the correction exponent).
 
@@ -56,12 +71,7 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
     inv_e1 = 1.0 / e1
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = unroll3(rot)
     j00, j01, j02, j10, j11, j12, j20, j21, j22 = unroll3(jr)
-    # exponent of the outer exp: eof1 exp(lf); eof2/3 exp(e lf); radial exp(-e lf / 2)
-    zf = 1.0 if code == 0 else (-0.5 * e1 if code == 3 else e1)
-    rad = 1.0 if code == 3 else 0.0
-    lin = 1.0 if code == 1 or code == 2 else 0.0
-    s = s3 if code == 2 else 1.0
-    qs = 0.25 * s if code == 2 else 0.0  # EOF3's d r / d ln a_i term, per unit residual
+    zf, rad, lin, s, qs = _eof_flags(code, e1, s3)
     x0 = xt[0]
     x1 = xt[1]
     x2 = xt[2]
@@ -132,11 +142,7 @@ def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ign
     inv_e = 1.0 / e
     r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
     d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
-    zf = 1.0 if code == 0 else (-0.5 * e if code == 3 else e)
-    rad = 1.0 if code == 3 else 0.0
-    lin = 1.0 if code == 1 or code == 2 else 0.0
-    s = s3 if code == 2 else 1.0
-    qs = 0.25 * s if code == 2 else 0.0  # EOF3's d r / d ln a_i term, per unit residual
+    zf, rad, lin, s, qs = _eof_flags(code, e, s3)
     x0 = xt[0]
     x1 = xt[1]
     for i in range(lo, hi):
