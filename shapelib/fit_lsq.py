@@ -87,6 +87,7 @@ class Fit:
     nfev: int = 0
     robust_iters: int = 0
     n_wide: int = 0  # wide starts searched by an escalation (0: none)
+    noise: float | None = None  # the inliers' local surface noise, if the stage measured it
 
 
 _POLISH_MESSAGES = {
@@ -272,8 +273,10 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
     cur, nfev, status = settle([primary] + (finalists if searching else []), 0)
     n_wide = 0
     rms = _rms(cur, x)  # the noise estimate only when the floor alone does not settle it
-    if searching and rms > TOL.escalate_floor and _far_above(
-            rms, local_noise(x, rng, nb=None if knn is None else knn[1])):
+    noise = None
+    if searching and rms > TOL.escalate_floor:
+        noise = local_noise(x, rng, nb=None if knn is None else knn[1])
+    if noise is not None and _far_above(rms, noise):
         wide = wide_starts(x)
         n_wide = len(wide)
         ranked, k = probe(x[pick], wide, eof, rounds=TOL.escalate_rounds)
@@ -287,7 +290,7 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
         nfev += k
     else:
         ok, msg = status
-    return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide)
+    return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide, noise=noise)
 
 
 def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Strays,
@@ -420,7 +423,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     # only where the model explains the view down to its noise: a real whole shape's
     # centroid is off its fit's centre too, and there the finish made fits less stable
     if (partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights)
-            and adequate(cur, x, weights, rng)):
+            and adequate(cur, x, weights, rng, noise=fit.noise)):
         cur, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
         nfev += k
         msg = f"{msg}; partial view: refined in the orthogonal distance"

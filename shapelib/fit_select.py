@@ -51,18 +51,21 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
 
 
 def adequate(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray,
-             rng: np.random.Generator) -> bool:
+             rng: np.random.Generator, noise: float | None = None) -> bool:
     """True when the model explains the inliers down to their measured surface noise.
 
     The RMS orthogonal (point-to-surface) distance is within ``TOL.escalate_factor`` of the
     local noise (plus the floor), as for a superquadric's own samples; a real shape that is
-    no superquadric leaves a misfit many times its noise.
+    no superquadric leaves a misfit many times its noise.  ``noise``: the inliers' local
+    noise when already measured.
     """
     from .orthogonal import orthogonal_distance
 
     inl = weights >= TOL.robust_min_weight
     rms = float(np.sqrt(np.mean(orthogonal_distance(params, x[inl]) ** 2)))
-    return rms <= TOL.escalate_factor * local_noise(x[inl], rng) + TOL.escalate_floor
+    if noise is None:
+        noise = local_noise(x[inl], rng)
+    return rms <= TOL.escalate_factor * noise + TOL.escalate_floor
 
 
 def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray) -> bool:
