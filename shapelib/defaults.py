@@ -76,6 +76,12 @@ class Tolerances:
     em_prior_range : (float, float)
         EM's prior inlier fraction stays in this range: a mixture with no strays, or no
         surface, has no gradient to leave it by.
+    rerank_gain : float
+        After EM, the starts re-ranked on its inliers replace its fit only when the best
+        probe is below this fraction of its EOF (a clear gain, not a probe's noise).
+    consensus_noise : float
+        The robust escalation counts points within this many noise levels of a candidate's
+        surface (a 3-sigma band of the measured noise).
     density_points : int
         Seeded subsample on which stray points are detected (k-NN density) and the EM
         iterations run.
@@ -146,6 +152,8 @@ class Tolerances:
     em_tol: float = 0.05
     em_sigma_factor: float = 2.0
     em_prior_range: tuple[float, float] = (0.05, 0.999)
+    rerank_gain: float = 0.9
+    consensus_noise: float = 3.0
     density_points: int = 500
     sparse_fraction: float = 0.03
     robust_min_weight: float = 0.5

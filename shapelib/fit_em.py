@@ -75,8 +75,7 @@ def em(x: np.ndarray, cur: SuperquadricParams, eof: str, w0: np.ndarray | None,
     With ``finish=False`` the polish is skipped: the weights of every
     point are those of the subsample's model (for ranking candidates before polishing one).
     The Gaussian's spread never exceeds ``sigma_max`` (a multiple of the measured surface
-    noise): measured on the benchmark's strays, an EM run from a wrong basin otherwise grew
-    it until 88-95% of the points (80% true) were inliers of a shape 10% off.
+    noise; see ``TOL.em_sigma_factor``).
     """
     dim = x.shape[1]
     span = np.ptp(x, axis=0)

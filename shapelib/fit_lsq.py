@@ -316,8 +316,8 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
         if len(inl) > 4 * n_starts:
             ranked, k = probe(x[subsample(inl, rng)], moment_starts(x[inl]), eof)
             nfev += k
-            if ranked[0][0] < 0.9 * eof_cost(out.params, x[inl], eof):
-                w_re = ((out.weights[dens_i] >= 0.5) & dens_ok).astype(float)
+            if ranked[0][0] < TOL.rerank_gain * eof_cost(out.params, x[inl], eof):
+                w_re = ((out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok).astype(float)
                 alt = em(x, ranked[0][1], eof, w_re, dens_i, max_nfev, sigma_max=s_max)
                 nfev += alt.nfev
                 w_in = alt.weights >= TOL.robust_min_weight
@@ -328,7 +328,7 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
         inl_all = out.weights >= TOL.robust_min_weight
         noise = local_noise(x[inl_all], rng)
         if _far_above(_rms(out.params, x[inl_all]), noise):
-            tol = 3.0 * noise
+            tol = TOL.consensus_noise * noise
             base = consensus(out.params, x, tol)
             pool = dens_i[(out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
             wide = wide_starts(x[pool])

@@ -208,12 +208,18 @@ def residuals_jacobian(xt, sw, theta, r0, code, want, r_out, j_out):  # type: ig
     aux = np.zeros((3, 3))
     s3 = prepare(d, theta, r0, rot, aux)
     columns(xt, 0, n_pts, theta, rot, aux, code, s3, want, r_out, j_out)
+    apply_weights(sw, want, r_out, j_out)
+
+
+@inline
+def apply_weights(sw, want, r_out, j_out):  # type: ignore[no-untyped-def]
+    """Scale residuals (N,) and, when ``want``, Jacobian columns (n, N) by ``sw`` (if any)."""
     if sw.shape[0] > 0:
-        for i in range(n_pts):
+        for i in range(r_out.shape[0]):
             r_out[i] *= sw[i]
         if want:
-            for m in range(n):
-                for i in range(n_pts):
+            for m in range(j_out.shape[0]):
+                for i in range(r_out.shape[0]):
                     j_out[m, i] *= sw[i]
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from ._jit import jit
 from .contour import orthogonal2
+from .eof_columns import apply_weights
 from .spline_eof import _ext2, _ext3
 
 ORTHOGONAL = 4
@@ -36,10 +37,4 @@ def ext_residuals_jacobian(xt, sw, theta, r0, code, ext, want, r_out, j_out):  #
     if j_out.shape[0] != n or j_out.shape[1] != n_pts or r_out.shape[0] != n_pts:
         raise ValueError("ext_residuals_jacobian: r_out must be (N,) and j_out (n, N)")
     _ext_columns(xt, theta, r0, code, ext, want, r_out, j_out)
-    if sw.shape[0] > 0:
-        for i in range(n_pts):
-            r_out[i] *= sw[i]
-        if want:
-            for m in range(n):
-                for i in range(n_pts):
-                    j_out[m, i] *= sw[i]
+    apply_weights(sw, want, r_out, j_out)

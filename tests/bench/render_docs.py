@@ -4,8 +4,8 @@ Usage (from the repository root, after the benchmarks have written their JSON)::
 
     python tests/bench/render_docs.py
 
-Reads ``tests/bench/results/{real_baseline,real,fit,extended_quick}.json``; a missing file is
-named in the page instead of its table.
+Reads ``tests/bench/results/{real_baseline,real,fit,fit_baseline,extended_quick}.json``; a
+missing file is named in the page instead of its table.
 """
 
 from __future__ import annotations
@@ -43,8 +43,9 @@ def real_section(before: dict[str, Any] | None, after: dict[str, Any] | None) ->
     if after is None:
         return out + ["`real.json` not found: run `python tests/bench/bench_real.py`.", ""]
     base = {(t["section"], t["figure"]): t["value"] for t in (before or {}).get("targets", [])}
-    out += [f"After: {_machine(after)}; {after['config']['n_models']} PSB models, "
-            f"`{' '.join(after['config'].get('argv', []))}`.", "",
+    argv = " ".join(after["config"].get("argv", [])) or "(default options)"
+    out += [f"Before: the fit of `4561584` (`real_baseline.json`); after: {_machine(after)}; "
+            f"{after['config']['n_models']} PSB models, `bench_real.py {argv}`.", "",
             "| section | figure | before | after | target | met |",
             "| --- | --- | --- | --- | --- | --- |"]
     for t in after["targets"]:
@@ -68,6 +69,13 @@ def fit_section(d: dict[str, Any] | None) -> list[str]:
         return out + ["`fit.json` not found: run `python tests/bench/bench_fit.py`.", ""]
     cols = ["case", "method", "recovered", "median_ms", "cpu_median_ms", "p99_ms",
             "target_recovered", "target_median_ms", "target_p99_ms"]
+    base = _load("fit_baseline")
+    if base is not None:
+        old = {r["case"]: r for r in base["rows"] if r.get("method", "").startswith("shapelib")}
+        out += ["Same-run baseline (the fit of `4561584`, run right after on the same machine, "
+                "`fit_baseline.json`), median ms / CPU ms: "
+                + "; ".join(f"{c} {_fmt(r['median_ms'])} / {_fmt(r['cpu_median_ms'])}"
+                            for c, r in old.items()) + ".", ""]
     out += [f"{_machine(d)}; pinned to one core: {d.get('pinned_one_core')}; load average "
             f"{_fmt(d.get('load_average'))}.", "", "| " + " | ".join(cols) + " |",
             "| " + " | ".join("---" for _ in cols) + " |"]
