@@ -66,8 +66,35 @@ def n_params(dim: int) -> int:
     return 11 if dim == 3 else 6
 
 
+class KernelArrays:
+    """Points, reference rotation and weights in the compiled kernels' layout: the part the
+    plain and extended EOF problems (:class:`Problem`,
+    :class:`~shapelib.extended_problem.ExtendedProblem`) share."""
+
+    x: np.ndarray
+    r0: np.ndarray
+    sqrt_w: np.ndarray | None
+
+    def __post_init__(self) -> None:
+        # contiguous float64 copies (views of them when they already are) for the kernels
+        self.x = np.ascontiguousarray(self.x, dtype=float)
+        self.xt = np.ascontiguousarray(self.x.T)  # (d, N), the kernels' layout
+        self.r0 = np.array(self.r0, dtype=float, order="C")  # writable: one kernel signature
+        if self.sqrt_w is not None:
+            self.sqrt_w = np.ascontiguousarray(self.sqrt_w, dtype=float)
+
+    @property
+    def sw(self) -> np.ndarray:
+        """``sqrt_w``, or an empty array for unit weights (the kernels' convention)."""
+        return _EMPTY if self.sqrt_w is None else self.sqrt_w
+
+    @property
+    def dim(self) -> int:
+        return int(self.x.shape[1])
+
+
 @dataclass
-class Problem:
+class Problem(KernelArrays):
     """A superquadric least-squares problem on fixed data.
 
     Parameters
@@ -87,27 +114,10 @@ class Problem:
     r0: np.ndarray = field(default_factory=lambda: np.eye(3))
     sqrt_w: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        # contiguous float64 copies (views of them when they already are) for the kernels
-        self.x = np.ascontiguousarray(self.x, dtype=float)
-        self.xt = np.ascontiguousarray(self.x.T)  # (d, N), the kernels' layout
-        self.r0 = np.array(self.r0, dtype=float, order="C")  # writable: one kernel signature
-        if self.sqrt_w is not None:
-            self.sqrt_w = np.ascontiguousarray(self.sqrt_w, dtype=float)
-
     @property
     def code(self) -> int:
         """The EOF's code in :mod:`shapelib._kernels`."""
         return _kernels.EOF_CODES[self.eof]
-
-    @property
-    def sw(self) -> np.ndarray:
-        """``sqrt_w``, or an empty array for unit weights (the kernels' convention)."""
-        return _EMPTY if self.sqrt_w is None else self.sqrt_w
-
-    @property
-    def dim(self) -> int:
-        return int(self.x.shape[1])
 
     @property
     def n(self) -> int:

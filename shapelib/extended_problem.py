@@ -22,13 +22,12 @@ from scipy.optimize import least_squares
 from . import _kernels
 from .contour import FOOT_GRID, FOOT_STEPS, orthogonal_residuals
 from .defaults import EXT, TOL
-from .eof import EOF_NAMES, check_eof
+from .eof import EOF_NAMES, KernelArrays, check_eof
 from .errors import InvalidParameterError
 from .extended import EPS_FLOOR, ExtendedParams, log_implicit_ext
 from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
 from .spline import latitude_spline, longitude_spline
 
-_EMPTY = np.empty(0)
 #: Messages of the compiled polish by its status (see :func:`shapelib._kernels.lm`).
 _POLISH_MESSAGES = {
     0: "iteration budget (max_nfev) reached before convergence",
@@ -79,7 +78,7 @@ def pose_derivatives(dim: int, rot_param: np.ndarray, y: np.ndarray, g: np.ndarr
 
 
 @dataclass
-class ExtendedProblem:
+class ExtendedProblem(KernelArrays):
     """Least-squares problem of an extended model on fixed data.
 
     Parameters
@@ -102,29 +101,12 @@ class ExtendedProblem:
     r0: np.ndarray = field(default_factory=lambda: np.eye(3))
     sqrt_w: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        # contiguous float64 copies (views when they already are) in the kernels' layout
-        self.x = np.ascontiguousarray(self.x, dtype=float)
-        self.xt = np.ascontiguousarray(self.x.T)
-        self.r0 = np.array(self.r0, dtype=float, order="C")  # writable: one kernel signature
-        if self.sqrt_w is not None:
-            self.sqrt_w = np.ascontiguousarray(self.sqrt_w, dtype=float)
-
-    @property
-    def dim(self) -> int:
-        return int(self.x.shape[1])
-
     @property
     def code(self) -> int:
         """The EOF's code in :mod:`shapelib._kernels`."""
         if self.eof == "orthogonal":
             return _kernels.ORTHOGONAL
         return _kernels.EOF_CODES[self.eof]
-
-    @property
-    def sw(self) -> np.ndarray:
-        """``sqrt_w``, or an empty array for unit weights (the kernels' convention)."""
-        return _EMPTY if self.sqrt_w is None else self.sqrt_w
 
     @cached_property
     def kernel_spec(self) -> tuple:

@@ -14,7 +14,7 @@ import shapelib
 from shapelib.contour import curve_points, foot_angles, orthogonal_residuals
 from shapelib.errors import InvalidParameterError
 from shapelib.extended import ExtendedParams, generate_extended
-from shapelib.fit_extended import ExtendedProblem, check_ext_eof, ext_eof_value
+from shapelib.fit_extended import check_ext_eof, ext_eof_value
 
 OUTLINES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "outlines"
 SIZE = np.array([1.3, 0.6])
@@ -57,22 +57,6 @@ def test_orthogonal_distance_is_the_nearest_curve_distance(model):
     np.testing.assert_allclose(orthogonal_residuals(on, SIZE, CTRL, False).r, 0, atol=1e-9)
     t_on = foot_angles(SIZE, CTRL, on)
     np.testing.assert_allclose(model.surface_points(t_on), on, atol=1e-4)
-
-
-def test_orthogonal_jacobian_matches_finite_differences():
-    pts, truth = generate_extended(size=(1.0, 0.6), controls=(0.3, 1.0, 1.7, 0.8, 1.2),
-                                   n=200, seed=2, noise=0.02)
-    prob = ExtendedProblem(x=pts, eof="orthogonal", counts=(5,),
-                           sqrt_w=np.linspace(0.5, 1.0, len(pts)))
-    theta = prob.pack(truth) + np.random.default_rng(1).normal(0, 0.05, prob.n)
-    jac = prob.evaluate(theta)[1]
-    h = 1e-6
-    fd = np.empty_like(jac)
-    for i in range(prob.n):
-        e = np.zeros(prob.n)
-        e[i] = h
-        fd[:, i] = (prob.residuals(theta + e) - prob.residuals(theta - e)) / (2 * h)
-    assert np.max(np.abs(jac - fd)) <= 1e-6 * max(1.0, np.max(np.abs(fd)))
 
 
 def test_check_ext_eof():

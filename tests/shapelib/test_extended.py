@@ -161,8 +161,9 @@ def test_exponent_callables(truth3):
 
 
 # --------------------------------------------------------------------------- derivatives
-@pytest.mark.parametrize("dim", [3, 2])
-@pytest.mark.parametrize("eof", ["eof1", "eof2", "eof3", "radial"])
+@pytest.mark.parametrize("dim, eof", [(d, e) for d in (3, 2)
+                                      for e in ("eof1", "eof2", "eof3", "radial")]
+                         + [(2, "orthogonal")])
 def test_jacobian_matches_finite_differences(dim, eof):
     if dim == 3:
         pts, truth = generate_extended(n=200, seed=0, noise=0.02)
