@@ -15,8 +15,7 @@ import math
 import numpy as np
 
 from ._jit import TINY, inline, jit
-from .pose import rot2
-from .spline_eof import basis_into, knot_curvatures, spline_value
+from .spline_eof import basis_into, spline_frame2, spline_value
 from .vecmath import logaddexp_libm
 
 #: Angle step of the central difference giving ``d^2 s / dt^2`` (as :mod:`shapelib.contour`).
@@ -78,14 +77,7 @@ def _nearest(px, py, vx, vy, seg_max, k0):  # type: ignore[no-untyped-def]
 def orthogonal2(xt, theta, smap, grid, steps, want, floor, r, jc):  # type: ignore[no-untyped-def]
     """Unweighted signed orthogonal distances (N,) and Jacobian columns (5 + p, N)."""
     n_pts = xt.shape[1]
-    p = smap.shape[0]
-    n = theta.shape[0]
-    c = theta[2:2 + p]
-    m = np.empty(p)
-    knot_curvatures(smap, c, m)
-    rot = np.zeros((2, 2))
-    drot = np.zeros((2, 2))
-    rot2(theta[2 + p], rot, drot)
+    p, n, c, m, rot, drot = spline_frame2(theta, smap)
     r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
     d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
     a0, a1 = math.exp(theta[0]), math.exp(theta[1])

@@ -205,10 +205,10 @@ def _ext3(xt, theta, r0, code, sme, smo, want, floor, r, jc):  # type: ignore[no
         jc[n - 1, i] = -(g0 * r20 + g1 * r21 + g2 * r22)
 
 
-@jit
-def _ext2(xt, theta, code, smap, want, floor, r, jc):  # type: ignore[no-untyped-def]
-    """:func:`_ext3` in 2D (one periodic spline over the polar angle)."""
-    n_pts = xt.shape[1]
+@inline
+def spline_frame2(theta, smap):  # type: ignore[no-untyped-def]
+    """A 2D extended model's ``(p, n, c, m, rot, drot)``: control count, parameter count,
+    control values, knot curvatures, rotation and its derivative (theta 2D layout)."""
     p = smap.shape[0]
     n = theta.shape[0]
     c = theta[2:2 + p]
@@ -217,6 +217,14 @@ def _ext2(xt, theta, code, smap, want, floor, r, jc):  # type: ignore[no-untyped
     rot = np.zeros((2, 2))
     drot = np.zeros((2, 2))
     rot2(theta[2 + p], rot, drot)
+    return p, n, c, m, rot, drot
+
+
+@jit
+def _ext2(xt, theta, code, smap, want, floor, r, jc):  # type: ignore[no-untyped-def]
+    """:func:`_ext3` in 2D (one periodic spline over the polar angle)."""
+    n_pts = xt.shape[1]
+    p, n, c, m, rot, drot = spline_frame2(theta, smap)
     r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
     d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
     l0, l1 = theta[0], theta[1]
