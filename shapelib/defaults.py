@@ -61,8 +61,10 @@ class Tolerances:
         Exponent levels of the moment starts of the first probe.
     polish_rtol : float
         The compiled final polish stops when an accepted step lowers the EOF by less than this
-        fraction (Gauss-Newton converges quadratically there, so a tight value costs one or
-        two steps).
+        fraction.  On a superquadric's samples Gauss-Newton converges quadratically and any
+        tight value costs a step or two; on a real shape (large residuals) it converges
+        linearly, and 1e-10 cost 15% more time than 1e-8 for no change in the fitted model
+        (80 PSB models: same success and stability; bench_fit: same recovery and errors).
     em_steps : int
         Marquardt steps per M-step of the EM loop (a generalised EM: partial M-steps).
     em_tol : float
@@ -146,7 +148,7 @@ class Tolerances:
     escalate_floor: float = 2e-3
     escalate_eps: tuple[float, ...] = (0.4, 1.0, 1.6)
     start_eps: tuple[float, ...] = (1.0,)
-    polish_rtol: float = 1e-10
+    polish_rtol: float = 1e-8
     robust_iters: int = 12
     em_steps: int = 5
     em_tol: float = 0.05
