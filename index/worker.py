@@ -7,7 +7,6 @@ to one thread per worker.
 
 from __future__ import annotations
 
-import gc
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -63,16 +62,12 @@ class Prepared:
 
 
 def init_worker() -> None:
-    """Worker setup (local pool and Dask): one BLAS/OpenMP thread per worker; the modules the
-    worker started with are left out of garbage collection."""
+    """Worker setup (local pool and Dask): one BLAS/OpenMP thread per worker."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)
-    # ~10^5 long-lived objects (numpy, scipy, trimesh, SQLAlchemy) that every full collection
-    # would otherwise walk again (a few ms of GC per scan); this is the worker's own process
-    gc.freeze()
 
 
 def init_pool_worker() -> None:
