@@ -168,6 +168,18 @@ class FitResult:
         return space_for(self)
 
     # -------------------------------------------------------------- export
+    def visible_fraction(self, tol: float | None = None) -> float:
+        """Fraction of the fitted surface that lies near the fitted points (about 0.5 for a
+        half view); see :func:`shapelib.coverage.visible_fraction`."""
+        if self.points is None:
+            from .errors import InvalidParameterError
+
+            raise InvalidParameterError("this result keeps no points: call "
+                                        "shapelib.coverage.visible_fraction(params, points)")
+        from .coverage import visible_fraction
+
+        return visible_fraction(self.params, self.points, tol=tol)
+
     def _full_metrics(self) -> dict[str, Any]:
         if self.points is None or "residual_profile" in self.metrics:
             return self.metrics
