@@ -6,13 +6,15 @@ On points already normalised to zero mean and unit RMS radius (see :func:`shapel
 
 1. :func:`detect_strays`: a k-NN density test on a seeded subsample flags points off the
    surface; when there are enough of them the robust stage runs.
-2. :func:`~shapelib.moments.moment_starts` gives one start per discrete ambiguity;
-   :func:`~shapelib.fit_starts.probe` ranks them with a few batched Marquardt steps.
-3. :func:`staged_polish` converges the finalists on a shared subsample, keeps one by
-   :func:`~shapelib.fit_select.choose` (the minimum-volume member among fits that are not
-   significantly worse than the best) and polishes it on all points.
-4. A fit whose residual is far above the measured surface noise is searched again from the
-   wide start set (:func:`~shapelib.fit_starts.wide_starts`), the same rule deciding.
+2. :func:`~shapelib.moments.moment_starts` gives one start per discrete ambiguity, the first
+   (the unturned moment frame) being the *primary* start; :func:`~shapelib.fit_starts.probe`
+   ranks them with a few batched Marquardt steps.
+3. :func:`converge_subsampled` converges the primary start and the probe's finalists on a
+   shared subsample and keeps one by :func:`~shapelib.fit_select.choose`: the primary start's
+   fit unless another is significantly better (a paired test on per-point residuals).
+4. A fit whose residual is far above the measured surface noise is challenged by the wide
+   start set (:func:`~shapelib.fit_starts.wide_starts`), the same rule deciding; the winner
+   is polished on all points (:func:`polish_all`).
 5. Robust mode: EM inlier weights (:mod:`shapelib.fit_em`), re-ranked and escalated on the
    inliers.
 6. A partial view that the model explains down to its noise is finished in the orthogonal
