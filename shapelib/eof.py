@@ -66,6 +66,18 @@ def n_params(dim: int) -> int:
     return 11 if dim == 3 else 6
 
 
+def eof3_scale(theta: np.ndarray, d: int, r: np.ndarray, jac: np.ndarray | None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """EOF2 residuals (N,) and Jacobian (N, n) (or None) times EOF3's volume factor
+    ``(a1 ... ad)^(1/4)`` (log sizes ``theta[:d]``), with the factor's own derivative."""
+    s = float(np.exp(np.sum(theta[:d]) / 4.0))
+    if jac is None:
+        return s * r, np.empty((0, len(theta)))
+    jac = s * jac
+    jac[:, :d] += (0.25 * s) * r[:, None]
+    return s * r, jac
+
+
 class KernelArrays:
     """Points, reference rotation and weights in the compiled kernels' layout: the part the
     plain and extended EOF problems (:class:`Problem`,
@@ -216,11 +228,7 @@ class Problem(KernelArrays):
                 dge[:, ie] += lf
                 jac = -g[:, None] * dge
             if self.eof == "eof3":
-                s = float(np.exp(np.sum(theta[:d]) / 4.0))
-                if jacobian:
-                    jac = s * jac
-                    jac[:, :d] += (0.25 * s) * r[:, None]
-                r = s * r
+                r, jac = eof3_scale(theta, d, r, jac if jacobian else None)
         else:  # radial
             rho = np.linalg.norm(p, axis=1)
             h = np.exp(-0.5 * e * lf)

@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 from . import _kernels
 from .contour import FOOT_GRID, FOOT_STEPS, orthogonal_residuals
 from .defaults import EXT, TOL
-from .eof import EOF_NAMES, KernelArrays, check_eof
+from .eof import EOF_NAMES, KernelArrays, check_eof, eof3_scale
 from .errors import InvalidParameterError
 from .extended import EPS_FLOOR, ExtendedParams, log_implicit_ext
 from .rotation import angle2d, d_rot2d, exp_so3, log_so3, right_jacobian_so3, rot2d
@@ -228,11 +228,7 @@ class ExtendedProblem(KernelArrays):
                 gp, gl, gc = self._product(e, lf, li)
                 jac = self._assemble(theta, y, rot, p, gp, gl, gc, -g)
             if self.eof == "eof3":
-                s = float(np.exp(np.sum(theta[:d]) / 4.0))
-                if jacobian:
-                    jac = s * jac
-                    jac[:, :d] += (0.25 * s) * r[:, None]
-                r = s * r
+                r, jac = eof3_scale(theta, d, r, jac if jacobian else None)
         else:  # radial: |p| (1 - exp(-e lf / 2))
             rho = np.linalg.norm(p, axis=1)
             h = np.exp(-0.5 * e * lf)
