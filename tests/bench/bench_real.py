@@ -24,6 +24,9 @@ scans
     (``load_points_info(path, n_samples=4096, seed=0)``, the CLI's ``--samples`` / ``--seed``
     defaults) and fitted with ``seed=0``: success, message, CPU ms and exponents on a bound per
     scan.  Target: every scan converged.
+molars
+    The 59 labelled primate molars' shipped points (``specimens/primate-molars/points.npz``,
+    4,000 each), default fit: success, exponents on a bound, CPU ms (report only).
 stability ("two halves")
     Each PSB model's 2,048 points are split by a seeded permutation into two disjoint halves
     of 1,024.  Each half gets its own uniform random rotation (``Rotation.random``), a scale
@@ -278,6 +281,19 @@ def bench_scans(jobs: int) -> dict[str, Any]:
             "per_scan": per_scan}
 
 
+def bench_molars(jobs: int) -> dict[str, Any]:
+    """The 59 labelled primate molars' shipped points (4,000 each), default fit, seed 0."""
+    path = DATA / "specimens" / "primate-molars" / "points.npz"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    pts = np.load(path)["points"].astype(float)
+    recs = fit_many([(x, 0, "") for x in pts], jobs)
+    summary = convergence_summary(recs)
+    return {"n": len(recs), **{k: summary[k] for k in
+                               ("success_fraction", "on_bound_fraction", "cpu_median_ms",
+                                "cpu_max_ms")}}
+
+
 def make_halves(points: np.ndarray, seed: int, index: int) -> tuple[np.ndarray, np.ndarray]:
     """The two posed, noisy, disjoint halves of one model (see the module docstring)."""
     from scipy.spatial.transform import Rotation
@@ -430,6 +446,11 @@ def report_rows(rep: dict[str, Any]) -> list[dict[str, Any]]:
         out += [row("scans", "success_fraction", s["success_fraction"]),
                 row("scans", "on_bound_fraction", s["on_bound_fraction"]),
                 row("scans", "cpu_median_ms", s["cpu_median_ms"])]
+    if "molars" in rep and "skipped" not in rep["molars"]:
+        m = rep["molars"]
+        out += [row("molars", "success_fraction", m["success_fraction"]),
+                row("molars", "on_bound_fraction", m["on_bound_fraction"]),
+                row("molars", "cpu_median_ms", m["cpu_median_ms"])]
     if "stability" in rep:
         st = rep["stability"]
         for lvl in ("coarse", "full"):
@@ -491,6 +512,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "psb": lambda: bench_psb(pts, idx, args.jobs),
         "scans": lambda: ({"skipped": "--skip-scans"} if args.skip_scans else
                           bench_scans(args.jobs)),
+        "molars": lambda: bench_molars(args.jobs),
         "stability": lambda: bench_stability(pts, idx, args.seed, args.jobs),
         "squares": lambda: ({"skipped": "--skip-squares"} if args.skip_squares else
                             bench_squares(args.seed, args.jobs)),

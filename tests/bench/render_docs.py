@@ -52,6 +52,11 @@ def real_section(before: dict[str, Any] | None, after: dict[str, Any] | None) ->
         was = _fmt(base.get((t["section"], t["figure"])))
         out.append(f"| {t['section']} | {t['figure']} | {was} | {_fmt(t['value'])} | "
                    f"{t['target']} | {_fmt(t['met'])} |")
+    m = after.get("molars")
+    if m and "skipped" not in m:
+        out += ["", f"Primate molars ({m['n']} specimens, 4,000 points): converged "
+                f"{_fmt(m['success_fraction'])}, exponent on a bound "
+                f"{_fmt(m['on_bound_fraction'])}, CPU median {_fmt(m['cpu_median_ms'])} ms."]
     st = after["stability"]
     out += ["", "Two-halves stability, for information (all levels of the default signature): "
             f"top-1% fraction {_fmt(st['full']['top1pct_fraction'])}, within/between "
