@@ -128,6 +128,10 @@ psql_owner() {
 if [ "$(psql_owner -c "SELECT 1 FROM pg_roles WHERE rolname = '$PGUSER_NAME'")" != 1 ]; then
     psql_owner -c "CREATE ROLE \"$PGUSER_NAME\" LOGIN CREATEDB PASSWORD '$PGPASS'" >&2
 fi
+# The tests' DROP DATABASE ... WITH (FORCE) must be able to end every backend on the database,
+# including one still starting up (no role yet: PostgreSQL then asks for pg_signal_backend;
+# seen as "must be a member of the role whose process is being terminated" in 2 of 4 runs)
+psql_owner -c "GRANT pg_signal_backend TO \"$PGUSER_NAME\"" >&2
 if [ "$(psql_owner -c "SELECT 1 FROM pg_database WHERE datname = '$PGDB'")" != 1 ]; then
     psql_owner -c "CREATE DATABASE \"$PGDB\" OWNER \"$PGUSER_NAME\"" >&2
 fi
