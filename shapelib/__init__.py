@@ -31,6 +31,8 @@ _LAZY = {
     "slice_fit": ".slices",
     "outline_from_image": ".image",
     "ExtendedParams": ".extended",
+    "decompose": ".decomposition",
+    "PartsResult": ".parts",
 }
 
 
@@ -48,10 +50,12 @@ __all__ = [
     "FitResult",
     "InvalidParameterError",
     "InvalidPointsError",
+    "PartsResult",
     "ShapelibError",
     "SuperquadricParams",
     "UnsupportedFormatError",
     "__version__",
+    "decompose",
     "fit",
     "generate",
     "generate_with_truth",

@@ -285,3 +285,49 @@ class ExtendedDefaults:
 
 
 EXT = ExtendedDefaults()
+
+
+@dataclass(frozen=True)
+class DecomposeDefaults:
+    """Defaults of :func:`shapelib.decompose` (multi-part decomposition).
+
+    Attributes
+    ----------
+    max_parts_limit : int
+        Largest ``max_parts`` accepted: every split costs a few part fits, and beyond this many
+        parts a part of a 2,048-point cloud holds too few points to fix 11 parameters.
+    min_share : float
+        Default fewest points of a part, as a fraction of the cloud (see ``min_points``); a
+        smaller group is a few strays, not a part.
+    min_points_floor : int
+        Default fewest points of a part in absolute terms (at least this many even for small
+        clouds; a plain 3D part has 11 parameters).
+    reassign_rounds : int
+        Rounds of the final "every point to its nearest part surface, refit the parts that
+        changed" over every part.
+    penalty : float
+        Factor on the BIC's parameter term ``k log N``: 1 is the plain Bayesian information
+        criterion.
+    noise_floor : float
+        Smallest residual RMS the criterion resolves, as a fraction of the cloud's RMS radius:
+        below it (noise-free synthetic data) splitting an already exact part would still look
+        like a gain, from rounding.
+    stray_sigmas : float
+        The criterion truncates residuals at this many robust standard deviations (1.4826
+        times the median absolute residual): farther points are strays, costing the same
+        wherever they lie (3: the usual Gaussian outlier cut).
+    split_fallback_iters : int
+        Lloyd iterations of the 2-means split used when a part has no concavity to split at.
+    """
+
+    max_parts_limit: int = 32
+    min_share: float = 0.02
+    min_points_floor: int = 30
+    reassign_rounds: int = 3
+    penalty: float = 1.0
+    noise_floor: float = 1e-3
+    stray_sigmas: float = 3.0
+    split_fallback_iters: int = 10
+
+
+DEC = DecomposeDefaults()

@@ -1,0 +1,396 @@
+"""Multi-part decomposition (:func:`shapelib.decompose`): a shape as a set of superquadrics.
+
+The number of parts is chosen by the data.
+
+The algorithm (greedy splitting with reassignment, in the manner of k-means over surfaces):
+
+1. Fit one model to every point (:func:`shapelib.fit`).
+2. Take the worst-explained part (largest sum of squared radial errors) that is big enough to
+   split (``2 * min_points``) and not already known not to split.  Split its points at their
+   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule); fit
+   each half.
+3. Accept the split when it lowers the Bayesian information criterion (below); otherwise try
+   2-means in space (started along the part's principal axis) the same way, and when neither
+   pays mark the part as final and go back to 2.
+4. After an accepted split, one round of reassignment between the two halves: each of their
+   points goes to the half whose surface is nearest (radial distance), and the halves are
+   refitted.  The reassigned state is kept when its criterion is no worse.
+5. At the end, up to ``reassign_rounds`` rounds of the same over every part: every point to
+   the part whose surface is nearest, parts left with fewer than ``min_points`` dropped
+   (their points go to the next nearest), the parts whose points changed refitted; kept when
+   the criterion is no worse.
+6. Stop at ``max_parts`` or when no part splits.  With ``model="extended"`` the final parts
+   are refitted as extended superquadrics (the structure is found with plain parts: the
+   criterion then compares like with like, and the search stays at the plain fit's speed).
+
+Criterion: with ``r_i`` the radial distance of point ``i`` to its own part's surface, ``R``
+the cloud's RMS radius, ``f`` (``DEC.noise_floor``) and ``penalty`` from
+:data:`shapelib.defaults.DEC`,
+
+    BIC = N log(max(mean_i min(r_i^2, tau^2), (f R)^2)) + penalty * k log N
+
+where ``k`` is the total number of model parameters.  Under Gaussian residuals it is the
+Bayesian information criterion of the parts model with the noise level estimated from the
+data, so a split is kept when it explains the points better than ``k log N`` allows.  The
+truncation makes it robust: a stray point farther than ``tau`` from its part costs the same
+wherever it lies, so outliers neither pay for splits nor make parts of their own.  ``tau`` is
+``DEC.stray_sigmas`` robust standard deviations (1.4826 times the median ``|r_i|``) of the
+state before the split, and both states of one decision are scored with the same ``tau``.  The floor
+keeps noise-free data from splitting exact parts on rounding.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ._threads import single_threaded_blas
+from .defaults import DEC, TOL
+from .errors import InvalidParameterError, InvalidPointsError
+from .parts import Part, PartsResult
+from .result import FitResult
+
+#: Options of :func:`shapelib.fit` that apply to the plain parts of the structure search; other
+#: options go to the extended refit only (``model="extended"``).
+_PLAIN_OPTIONS = frozenset({"eof", "optimizer", "robust", "multistart", "max_nfev",
+                            "population", "generations", "crossover", "mutation_rate", "bits"})
+
+
+def _check_int(name: str, v: Any, lo: int, hi: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo or \
+            (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise InvalidParameterError(f"{name} must be an integer {rng}, got {v!r}")
+    return int(v)
+
+
+def _part_model(model: Any) -> str:
+    m = str(model).lower()
+    if m in ("superquadric", "superellipsoid", "superellipse"):
+        return "superquadric"
+    if m == "extended":
+        return "extended"
+    raise InvalidParameterError(f"model must be 'superquadric' or 'extended', got {model!r}")
+
+
+def whole_frame(x: np.ndarray) -> dict[str, Any]:
+    """The whole cloud's canonical frame: centroid (d,) and proper rotation (d, d) whose
+    columns are the principal axes, largest variance first, signed by the third moment."""
+    from .moments import canonical_axes
+
+    c = x.mean(axis=0)
+    rot = canonical_axes(x - c)
+    if np.linalg.det(rot) < 0:
+        rot[:, -1] *= -1.0
+    return {"centre": c.tolist(), "rotation": rot.tolist()}
+
+
+class _State:
+    """Parts of the current decomposition: ``labels`` (N,) and one fit per part."""
+
+    def __init__(self, labels: np.ndarray, fits: list[FitResult]) -> None:
+        self.labels = labels
+        self.fits = fits
+
+    def indices(self, k: int) -> np.ndarray:
+        return np.flatnonzero(self.labels == k)
+
+
+class _Decomposer:
+    def __init__(self, x: np.ndarray, *, seed: int, min_points: int, penalty: float,
+                 reassign_rounds: int, fit_options: dict[str, Any]) -> None:
+        self.x = x
+        self.n, self.dim = x.shape
+        self.seed = seed
+        self.min_points = min_points
+        self.penalty = penalty
+        self.rounds = reassign_rounds
+        self.opts = fit_options
+        rms = float(np.sqrt(np.mean(np.sum((x - x.mean(0)) ** 2, axis=1))))
+        self.floor2 = (DEC.noise_floor * rms) ** 2
+        self.nfev = 0
+        self.n_fits = 0
+
+    # ---------------------------------------------------------------- fits
+    def fit(self, idx: np.ndarray, model: str = "superquadric",
+            extra: dict[str, Any] | None = None) -> FitResult | None:
+        """The part fit of ``x[idx]``, or None when those points cannot be fitted (too few,
+        coplanar or collinear)."""
+        from .fit import fit
+
+        try:
+            res = fit(self.x[idx], model=model, seed=self.seed, **self.opts, **(extra or {}))
+        except InvalidPointsError:
+            return None
+        self.nfev += int(res.nfev)
+        self.n_fits += 1
+        return res
+
+    # ---------------------------------------------------------------- criterion
+    def residuals(self, st: _State) -> np.ndarray:
+        """Radial distance (N,) of each point to its own part."""
+        r = np.empty(self.n)
+        for k, f in enumerate(st.fits):
+            idx = st.indices(k)
+            r[idx] = f.radial_distance(self.x[idx])
+        return r
+
+    def stray2(self, st: _State) -> float:
+        """Squared truncation distance of the criterion, from ``st``'s residuals."""
+        r = self.residuals(st)
+        tau = DEC.stray_sigmas * 1.4826 * float(np.median(np.abs(r)))
+        return max(tau * tau, self.floor2)
+
+    def bic(self, st: _State, tau2: float) -> float:
+        r = self.residuals(st)
+        s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
+        k = sum(_n_params(f) for f in st.fits)
+        return float(self.n * np.log(s2) + self.penalty * k * np.log(self.n))
+
+    # ---------------------------------------------------------------- splitting
+    def splits(self, idx: np.ndarray, f: FitResult) -> list[tuple[np.ndarray, np.ndarray, str]]:
+        """Candidate halves of ``idx``: the concavity split (if any), then 2-means."""
+        from .segment import find_split
+
+        xs = self.x[idx]
+        out = []
+        plane = find_split(xs, f.radial_distance(xs), min_points=self.min_points)
+        if plane is not None:
+            side = (xs - plane.point) @ plane.normal > 0
+            if min(side.sum(), (~side).sum()) >= self.min_points:
+                out.append((idx[side], idx[~side], "concavity"))
+        side = _two_means(xs)
+        if min(side.sum(), (~side).sum()) >= self.min_points:
+            out.append((idx[side], idx[~side], "2-means"))
+        return out
+
+    # ---------------------------------------------------------------- reassignment
+    def reassign(self, st: _State, rounds: int, among: tuple[int, ...] | None = None
+                 ) -> _State:
+        """Rounds of nearest-surface reassignment and refits (see module docstring, step 4);
+        ``among``: only points of these parts move, and only between them."""
+        labels, fits = st.labels, list(st.fits)
+        for _ in range(rounds):
+            dist = np.stack([np.abs(f.radial_distance(self.x)) for f in fits])
+            if among is not None:  # points of other parts stay; movers go to `among` only
+                mov = np.isin(labels, among)
+                others = np.setdiff1d(np.arange(len(fits)), among)
+                dist[np.ix_(others, np.flatnonzero(mov))] = np.inf
+                fixed = np.flatnonzero(~mov)
+                dist[:, fixed] = np.inf
+                dist[labels[fixed], fixed] = 0.0
+            alive = np.ones(len(fits), bool)
+            while True:
+                d = np.where(alive[:, None], dist, np.inf)
+                new = np.argmin(d, axis=0)
+                counts = np.bincount(new, minlength=len(fits))
+                small = np.flatnonzero(alive & (counts < self.min_points))
+                if small.size == 0:
+                    break
+                alive[small[np.argmin(counts[small])]] = False
+            if alive.sum() < 1:  # pragma: no cover - every part below min_points
+                break
+            keep = np.flatnonzero(alive)
+            remap = -np.ones(len(fits), int)
+            remap[keep] = np.arange(keep.size)
+            new = remap[new]
+            old = remap[labels]
+            changed = [k for k in range(keep.size)
+                       if not np.array_equal(new == k, old == k)]
+            if not changed and keep.size == len(fits):
+                break
+            fits = [fits[k] for k in keep]
+            failed = False
+            for k in changed:
+                g = self.fit(np.flatnonzero(new == k))
+                if g is None:
+                    failed = True
+                    break
+                fits[k] = g
+            if failed:  # a degenerate group: keep the state before this round
+                break
+            labels = new
+        return _State(labels, fits)
+
+    # ---------------------------------------------------------------- driver
+    def run(self, max_parts: int) -> tuple[_State, list[dict[str, Any]], str, float, float]:
+        root = self.fit(np.arange(self.n))
+        if root is None:  # pragma: no cover - check_points rejects what fit rejects
+            raise InvalidPointsError("points cannot be fitted by a single part")
+        st = _State(np.zeros(self.n, int), [root])
+        single_rms = float(np.sqrt(np.mean(self.residuals(st) ** 2)))
+        final: set[bytes] = set()  # index sets known not to split
+        history: list[dict[str, Any]] = []
+        reason = f"max_parts={max_parts} reached"
+        while len(st.fits) < max_parts:
+            r = self.residuals(st)
+            cand = []
+            for k in range(len(st.fits)):
+                idx = st.indices(k)
+                if len(idx) >= 2 * self.min_points and idx.tobytes() not in final:
+                    cand.append((-float(r[idx] @ r[idx]), k))
+            if not cand:
+                reason = "no part's split lowers the criterion"
+                break
+            k = min(cand)[1]
+            idx = st.indices(k)
+            tau2 = self.stray2(st)
+            cur = self.bic(st, tau2)
+            nxt = self.try_split(st, k, tau2, cur, history)
+            if nxt is None:
+                final.add(idx.tobytes())
+            else:
+                st = nxt
+        if len(st.fits) > 1 and self.rounds > 0:
+            moved = self.reassign(st, self.rounds)
+            tau2 = self.stray2(st)
+            if self.bic(moved, tau2) <= self.bic(st, tau2):
+                st = moved
+        return st, history, reason, self.bic(st, self.stray2(st)), single_rms
+
+    def try_split(self, st: _State, k: int, tau2: float, cur: float,
+                  history: list[dict[str, Any]]) -> _State | None:
+        """The state with part ``k`` split (its first candidate that lowers the criterion,
+        then reassigned between the halves), or None."""
+        n_old = len(st.fits)
+        for a, b, how in self.splits(st.indices(k), st.fits[k]):
+            fa, fb = self.fit(a), self.fit(b)
+            if fa is None or fb is None:
+                continue
+            labels = st.labels.copy()
+            labels[b] = n_old
+            trial = _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
+            bt = self.bic(trial, tau2)
+            history.append({"part": k, "n_parts": n_old, "bic": bt, "accepted": bt < cur,
+                            "how": how})
+            if bt >= cur:
+                continue
+            moved = self.reassign(trial, 1, among=(k, n_old))
+            return moved if self.bic(moved, tau2) <= bt else trial
+        return None
+
+
+def _n_params(f: FitResult) -> int:
+    n = getattr(f.params, "n_params", None)
+    if n is not None:
+        return int(n)
+    return 11 if f.params.dim == 3 else 6
+
+
+def _two_means(x: np.ndarray) -> np.ndarray:
+    """Boolean side (N,) of a 2-means clustering started by the sign along the first
+    principal axis (deterministic)."""
+    from .moments import canonical_axes
+
+    c = x.mean(axis=0)
+    side = (x - c) @ canonical_axes(x - c)[:, 0] > 0
+    for _ in range(DEC.split_fallback_iters):
+        if side.all() or not side.any():
+            break
+        ca, cb = x[side].mean(axis=0), x[~side].mean(axis=0)
+        new = np.sum((x - ca) ** 2, axis=1) < np.sum((x - cb) ** 2, axis=1)
+        if np.array_equal(new, side):
+            break
+        side = new
+    return side
+
+
+def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "superquadric", *,
+              min_points: int | None = None, penalty: float = DEC.penalty,
+              reassign_rounds: int = DEC.reassign_rounds, **fit_options: Any) -> PartsResult:
+    """Decompose a cloud into superquadric parts, the number of parts chosen by the data.
+
+    See the module docstring for the algorithm and the criterion.
+
+    Parameters
+    ----------
+    points : (N, 3) or (N, 2) array_like
+        Surface samples, any units and pose.
+    max_parts : int in [1, DEC.max_parts_limit]
+        Most parts.
+    seed : int
+        Seed of every fit (stored in ``config``).
+    model : {"superquadric", "extended"}
+        Model of every part (``"superquadric"`` gives superellipses in 2D).
+    min_points : int, optional
+        Fewest points of a part (default ``max(DEC.min_points_floor, DEC.min_share * N)``).
+    penalty : float > 0
+        Factor on the criterion's ``k log N`` term (1: the plain BIC).
+    reassign_rounds : int >= 0
+        Rounds of the final reassignment over every part (step 5).
+    **fit_options
+        Passed to every part's :func:`shapelib.fit` (``eof``, ``robust``, ``multistart``,
+        ``max_nfev``...; extended options such as ``control_points`` go to the extended refit).
+
+    Returns
+    -------
+    PartsResult
+    """
+    from .fit import versions
+    from .validate import check_points
+
+    t0 = time.perf_counter()
+    x = check_points(points)
+    n, dim = x.shape
+    max_parts = _check_int("max_parts", max_parts, 1, DEC.max_parts_limit)
+    seed = _check_int("seed", seed, 0)
+    part_model = _part_model(model)
+    n_par = 11 if dim == 3 else 6
+    if min_points is None:
+        min_points = max(DEC.min_points_floor, int(np.ceil(DEC.min_share * n)))
+    min_points = _check_int("min_points", min_points, TOL.min_points_factor * n_par)
+    if isinstance(penalty, bool) or not isinstance(penalty, int | float) or \
+            not np.isfinite(penalty) or penalty <= 0:
+        raise InvalidParameterError(f"penalty must be a finite number > 0, got {penalty!r}")
+    reassign_rounds = _check_int("reassign_rounds", reassign_rounds, 0)
+    if "control_points" in fit_options and part_model != "extended":
+        raise InvalidParameterError("control_points needs model='extended'")
+    plain = {k: v for k, v in fit_options.items() if k in _PLAIN_OPTIONS}
+    ext_only = {k: v for k, v in fit_options.items() if k not in _PLAIN_OPTIONS}
+    if ext_only and part_model != "extended":
+        raise InvalidParameterError(
+            f"unknown option(s) {', '.join(sorted(ext_only))} for model='superquadric'")
+    with single_threaded_blas():
+        dec = _Decomposer(x, seed=seed, min_points=min_points, penalty=float(penalty),
+                          reassign_rounds=reassign_rounds, fit_options=plain)
+        st, history, reason, bic, single_rms = dec.run(max_parts)
+        r = dec.residuals(st)
+        fits = list(st.fits)
+        if part_model == "extended":
+            for k in range(len(fits)):
+                g = dec.fit(st.indices(k), model="extended", extra=ext_only)
+                if g is not None:
+                    fits[k] = g
+    vols = np.array([max(float(f.volume), 0.0) for f in fits])
+    vshare = vols / vols.sum() if vols.sum() > 0 else np.full(len(fits), 1.0 / len(fits))
+    parts = tuple(
+        Part(fit=f, indices=_ro_int(st.indices(k)), point_share=float(np.mean(st.labels == k)),
+             volume_share=float(vshare[k]))
+        for k, f in enumerate(fits))
+    bad = [f"part {k}: {f.message}" for k, f in enumerate(fits) if not f.success]
+    message = f"{len(parts)} part{'s' if len(parts) != 1 else ''}; stopped: {reason}"
+    if bad:
+        message += "; not converged: " + "; ".join(bad)
+    config: dict[str, Any] = {"max_parts": max_parts, "seed": seed, "model": part_model,
+                              "min_points": min_points, "penalty": float(penalty),
+                              "reassign_rounds": reassign_rounds, **fit_options}
+    metrics: dict[str, Any] = {
+        "criterion": "bic", "bic": bic, "history": history,
+        "rms_radial": float(np.sqrt(np.mean(r ** 2))), "single_rms_radial": single_rms,
+        "frame": whole_frame(x), "n_fits": dec.n_fits, "versions": versions(),
+    }
+    return PartsResult(parts=parts, eof=float(sum(f.eof for f in fits)),
+                       eof_name=fits[0].eof_name, success=not bad, message=message,
+                       nfev=dec.nfev, runtime_s=time.perf_counter() - t0, n_points=n,
+                       config=config, metrics=metrics)
+
+
+def _ro_int(a: np.ndarray) -> np.ndarray:
+    out = np.array(a, dtype=int, copy=True)
+    out.setflags(write=False)
+    return out
+
+
+__all__ = ["decompose", "whole_frame"]
