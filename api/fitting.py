@@ -12,13 +12,14 @@ from typing import Any
 import numpy as np
 
 import shapelib
+from index.records import params_dict
 from shapelib.errors import InvalidParameterError
 
 from . import geometry
 from .errors import Invalid, NotAvailable
 from .storage import Library
 
-MODELS = ("superquadric", "superellipse", "extended")
+MODELS = ("superquadric", "superellipse", "extended", "parts")
 Report = Callable[[dict[str, Any]], None]
 
 
@@ -134,15 +135,17 @@ def preview(points: np.ndarray, req: dict[str, Any], report: Report,
     res = run_fit(points, req, report)
     report({"stage": "drawing", "levels": history_levels(res)})
     d = res.to_dict()
+    params = params_dict(res, d)
+    model = geometry.params_from_dict(params)
     return {
         "model": d["model"], "dim": d["dim"], "eof": d["eof"], "eof_name": d["eof_name"],
         "success": d["success"], "message": d["message"], "nfev": d["nfev"],
-        "runtime_s": d["runtime_s"], "n_points": d["n_points"], "params": d["params"],
+        "runtime_s": d["runtime_s"], "n_points": d["n_points"], "params": params,
         "metrics": d["metrics"], "signature_space": str(res.signature_space),
         "levels": history_levels(res),
         "points": np.round(geometry.subsample(points, preview_points), 6).tolist(),
-        "geometry": geometry.geometry(res.params, 32),
-        "splines": geometry.splines(res.params),
+        "geometry": geometry.geometry(model, 32),
+        "splines": geometry.splines(model),
     }
 
 

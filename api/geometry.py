@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import threading
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,8 +35,33 @@ def extended_module() -> Any:
     return extended
 
 
+@dataclass(frozen=True)
+class PartSet:
+    """The parts of a multi-part fit (``model="parts"``), for drawing: each part's params."""
+
+    parts: tuple[Any, ...]
+
+    @property
+    def dim(self) -> int:
+        return dim_of(self.parts[0])
+
+    def surface(self) -> Any:
+        """The union of the parts (:class:`shapelib.segment.UnionSurface`), for plots."""
+        from shapelib.segment import UnionSurface
+
+        ext = extended_module()
+        return UnionSurface([p if not isinstance(p, SuperquadricParams)
+                             else ext.ExtendedParams.from_plain(p) for p in self.parts])
+
+
 def params_from_dict(d: dict[str, Any]) -> Any:
-    """Model parameters (plain or extended) from a stored ``params`` dict."""
+    """Model parameters (plain, extended or a :class:`PartSet`) from a stored ``params``
+    dict."""
+    if "parts" in d:
+        parts = d["parts"]
+        if not isinstance(parts, list) or not parts:
+            raise InvalidParameterError("a multi-part fit needs a non-empty list of parts")
+        return PartSet(tuple(params_from_dict(p["params"]) for p in parts))
     if "controls_eta" in d or "controls" in d:
         return extended_module().ExtendedParams.from_dict(d)
     return SuperquadricParams.from_dict(d)
@@ -52,11 +78,17 @@ def params_of_fit(fit: dict[str, Any]) -> Any:
 
 
 def dim_of(params: Any) -> int:
+    if isinstance(params, PartSet):
+        return params.dim
     return int(np.asarray(params.size).size)
 
 
 def mesh_of(params: Any, resolution: int) -> Any:
-    """``trimesh.Trimesh`` of a 3D model."""
+    """``trimesh.Trimesh`` of a 3D model (the parts of a :class:`PartSet` concatenated)."""
+    if isinstance(params, PartSet):
+        import trimesh
+
+        return trimesh.util.concatenate([mesh_of(p, resolution) for p in params.parts])
     if isinstance(params, SuperquadricParams):
         from shapelib import superquadric
 
@@ -74,7 +106,13 @@ def polyline_of(params: Any, n: int) -> np.ndarray:
 
 
 def geometry(params: Any, resolution: int = 32) -> dict[str, Any]:
-    """JSON-ready geometry: 3D ``vertices`` (n, 3) and ``faces`` (m, 3); 2D ``polyline``."""
+    """JSON-ready geometry: 3D ``vertices`` (n, 3) and ``faces`` (m, 3); 2D ``polyline``.
+
+    A :class:`PartSet` gives ``{"dim", "parts": [geometry of each part]}``, which the web
+    page draws in distinct colours.
+    """
+    if isinstance(params, PartSet):
+        return {"dim": params.dim, "parts": [geometry(p, resolution) for p in params.parts]}
     if dim_of(params) == 3:
         m = mesh_of(params, resolution)
         return {"dim": 3, "vertices": np.round(np.asarray(m.vertices), 6).tolist(),
@@ -86,8 +124,12 @@ def geometry(params: Any, resolution: int = 32) -> dict[str, Any]:
 def splines(params: Any, samples: int = 121) -> list[dict[str, Any]]:
     """Exponent functions: ``name``, angles ``t``, ``values``, control ``knots``/``controls``.
 
-    A plain model gives constant curves (its exponents).
+    A plain model gives constant curves (its exponents); a :class:`PartSet` the curves of
+    every part, named ``part k: ...``.
     """
+    if isinstance(params, PartSet):
+        return [{**c, "name": f"part {k + 1}: {c['name']}"}
+                for k, p in enumerate(params.parts) for c in splines(p, samples)]
     if isinstance(params, SuperquadricParams):
         eps = params.eps
         if params.dim == 3:
@@ -131,6 +173,12 @@ def mesh_file(params: Any, fmt: str, resolution: int = 64) -> tuple[bytes, str]:
                                     f"{fmt!r}")
     if dim_of(params) == 3:
         m = mesh_of(params, resolution)
+    elif isinstance(params, PartSet):
+        import trimesh
+
+        lines = [polyline_of(p, 8 * resolution) for p in params.parts]
+        height = 0.05 * float(np.ptp(np.vstack(lines), axis=0).max())
+        m = trimesh.util.concatenate([_prism(line, height) for line in lines])
     else:
         line = polyline_of(params, 8 * resolution)
         m = _prism(line, 0.05 * float(np.ptp(line, axis=0).max()))
@@ -179,7 +227,8 @@ def thumbnail_svg(params: Any, size: int = 96, resolution: int = 12) -> str:
     their pose in the scan.
     """
     d = dim_of(params)
-    params = params.replace(rotation=np.eye(d), translation=np.zeros(d))
+    if not isinstance(params, PartSet):  # a part set keeps its parts' relative poses
+        params = params.replace(rotation=np.eye(d), translation=np.zeros(d))
     if d == 3:
         m = mesh_of(params, resolution)
         v = np.asarray(m.vertices, float)
@@ -209,13 +258,18 @@ def thumbnail_svg(params: Any, size: int = 96, resolution: int = 12) -> str:
                          f'stroke="rgb({g // 3},{g // 2 + 40},{g})" stroke-width="0.3"/>')
         body = "".join(polys)
     else:
-        line = polyline_of(params, 128)
-        lo, hi = line.min(axis=0), line.max(axis=0)
+        lines = [polyline_of(p, 128) for p in
+                 (params.parts if isinstance(params, PartSet) else [params])]
+        allp = np.vstack(lines)
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
         scale = 0.9 * size / max(float((hi - lo).max()), 1e-12)
-        pix = (line - (lo + hi) / 2) * scale + size / 2
-        pix[:, 1] = size - pix[:, 1]
-        pts = " ".join(f"{x:.1f},{y:.1f}" for x, y in pix)
-        body = f'<polygon points="{pts}" fill="#9cc3e6" stroke="#1f5f99" stroke-width="1.5"/>'
+        body = ""
+        for line in lines:
+            pix = (line - (lo + hi) / 2) * scale + size / 2
+            pix[:, 1] = size - pix[:, 1]
+            pts = " ".join(f"{x:.1f},{y:.1f}" for x, y in pix)
+            body += (f'<polygon points="{pts}" fill="#9cc3e6" stroke="#1f5f99" '
+                     'stroke-width="1.5"/>')
     return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" '
             f'viewBox="0 0 {size} {size}">{body}</svg>')
 
@@ -230,9 +284,13 @@ def plot_png(params: Any, points: np.ndarray | None, kind: str = "fit",
         raise NotAvailable(f"plotting is not available ({exc})") from None
     with _PLOT_LOCK:
         if kind == "fit":
-            fig = plot.plot_fit(params, points, views=1 if dim_of(params) == 3 else 3,
+            model = params.surface() if isinstance(params, PartSet) else params
+            fig = plot.plot_fit(model, points, views=1 if dim_of(params) == 3 else 3,
                                 max_points=2000, title=title)
         elif kind == "controls":
+            if isinstance(params, PartSet):
+                raise InvalidParameterError("kind=controls draws one model's exponent "
+                                            "splines; this is a multi-part fit")
             fig = plot.plot_controls(params)
         elif kind == "history":
             fig = plot.plot_history({"history": list(history or [])})
@@ -289,5 +347,5 @@ def sample(params: Any, n: int, *, noise: float = 0.0, seed: int = 0) -> np.ndar
     return pts
 
 
-__all__ = ["MESH_FORMATS", "build_params", "geometry", "mesh_file", "params_from_dict",
+__all__ = ["MESH_FORMATS", "PartSet", "build_params", "geometry", "mesh_file", "params_from_dict",
            "params_of_fit", "plot_png", "sample", "splines", "subsample", "thumbnail_svg"]

@@ -131,6 +131,17 @@ def signature_in(core: ModuleType, res: Any, space: str | None = None) -> tuple[
     return np.asarray(fn(res, space=space), dtype=np.float32).ravel(), space
 
 
+def params_dict(res: Any, d: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``params`` column of a fit result: its parameters' dict, or for a multi-part fit
+    (``model="parts"``) ``{"parts": [{"params", "point_share", "volume_share", "eof"}...]}``
+    (each part's own fit record and point indices are not stored)."""
+    if getattr(res, "model", None) == "parts":
+        parts = (d or res.to_dict())["parts"]
+        return {"parts": [{k: p[k] for k in ("params", "point_share", "volume_share", "eof")}
+                          for p in parts]}
+    return jsonable(res.params.to_dict() if hasattr(res.params, "to_dict") else res.params)
+
+
 def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
             key: str | None, space: str | None = None) -> FitRecord:
     """Fit ``points`` with ``core.fit(points, **kwargs)`` and describe the result.
@@ -148,7 +159,7 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
     config = d.get("config") or jsonable(getattr(res, "config", {}))
     fit_kwargs = jsonable(getattr(res, "fit_kwargs", None) or kwargs)
     sig, space = signature_in(core, res, space)
-    metrics = {k: v for k, v in d.items() if k not in _COLUMNS}
+    metrics = {k: v for k, v in d.items() if k not in _COLUMNS and k != "parts"}
     inliers = getattr(res, "inliers", None)
     if inliers is not None:
         inl = np.asarray(inliers, bool)
@@ -165,7 +176,7 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
         nfev=None if getattr(res, "nfev", None) is None else int(res.nfev),
         status="ok" if success else "not_converged", success=success,
         message=str(getattr(res, "message", "")),
-        params=jsonable(res.params.to_dict() if hasattr(res.params, "to_dict") else res.params),
+        params=jsonable(params_dict(res, d)),
         eof=None if eof is None else float(eof), metrics=metrics,
         signature=signature_bytes(sig), signature_space=space,
         signature_version=_space_version(core, space), signature_dim=int(sig.size),

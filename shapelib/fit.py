@@ -19,7 +19,7 @@ from .params import SuperquadricParams
 from .result import FitResult
 from .superquadric import radial_distance
 
-MODELS = ("superquadric", "superellipsoid", "superellipse", "extended")
+MODELS = ("superquadric", "superellipsoid", "superellipse", "extended", "parts")
 OPTIMIZERS = ("lm", "ga", "hybrid")
 
 
@@ -55,10 +55,12 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     ----------
     points : (N, 3) or (N, 2) array_like
         Surface samples, any units and pose.
-    model : {"superquadric", "superellipse", "extended"}
+    model : {"superquadric", "superellipse", "extended", "parts"}
         ``"superquadric"`` fits a superellipsoid to 3D points (and a superellipse to 2D ones);
         ``"extended"`` fits an extended superquadric (spline exponents, see
-        :mod:`shapelib.extended`).
+        :mod:`shapelib.extended`); ``"parts"`` a set of them
+        (:func:`shapelib.decompose`, whose options -- ``max_parts``, ``part_model``... --
+        pass through ``options``; it returns a :class:`~shapelib.parts.PartsResult`).
     seed : int
         Seed of every random choice (probe subsample, GA); stored in ``config``.
     eof : {"eof1", "eof2", "eof3", "radial"}, optional
@@ -86,6 +88,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     Returns
     -------
     FitResult
+        (:class:`~shapelib.parts.PartsResult` for ``model="parts"``).
     """
     from .validate import check_budget, check_count, check_optimizer, check_options, check_points
 
@@ -98,6 +101,9 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
 
         return fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
                             multistart=multistart, max_nfev=max_nfev, **options)
+    if name == "parts":
+        return _fit_parts(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
+                          multistart=multistart, max_nfev=max_nfev, **options)
     opt = check_optimizer(optimizer, OPTIMIZERS)
     if robust not in ("auto", True, False):
         raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
@@ -161,6 +167,23 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         n_points=len(x), config=config, metrics=metrics, points=_ro(x),
     )
     return res
+
+
+def _fit_parts(points: np.ndarray, *, seed: int, eof: str | None, optimizer: str,
+               robust: str | bool, multistart: bool, max_nfev: int | None,
+               part_model: str = "superquadric", **options: Any) -> Any:
+    """``model="parts"``: :func:`shapelib.decompose` with the per-part fit options.
+
+    Only the fit options that differ from :func:`fit`'s defaults are passed on, so the
+    decomposition's recorded config holds what was asked for.  ``part_model`` is
+    decompose's ``model`` (``"superquadric"`` or ``"extended"`` parts).
+    """
+    from .decomposition import decompose
+
+    given = {"eof": (eof, None), "optimizer": (optimizer, "lm"), "robust": (robust, "auto"),
+             "multistart": (multistart, True), "max_nfev": (max_nfev, None)}
+    fit_opts = {k: v for k, (v, default) in given.items() if v != default}
+    return decompose(points, seed=seed, model=part_model, **fit_opts, **options)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

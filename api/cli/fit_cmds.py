@@ -49,13 +49,15 @@ def _is_number(text: str) -> bool:
     return True
 
 
-MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_sensitive=False)
+MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended", "parts"],
+                             case_sensitive=False)
 
 
 @cli.command("fit")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--model", type=MODEL_CHOICES, default="superquadric", show_default=True,
-              help="Model to fit (2-column files give the 2D superellipse).")
+              help="Model to fit (2-column files give the 2D superellipse; parts: a "
+                   "multi-part decomposition, see --max-parts).")
 @click.option("--eof", type=click.Choice(["eof1", "eof2", "eof3", "radial", "orthogonal"]),
               default=None,
               help="Error of fit (default eof3 in 3D, eof2 in 2D; extended 2D fits: "
@@ -69,6 +71,8 @@ MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_
               show_default=True, help="EM inlier weighting against stray points.")
 @click.option("--control-points", nargs=2, type=int, default=None,
               help="Extended model: MIN MAX control points per exponent.")
+@click.option("--max-parts", type=click.IntRange(min=1), default=None,
+              help="--model parts: most parts (default 8).")
 @click.option("--segment", is_flag=True, help="Split at concavities and fit the parts.")
 @click.option("--slices", type=float, default=None, metavar="THICKNESS",
               help="Fit stacked 2D contours of this thickness.")
@@ -76,8 +80,8 @@ MODEL_CHOICES = click.Choice(["superquadric", "superellipse", "extended"], case_
 @click.option("--json", "as_json", is_flag=True, help="Print exactly the to_dict() JSON.")
 @clean_errors
 def fit_cmd(file: Path, model: str, eof: str | None, optimizer: str, seed: int, n_samples: int,
-            robust: str, control_points: tuple[int, int] | None, segment: bool,
-            slices: float | None, outline: bool, as_json: bool) -> None:
+            robust: str, control_points: tuple[int, int] | None, max_parts: int | None,
+            segment: bool, slices: float | None, outline: bool, as_json: bool) -> None:
     """Fit a model to the points or mesh in FILE and print the result."""
     if outline:
         points = shapelib.outline_from_image(file)
@@ -89,6 +93,10 @@ def fit_cmd(file: Path, model: str, eof: str | None, optimizer: str, seed: int, 
         if model != "extended" and not (segment or slices is not None):
             raise InvalidParameterError("--control-points needs --model extended")
         kwargs["control_points"] = tuple(control_points)
+    if max_parts is not None:
+        if model != "parts":
+            raise InvalidParameterError("--max-parts needs --model parts")
+        kwargs["max_parts"] = max_parts
     res: Any
     if segment and slices is not None:
         raise InvalidParameterError("--segment and --slices exclude each other")
@@ -111,6 +119,9 @@ def _print_summary(name: str, d: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    if d.get("model") == "parts":
+        _print_parts(name, d)
+        return
     p = d.get("params", {})
     t = Table(title=f"{d.get('model')} fit of {name}", show_header=False)
     for key in ("size", "eps", "controls_eta", "controls_omega", "controls", "translation"):
@@ -121,6 +132,27 @@ def _print_summary(name: str, d: dict) -> None:
             v = d[key]
             t.add_row(key, f"{v:.4g}" if isinstance(v, float) else str(v))
     Console().print(t)
+
+
+def _print_parts(name: str, d: dict) -> None:
+    """One row per part of a multi-part fit, then its totals."""
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{d['n_parts']}-part fit of {name} ({d.get('part_model')} parts)")
+    for col in ("part", "size", "eps", "centre", "points %", "volume %"):
+        t.add_column(col)
+    for k, part in enumerate(d["parts"]):
+        p = part["params"]
+        t.add_row(str(k + 1), "  ".join(f"{v:.4g}" for v in p["size"]),
+                  "  ".join(f"{v:.3g}" for v in p.get("eps") or []),
+                  "  ".join(f"{v:.4g}" for v in p["translation"]),
+                  f"{100 * part['point_share']:.1f}", f"{100 * part['volume_share']:.1f}")
+    con = Console()
+    con.print(t)
+    con.print("  ".join(f"{k} {d[k]:.4g}" if isinstance(d[k], float) else f"{k} {d[k]}"
+                        for k in ("eof", "n_points", "nfev", "runtime_s", "success", "message")
+                        if k in d))
 
 
 @cli.command("generate", cls=MultiValueCommand)

@@ -9,7 +9,7 @@ from starlette.concurrency import run_in_threadpool
 
 import shapelib
 from index.errors import BadRequest
-from index.records import signature_in
+from index.records import params_dict, signature_in
 
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
@@ -75,7 +75,7 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
     return {"space": chosen,
             "query": {"source": info.get("source"), "n_points": int(len(pts)),
                       "fit_kwargs": ref["fit_kwargs"], "eof": float(res.eof),
-                      "params": res.params.to_dict()},
+                      "params": params_dict(res)},
             "results": _decorate(results)}
 
 

@@ -85,17 +85,26 @@ async function pollJob(id, onProgress) {
 // ------------------------------------------------------------------ drawing
 const PLOT_CFG = { responsive: true, displaylogo: false };
 
+// Part colours of a multi-part model (Tableau 10); a single model keeps the first.
+const PART_COLORS = ["#e8893a", "#4e79a7", "#59a14f", "#e15759", "#b07aa1", "#76b7b2",
+  "#edc948", "#ff9da7", "#9c755f", "#bab0ac"];
+
 function modelTraces(geom, name = "model") {
+  if (geom.parts) {  // a multi-part model: one trace per part, in distinct colours
+    return geom.parts.flatMap((g, n) => modelTraces(
+      { ...g, dim: geom.dim, color: PART_COLORS[n % PART_COLORS.length] }, `part ${n + 1}`));
+  }
+  const color = geom.color || PART_COLORS[0];
   if (geom.dim === 3) {
     const v = geom.vertices, f = geom.faces;
     return [{ type: "mesh3d", name, x: v.map((p) => p[0]), y: v.map((p) => p[1]),
       z: v.map((p) => p[2]), i: f.map((t) => t[0]), j: f.map((t) => t[1]), k: f.map((t) => t[2]),
-      color: "#e8893a", opacity: 0.55, flatshading: false, hoverinfo: "skip",
+      color, opacity: 0.55, flatshading: false, hoverinfo: "skip", showlegend: true,
       lighting: { ambient: 0.55, diffuse: 0.7, specular: 0.2 } }];
   }
   const l = geom.polyline.concat([geom.polyline[0]]);
   return [{ type: "scatter", mode: "lines", name, x: l.map((p) => p[0]), y: l.map((p) => p[1]),
-    line: { color: "#e8893a", width: 2.5 } }];
+    line: { color, width: 2.5 } }];
 }
 
 function pointTraces(points, dim) {

@@ -64,6 +64,7 @@ from .constants import _FINE_KEEP, RESIDUAL_QUANTILES, _fine_names, _n_residual
 from .constants import DATA_WEIGHT as DATA_WEIGHT  # importable from here, as before the split
 from .model import _is_extended, _model_level, _unpack, representative
 from .moments import _coarse_raw_2d, _coarse_raw_3d
+from .parts import is_parts as _is_parts
 from .residuals import _model_profile, residual_profile
 from .spaces import (
     DEFAULT_SPACES,
@@ -118,6 +119,8 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     -------
     (space dim,) float32
     """
+    if _is_parts(obj):
+        return _parts_signature(obj, space)
     params, res = _unpack(obj)
     name = space if space is not None else space_for(obj)
     spec = get_space(name)
@@ -140,6 +143,24 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
             parts.append(np.zeros(spec.levels["model"] - spec.levels["coarse"]))
     parts.append(fine)
     return _finish(spec, np.concatenate(parts), obj)
+
+
+def _parts_signature(res: Any, space: str | None) -> np.ndarray:
+    """The signature of a multi-part fit (:mod:`.parts`) in its ``superquadric-parts``
+    space."""
+    from .parts import model_level, model_samples, parts_level
+
+    name = space if space is not None else space_for(res)
+    spec = get_space(name)
+    if spec.model != "parts" or spec.spatial_dim != res.dim:
+        raise InvalidParameterError(
+            f"a {res.dim}D multi-part fit has signatures in "
+            f"superquadric-parts-{res.dim}d-v1 only, not {name!r}")
+    canon = res.canonical()
+    samples = model_samples(canon)
+    blocks = [model_level(samples)] if "model" in spec.levels else []
+    blocks.append(parts_level(canon, samples))
+    return _finish(spec, np.concatenate(blocks), res)
 
 
 def _data_level(desc: np.ndarray) -> np.ndarray:

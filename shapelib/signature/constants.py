@@ -118,3 +118,7 @@ _EXPONENT_UNIT = 0.1
 DATA_WEIGHT = 3.0
 #: Length of the ``superquadric-3d-v2`` data level.
 _N_DATA = 25
+
+#: Weight of the ``parts`` level of the ``superquadric-parts`` spaces (against the model
+#: level's DATA_WEIGHT): the part set is coarser information than the model's shape.
+PARTS_WEIGHT = 0.5

@@ -22,6 +22,7 @@ from .constants import (
     _OMEGA_SAMPLES,
     _THETA_SAMPLES,
     DATA_WEIGHT,
+    PARTS_WEIGHT,
     _fine_names,
 )
 from .model import _is_extended, _unpack
@@ -122,6 +123,9 @@ def _build_spaces() -> dict[str, SignatureSpace]:
         spaces[ext.name] = ext
     v2 = _build_v2()
     spaces[v2.name] = v2
+    for dim in (3, 2):
+        ps = _build_parts(dim)
+        spaces[ps.name] = ps
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
             arr.setflags(write=False)
@@ -152,6 +156,39 @@ def _build_v2() -> SignatureSpace:
         spread=np.concatenate([_COARSE_SPREAD[3], np.ones(_N_DATA)]),
         weight=np.concatenate([np.ones(k0), np.full(_N_DATA, DATA_WEIGHT)]),
         projection="superquadric-3d-v2")
+
+
+def _build_parts(dim: int) -> SignatureSpace:
+    """``superquadric-parts-{dim}d-v1``: multi-part fits (:mod:`.parts`)."""
+    from .parts import part_names, part_units
+
+    pn = part_names(dim)
+    kp = len(pn)
+    if dim == 3:
+        mn = [f"model_{k:02d}" for k in range(_N_DATA)]
+        km = len(mn)
+        return SignatureSpace(
+            name="superquadric-parts-3d-v1", version=1, model="parts", spatial_dim=3,
+            components=tuple(mn + pn),
+            description=(
+                "Multi-part fit (shapelib.decompose), from the fitted parts only. model: "
+                f"the {km} projected cloud descriptors of superquadric-3d-v2's data level, "
+                "computed on samples of the union of the fitted parts (not of the data); "
+                "parts: the effective number of parts, the largest volume shares and "
+                "volume-weighted part elongations, exponents and centre distances."),
+            levels={"model": km, "parts": km + kp},
+            offset=np.zeros(km + kp),
+            spread=np.concatenate([np.ones(km), part_units(3)]),
+            weight=np.concatenate([np.full(km, DATA_WEIGHT), np.full(kp, PARTS_WEIGHT)]))
+    return SignatureSpace(
+        name="superquadric-parts-2d-v1", version=1, model="parts", spatial_dim=2,
+        components=tuple(pn),
+        description=(
+            "Multi-part fit (shapelib.decompose) of an outline, from the fitted parts only: "
+            "the effective number of parts, the largest volume shares and volume-weighted "
+            "part elongations, exponents and centre distances."),
+        levels={"parts": kp}, offset=np.zeros(kp), spread=part_units(2),
+        weight=np.full(kp, PARTS_WEIGHT))
 
 
 _SPACES: dict[str, SignatureSpace] | None = None
@@ -189,6 +226,10 @@ DEFAULT_SPACES = {3: "superquadric-3d-v1", 2: "superellipse-2d-v1"}
 
 def space_for(obj: Any) -> str:
     """Name of the default signature space of a fit result or parameter set."""
+    from .parts import is_parts
+
+    if is_parts(obj):
+        return f"superquadric-parts-{int(obj.dim)}d-v1"
     params, res = _unpack(obj)
     extended = _is_extended(params) or (res is not None and res.model == "extended")
     dim = int(params.dim)
