@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import platform
+import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 
-from . import __version__, _kernels
+from . import _kernels
 from ._threads import single_threaded_blas
 from .defaults import TOL
 from .eof import Problem, check_eof, n_params
@@ -16,20 +16,13 @@ from .errors import InvalidParameterError
 from .fit_lsq import LsqOutcome, bounds, fit_superquadric_lsq, polish
 from .moments import canonical_axes, moment_starts
 from .params import SuperquadricParams
+from .provenance import provenance, versions
 from .result import FitResult
 from .superquadric import radial_distance
 
 MODELS = ("superquadric", "superellipsoid", "superellipse", "extended")
 OPTIMIZERS = ("lm", "ga", "hybrid")
-
-
-def versions() -> dict[str, str]:
-    """Versions of shapelib and the numerical libraries a fit depends on."""
-    import scipy
-    import trimesh
-
-    return {"shapelib": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
-            "trimesh": trimesh.__version__, "python": platform.python_version()}
+FINISHES = ("auto", "orthogonal", "eof")
 
 
 def _resolve_model(model: str, dim: int) -> str:
@@ -48,7 +41,8 @@ def _resolve_model(model: str, dim: int) -> str:
 
 def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | None = None,
         optimizer: str = "lm", robust: str | bool = "auto", multistart: bool = True,
-        max_nfev: int | None = None, **options: Any) -> FitResult:
+        max_nfev: int | None = None, escalate: str | bool = "auto", finish: str = "auto",
+        kernels: str | None = None, **options: Any) -> FitResult:
     """Fit a superquadric (3D) or superellipse (2D) to surface points.
 
     Parameters
@@ -69,7 +63,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         point-to-surface distance, the maximum-likelihood objective under Gaussian
         noise, whose optimum EOF3's is biased away from on partial views
         (:mod:`shapelib.orthogonal`); ``res.message`` says so.  Name an EOF to minimise it
-        alone.
+        alone (unless ``finish="orthogonal"``).
     optimizer : {"lm", "ga", "hybrid"}
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
@@ -79,6 +73,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         Try every discrete ambiguity of the moment estimate.
     max_nfev : int, optional
         Budget of each LM polish (default ``TOL.lm_max_nfev``).
+    escalate : {"auto", True, False}
+        Search the wide start set when the converged fit is far above the surface noise
+        (``"auto"``), always or never (multistart LM only).
+    finish : {"auto", "orthogonal", "eof"}
+        The last stage: ``"auto"`` as described under ``eof``; ``"orthogonal"`` (3D)
+        always finishes in the orthogonal distance, ``"eof"`` never.
+    kernels : {"numba", "numpy"}, optional
+        Run with the compiled kernels or the numpy reference (default: the current setting,
+        ``SHAPELIB_KERNELS``); they agree to rounding, not bit for bit.
     **options
         Model-specific options (extended models: ``control_points``...; GA: ``population``,
         ``generations``, ``crossover``).
@@ -86,22 +89,50 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     Returns
     -------
     FitResult
+        ``res.fit_kwargs`` holds the arguments as asked for, ``res.config`` the resolved
+        recipe: every choice the pipeline made (robust stage, escalation, finish, budget,
+        kernels...), so that ``fit(points, **res.config)`` gives the same result, also when
+        the tests behind ``"auto"`` would decide otherwise on another version;
+        ``res.provenance`` says where it was computed (:func:`shapelib.provenance.provenance`).
     """
     from .validate import check_budget, check_count, check_optimizer, check_options, check_points
 
     t0 = time.perf_counter()
+    if kernels is not None and kernels not in _kernels.KERNELS:
+        raise InvalidParameterError(f"kernels must be one of {', '.join(_kernels.KERNELS)} or "
+                                    f"None; got {kernels!r}")
     arr = check_points(points)  # any array-like; raises the precise shape/value error
     dim = arr.shape[1]
     name = _resolve_model(model, dim)
+    requested: dict[str, Any] = {
+        "model": model, "seed": seed, "eof": eof, "optimizer": optimizer, "robust": robust,
+        "multistart": multistart, "max_nfev": max_nfev, "escalate": escalate,
+        "finish": finish, "kernels": kernels, **options}
     if name == "extended":
         from .fit_extended import fit_extended
 
-        return fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
-                            multistart=multistart, max_nfev=max_nfev, **options)
+        if escalate != "auto" or finish != "auto":
+            raise InvalidParameterError("escalate and finish apply to the plain models, not "
+                                        "'extended'")
+        with _kernels.use(kernels):
+            ext = fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
+                               multistart=multistart, max_nfev=max_nfev, **options)
+        return dataclasses.replace(ext, requested=requested)
     opt = check_optimizer(optimizer, OPTIMIZERS)
     if robust not in ("auto", True, False):
         raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
+    if escalate not in ("auto", True, False):
+        raise InvalidParameterError(f"escalate must be 'auto', True or False; got {escalate!r}")
+    if finish not in FINISHES:
+        raise InvalidParameterError(f"finish must be one of {', '.join(FINISHES)}; "
+                                    f"got {finish!r}")
+    if finish == "orthogonal" and dim != 3:
+        raise InvalidParameterError("finish='orthogonal' needs (N, 3) points")
     eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
+    # "auto" finishes partial views orthogonally only for the default EOF (a named one is
+    # minimised alone)
+    finish_mode = finish if finish != "auto" else ("auto" if eof is None and dim == 3
+                                                   else "eof")
     check_options(options, {"population", "generations", "crossover", "mutation_rate", "bits"},
                   name)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
@@ -120,19 +151,26 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     # 1e-16 differences into different answers.
     frame = canonical_axes(xn)
     xn = np.round(xn @ frame, 9)
-    config: dict[str, Any] = {
-        "model": name, "eof": eof_name, "optimizer": opt, "seed": int(seed), "robust": robust,
-        "multistart": bool(multistart), "max_nfev": nfev_budget, **options,
-        "versions": versions(),
-    }
-    with single_threaded_blas():
+    with single_threaded_blas(), _kernels.use(kernels):
+        used_kernels = _kernels.state()
         if opt == "lm":
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
                                        multistart=multistart, max_nfev=nfev_budget,
-                                       partial_polish=eof is None and dim == 3)
+                                       finish=finish_mode, escalate=escalate)
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)
+        where = provenance()
+    stages = dict(out.stages)
+    config: dict[str, Any] = {
+        "model": name, "eof": eof_name, "optimizer": opt, "seed": int(seed),
+        # the decisions of the "auto" tests, as taken (a replay follows them)
+        "robust": bool(stages.get("robust", False)) if opt != "ga" else robust,
+        "multistart": bool(multistart), "max_nfev": nfev_budget,
+        "escalate": bool(stages.get("escalated", False)),
+        "finish": "orthogonal" if stages.get("orthogonal_finish") else "eof",
+        "kernels": used_kernels, **options,
+    }
     p = out.params
     rot = frame @ p.rotation
     if np.linalg.det(rot) < 0:  # a reflected frame: flip one object axis (the model is
@@ -150,7 +188,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "inlier_fraction": float(inl.mean()),
         "n_starts": out.n_starts,
         "robust_iters": out.robust_iters,
-        "stages": dict(out.stages),
+        "stages": stages,
         "normalisation": {"centre": centre.tolist(), "scale": scale},
         "residual_profile_version": 1,
     }
@@ -159,6 +197,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
         n_points=len(x), config=config, metrics=metrics, points=_ro(x),
+        requested=requested, provenance=where,
     )
     return res
 
@@ -228,4 +267,4 @@ def _fit_ga(xn: np.ndarray, *, eof: str, seed: int, robust: str | bool, hybrid: 
                       outlier_fraction=0.0)
 
 
-__all__ = ["MODELS", "OPTIMIZERS", "bounds", "fit", "polish", "versions"]
+__all__ = ["FINISHES", "MODELS", "OPTIMIZERS", "bounds", "fit", "polish", "versions"]

@@ -162,9 +162,11 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     ExtendedFitResult
         ``model == "extended"``; ``history`` has one record per level (the method's Table 1).
     """
-    from .fit import OPTIMIZERS, versions
+    from . import _kernels
+    from .fit import OPTIMIZERS
     from .fit import fit as plain_fit
     from .fit_noise import heavy_tailed
+    from .provenance import provenance
     from .validate import check_budget, check_optimizer, check_options, check_points
 
     t0 = time.perf_counter()
@@ -270,7 +272,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "model": "extended", "eof": eof_name, "optimizer": opt, "seed": int(seed),
         "robust": robust, "multistart": bool(multistart), "max_nfev": level_nfev,
         "control_points": [pmin, pmax], "rel_tol": float(rel_tol), "target": target,
-        "patience": int(patience), **ga_opts, "versions": versions(),
+        "patience": int(patience), **ga_opts, "kernels": _kernels.state(),
     }
     from .signature import representative, residual_profile
 
@@ -299,7 +301,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         model="extended", params=best, eof=ext_eof_value(best, x, eof_name, weights),
         eof_name=eof_name, success=success, message=f"{message}; {stopped}", nfev=nfev,
         runtime_s=time.perf_counter() - t0, inliers=inl, weights=w_ro, n_points=n,
-        config=config, metrics=metrics, history=tuple(history),
+        config=config, metrics=metrics, history=tuple(history), provenance=provenance(),
     )
 
 

@@ -246,6 +246,11 @@ def _rms(params: SuperquadricParams, x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(radial_distance(params, x) ** 2)))
 
 
+def _escalates(escalate: str | bool, far: bool) -> bool:
+    """The escalation's decision: the test's verdict ``far`` unless one was forced."""
+    return far if escalate == "auto" else bool(escalate)
+
+
 def _far_above(rms: float, noise: float) -> bool:
     """True when a residual ``rms`` exceeds ``TOL.escalate_factor`` x noise + floor."""
     return rms > TOL.escalate_factor * noise + TOL.escalate_floor
@@ -253,9 +258,14 @@ def _far_above(rms: float, noise: float) -> bool:
 
 def plain_stage(x: np.ndarray, primary: SuperquadricParams,
                 finalists: list[SuperquadricParams], pick: np.ndarray, eof: str,
-                searching: bool, knn: Any, max_nfev: int, rng: np.random.Generator) -> Fit:
+                searching: bool, knn: Any, max_nfev: int, rng: np.random.Generator,
+                escalate: str | bool = "auto") -> Fit:
     """Stages 3-4 without strays: converge the primary start, then let the probe's finalists
     and, for a fit far above the noise, the wide start set challenge it.
+
+    ``escalate``: ``"auto"`` searches the wide set when the fit is far above the noise,
+    ``True`` / ``False`` always / never (the noise is measured either way, so a replayed
+    decision draws the same random numbers as the original).
 
     The primary start (the unturned moment frame) is the fit's default path; a challenger
     replaces it only when significantly better (:func:`~shapelib.fit_select.choose` with the
@@ -278,7 +288,7 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
     noise = None
     if searching and rms > TOL.escalate_floor:
         noise = local_noise(x, rng, nb=None if knn is None else knn[1])
-    if noise is not None and _far_above(rms, noise):
+    if searching and _escalates(escalate, noise is not None and _far_above(rms, noise)):
         wide = wide_starts(x)
         n_wide = len(wide)
         ranked, k = probe(x[pick], wide, eof, rounds=TOL.escalate_rounds)
@@ -296,14 +306,15 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
 
 
 def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Strays,
-                 n_starts: int, searching: bool, max_nfev: int, rng: np.random.Generator
-                 ) -> Fit:
+                 n_starts: int, searching: bool, max_nfev: int, rng: np.random.Generator,
+                 escalate: str | bool = "auto") -> Fit:
     """Stage 5: EM weights, re-ranked on the inliers, escalated when far above the noise.
 
     Points the density test called strays stay out of the re-ranking and the escalation,
     whatever EM made of them.  Candidates of the escalation are compared by consensus
     (points within 3 noise of the surface), not by their weighted EOF, which a wrong basin's
-    adapted weights can make look best.  ``n_starts`` is the size of the first start set.
+    adapted weights can make look best.  ``n_starts`` is the size of the first start set;
+    ``escalate`` as in :func:`plain_stage`.
     """
     dens_i = strays.dens_i
     dens_ok = np.ones(len(dens_i), bool) if strays.w0 is None else strays.w0 > 0
@@ -329,7 +340,7 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
                     iters = out.iters
         inl_all = out.weights >= TOL.robust_min_weight
         noise = local_noise(x[inl_all], rng)
-        if _far_above(_rms(out.params, x[inl_all]), noise):
+        if _escalates(escalate, _far_above(_rms(out.params, x[inl_all]), noise)):
             tol = TOL.consensus_noise * noise
             base = consensus(out.params, x, tol)
             pool = dens_i[(out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
@@ -358,7 +369,7 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
 def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bool,
                          multistart: bool, max_nfev: int,
                          start: SuperquadricParams | None = None,
-                         partial_polish: bool = False) -> LsqOutcome:
+                         finish: str = "eof", escalate: str | bool = "auto") -> LsqOutcome:
     """Fit a plain superquadric to normalised points ``x`` (N, d).
 
     Parameters
@@ -379,11 +390,15 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         Budget of each polish.
     start : SuperquadricParams, optional
         Use this single start instead of the moment starts.
-    partial_polish : bool
-        In 3D, finish a partial view (:func:`~shapelib.fit_select.partial_view`) that the
-        model explains down to its noise (:func:`~shapelib.fit_select.adequate`) in the
-        orthogonal distance (:mod:`shapelib.orthogonal`): the EOF's own optimum is biased on
-        partial views.  The result then no longer minimises ``eof`` exactly.
+    finish : {"eof", "auto", "orthogonal"}
+        The last stage: ``"eof"`` ends in the EOF's optimum; ``"auto"`` (3D) finishes a
+        partial view (:func:`~shapelib.fit_select.partial_view`) that the model explains down
+        to its noise (:func:`~shapelib.fit_select.adequate`) in the orthogonal distance
+        (:mod:`shapelib.orthogonal`), since the EOF's own optimum is biased on partial views
+        (the result then no longer minimises ``eof`` exactly); ``"orthogonal"`` (3D) always
+        finishes so.
+    escalate : {"auto", True, False}
+        The wide-start escalation (see :func:`plain_stage`); only when searching.
     """
     rng = np.random.default_rng(seed)
     searching = multistart and start is None
@@ -404,10 +419,10 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         finalists = [r[1] for r in ranked[:TOL.finalists]]
     if strays.w0 is None:
         fit = plain_stage(x, starts[0], finalists if len(starts) > 1 else [], pick, eof,
-                          searching, strays.knn, max_nfev, rng)
+                          searching, strays.knn, max_nfev, rng, escalate)
     else:
         fit = robust_stage(x, finalists[0], eof, strays, len(starts),
-                           searching and len(starts) > 1, max_nfev, rng)
+                           searching and len(starts) > 1, max_nfev, rng, escalate)
     nfev += fit.nfev
     stages: dict[str, Any] = {"robust": strays.w0 is not None, "escalated": fit.n_wide > 0,
                               "robust_fallback": False, "orthogonal_finish": False}
@@ -424,8 +439,9 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         stages["robust_fallback"] = True
     # only where the model explains the view down to its noise: a real whole shape's
     # centroid is off its fit's centre too, and there the finish made fits less stable
-    if (partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights)
-            and adequate(cur, x, weights, rng, noise=fit.noise)):
+    if x.shape[1] == 3 and (finish == "orthogonal" or (
+            finish == "auto" and partial_view(cur, x, weights)
+            and adequate(cur, x, weights, rng, noise=fit.noise))):
         cur, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
         nfev += k
         msg = f"{msg}; partial view: refined in the orthogonal distance"

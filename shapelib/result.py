@@ -42,7 +42,8 @@ class FitResult:
         Inlier probabilities in [0, 1] (ones when the robust stage did not run).
     n_points : int
     config : dict
-        Every option of the fit, the seed, and library versions (``config["versions"]``).
+        The resolved recipe: every option and every choice the pipeline made that affects the
+        result, so that ``shapelib.fit(points, **config)`` reproduces this fit.
     metrics : dict
         Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
         ``n_starts``, ``robust_iters``, ``stages`` (what each stage of the plain fit decided:
@@ -53,6 +54,12 @@ class FitResult:
         Per-stage records (used by progressive extended fits).
     points : (N, d) float, optional
         The fitted points (world units, read-only), kept for :meth:`residual_profile`.
+    requested : dict
+        The arguments as the caller gave them (``"auto"`` and ``None`` included); see
+        :attr:`fit_kwargs`.
+    provenance : dict
+        Where the fit was computed: library versions, ``git_revision``, ``platform``,
+        ``kernels`` (see :func:`shapelib.provenance.provenance`).
     """
 
     model: str
@@ -70,6 +77,8 @@ class FitResult:
     metrics: dict[str, Any]
     history: tuple[dict[str, Any], ...] = ()
     points: np.ndarray | None = field(default=None, repr=False, compare=False)
+    requested: dict[str, Any] = field(default_factory=dict, compare=False)
+    provenance: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def residual_profile(self) -> np.ndarray:
         """How the points deviate from the fitted model: the data's level of the signature.
@@ -127,8 +136,12 @@ class FitResult:
     # -------------------------------------------------------------- reproduction
     @property
     def fit_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments that reproduce this fit: ``shapelib.fit(points, **fit_kwargs)``."""
-        return {k: v for k, v in self.config.items() if k != "versions"}
+        """The keyword arguments the fit was asked for (``config`` when not recorded).
+
+        ``shapelib.fit(points, **fit_kwargs)`` repeats the request: on the same versions it
+        gives the same result; ``shapelib.fit(points, **config)`` replays the resolved recipe.
+        """
+        return dict(self.requested) if self.requested else dict(self.config)
 
     # -------------------------------------------------------------- signatures
     def canonical(self) -> SuperquadricParams:
@@ -203,6 +216,8 @@ class FitResult:
             "metrics": _jsonable(self._full_metrics()),
             "history": [_jsonable(h) for h in self.history],
             "config": _jsonable(self.config),
+            "fit_kwargs": _jsonable(self.fit_kwargs),
+            "provenance": _jsonable(self.provenance),
         }
 
 

@@ -16,7 +16,7 @@ Modules: :mod:`._jit` (decorators, the switch), :mod:`.vecmath` (vectorisable ex
 
 from __future__ import annotations
 
-from ._jit import HAVE_NUMBA, enabled
+from ._jit import HAVE_NUMBA, KERNELS, enabled, state, use
 from .descriptors import harmonic_power, plane_variance
 from .eof_columns import EOF_CODES, costs, radial_distance, residuals_jacobian
 from .extended import ORTHOGONAL, ext_residuals_jacobian
@@ -25,7 +25,8 @@ from .orthogonal import orthogonal3
 from .vecmath import vexp_array, vlog_array
 from .warmup import warmup
 
-__all__ = ["EOF_CODES", "HAVE_NUMBA", "ORTHOGONAL", "costs", "enabled", "ext_normal_equations",
-           "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext", "lm_many", "marquardt",
-           "normal_equations", "orthogonal3", "plane_variance", "radial_distance",
-           "residuals_jacobian", "vexp_array", "vlog_array", "warmup"]
+__all__ = ["EOF_CODES", "HAVE_NUMBA", "KERNELS", "ORTHOGONAL", "costs", "enabled",
+           "ext_normal_equations", "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext",
+           "lm_many", "marquardt", "normal_equations", "orthogonal3", "plane_variance",
+           "radial_distance", "residuals_jacobian", "state", "use", "vexp_array", "vlog_array",
+           "warmup"]

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 from ..defaults import TOL
 
@@ -17,9 +20,38 @@ except ImportError:  # pragma: no cover - exercised only where numba is absent
 TINY = TOL.tiny
 
 
+#: Kernels chosen for the current call (:func:`use`); ``None``: ``SHAPELIB_KERNELS`` decides.
+_CHOICE: ContextVar[str | None] = ContextVar("shapelib_kernels", default=None)
+KERNELS = ("numba", "numpy")
+
+
 def enabled() -> bool:
     """True when the compiled kernels are in use (numba present, not switched off)."""
-    return HAVE_NUMBA and os.environ.get("SHAPELIB_KERNELS", "numba").lower() != "numpy"
+    choice = _CHOICE.get()
+    if choice is None:
+        choice = os.environ.get("SHAPELIB_KERNELS", "numba").lower()
+    return HAVE_NUMBA and choice != "numpy"
+
+
+def state() -> str:
+    """``"numba"`` when the compiled kernels are in use, else ``"numpy"``."""
+    return "numba" if enabled() else "numpy"
+
+
+@contextmanager
+def use(kernels: str | None) -> Iterator[None]:
+    """Run the block with ``kernels`` (``"numba"`` or ``"numpy"``; ``None``: unchanged).
+
+    A context variable, so other threads' fits keep their own choice.
+    """
+    if kernels is None:
+        yield
+        return
+    token = _CHOICE.set(kernels)
+    try:
+        yield
+    finally:
+        _CHOICE.reset(token)
 
 
 def jit(f):  # type: ignore[no-untyped-def]

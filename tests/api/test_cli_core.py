@@ -87,7 +87,7 @@ def test_fit_json_is_exactly_to_dict(cloud_file: Path, runner: CliRunner) -> Non
     assert list(d) == list(lib)
     assert set(d["params"]) == {"size", "eps", "rotation", "translation"}
     np.testing.assert_allclose(d["params"]["size"], lib["params"]["size"], rtol=1e-12)
-    assert d["config"]["seed"] == 2 and "versions" in d["config"]
+    assert d["config"]["seed"] == 2 and "shapelib" in d["provenance"]
     assert d["n_points"] == 800
 
 

@@ -203,8 +203,10 @@ def test_to_dict_is_json_and_has_the_contract_keys(result) -> None:
     assert set(d["params"]) == {"size", "eps", "rotation", "translation"}
     assert d["model"] == "superquadric" and d["dim"] == 3 and d["n_points"] == result.n_points
     assert d["config"]["seed"] == 5
-    assert {"shapelib", "numpy", "scipy"} <= set(d["config"]["versions"])
-    assert d["config"]["versions"]["shapelib"] == shapelib.__version__
+    assert {"shapelib", "numpy", "scipy", "git_revision", "platform", "kernels"} <= set(
+        d["provenance"])
+    assert d["provenance"]["shapelib"] == shapelib.__version__
+    assert "versions" not in d["config"] and d["fit_kwargs"]["eof"] is None
     back = json.loads(json.dumps(d))  # plain JSON types only (no numpy scalars or arrays)
     assert back == d
     np.testing.assert_allclose(back["params"]["size"], result.params.size)
