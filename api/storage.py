@@ -16,7 +16,6 @@ both and writes take the exclusive lock.
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -26,6 +25,7 @@ import numpy as np
 
 from index import BadRequest, Conflict, ShapeDB, load_settings
 from index.defaults import DEFAULTS
+from index.query import ranked_hits
 from index.vectors import id_selector
 
 from .settings import ApiSettings
@@ -202,8 +202,10 @@ class Library:
         return chosen, self.reader.reference_config(chosen)
 
     def search(self, signature: np.ndarray, *, space: str, k: int = 10,
-               label: str | None = None, exclude: Sequence[int] = ()) -> list[dict[str, Any]]:
-        """Ranked stored fits nearest to ``signature`` (dim,) in ``space`` (Euclidean).
+               label: str | None = None, exclude: Sequence[int] = (),
+               query_fit: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
+        """Ranked stored fits nearest to ``signature`` (dim,) in ``space`` (Euclidean), one
+        per specimen unless ``all_fits``.
 
         Same contract as :meth:`index.ShapeDB.query_vector`, safe under concurrency.
         """
@@ -211,18 +213,20 @@ class Library:
         vi, state = self._index(space)
         subset = self._candidates(space, label, state)
         with self._rw.shared():
-            return self._ranked(vi, state, signature, k=k, subset=subset, exclude=exclude)
+            return self._ranked(vi, state, signature, k=k, subset=subset, exclude=exclude,
+                                query_fit=query_fit, all_fits=all_fits)
 
-    def search_by_fit(self, fit_id: int, *, k: int = 10,
-                      label: str | None = None) -> dict[str, Any]:
+    def search_by_fit(self, fit_id: int, *, k: int = 10, label: str | None = None,
+                      all_fits: bool = False) -> dict[str, Any]:
         """``{"space", "query": {"fit_id"}, "results"}``: the fits nearest to a stored fit
-        (itself left out)."""
+        (itself and its rerun family left out)."""
         space, sig = self.fit_signature(fit_id)
-        res = self.search(sig, space=space, k=k, label=label, exclude=[fit_id])
+        res = self.search(sig, space=space, k=k, label=label, query_fit=fit_id,
+                          all_fits=all_fits)
         return {"space": space, "query": {"fit_id": int(fit_id)}, "results": res}
 
-    def search_by_fit_now(self, fit_id: int, *, k: int = 10,
-                          label: str | None = None) -> dict[str, Any] | None:
+    def search_by_fit_now(self, fit_id: int, *, k: int = 10, label: str | None = None,
+                          all_fits: bool = False) -> dict[str, Any] | None:
         """:meth:`search_by_fit` if it can be answered without waiting, else ``None``.
 
         The event loop calls this before handing the request to a thread: a search of a
@@ -252,13 +256,16 @@ class Library:
         with self._rw.try_shared() as ok:
             if not ok:
                 return None
-            res = self._ranked(vi, state, sig, k=k, subset=subset, exclude=[fit_id])
+            res = self._ranked(vi, state, sig, k=k, subset=subset, exclude=(),
+                               query_fit=fit_id, all_fits=all_fits)
         return {"space": space, "query": {"fit_id": int(fit_id)}, "results": res}
 
     def _ranked(self, vi: Any, state: tuple[Any, ...], signature: np.ndarray, *, k: int,
-                subset: tuple[np.ndarray, Any] | None,
-                exclude: Sequence[int]) -> list[dict[str, Any]]:
-        """Search ``vi`` (index lock held) and describe the hits."""
+                subset: tuple[np.ndarray, Any] | None, exclude: Sequence[int],
+                query_fit: int | None = None, all_fits: bool = False
+                ) -> list[dict[str, Any]]:
+        """Search ``vi`` (index lock held) and describe the hits (see
+        :func:`index.query.ranked_hits`)."""
         space = vi.space
         sig = np.asarray(signature, np.float32).ravel()
         if sig.size != vi.dim or not np.all(np.isfinite(sig)):
@@ -269,15 +276,16 @@ class Library:
             ids_in, selector = subset
             if ids_in.size <= len(excl) and excl.issuperset(ids_in.tolist()):
                 return []
-        d2, ids = vi.search(sig[None, :], int(k) + len(excl), selector=selector)
-        hits = [(i, d) for i, d in zip(ids[0].tolist(), d2[0].tolist(), strict=True)
-                if i >= 0 and i not in excl][: int(k)]
-        info = self.reader.describe([i for i, _ in hits], epoch=(space, state[0], state[2]))
-        out = []
-        for rank, (i, d) in enumerate(hits, start=1):
-            if i in info:  # deleted since the index was synced
-                out.append({**info[i], "rank": rank, "distance": math.sqrt(max(d, 0.0))})
-        return out
+        epoch = (space, state[0], state[2])
+
+        def search(n: int) -> tuple[np.ndarray, np.ndarray]:
+            d2, ids = vi.search(sig[None, :], n, selector=selector)
+            return d2[0], ids[0]
+
+        total = vi.count if subset is None else int(subset[0].size)
+        return ranked_hits(search, lambda ids: self.reader.describe(ids, epoch=epoch),
+                           k=int(k), total=total, exclude=excl, query_fit=query_fit,
+                           all_fits=all_fits)
 
     def _index(self, space: str) -> tuple[Any, tuple[Any, ...]]:
         """The reader's index of ``space``, synced with SQL; and the state it reflects."""

@@ -37,10 +37,21 @@ def fit_summary(e: Experiment, scan: Scan, spec: Specimen) -> dict[str, Any]:
 
 def list_fits(db: ShapeDB, *, label: str | None = None, space: str | None = None,
               specimen_id: int | None = None, after: int | None = None,
-              limit: int | None = None) -> list[dict[str, Any]]:
-    """Fits ordered by id, optionally filtered; ``after``/``limit`` page through them."""
+              limit: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
+    """Fits ordered by id, optionally filtered; ``after``/``limit`` page through them.
+
+    One fit per specimen, its *current* one, unless ``all_fits``: the newest of its fits
+    (of ``space`` when given), so after a rerun the rerun stands for the specimen; the
+    history is in ``all_fits`` and in :func:`get_fit`'s ``reruns``.
+    """
     stmt = (select(Experiment, Scan, Specimen).join(Scan, Experiment.scan_id == Scan.id)
             .join(Specimen, Scan.specimen_id == Specimen.id).order_by(Experiment.id))
+    if not all_fits:
+        current = (select(func.max(Experiment.id)).join(Scan, Experiment.scan_id == Scan.id)
+                   .group_by(Scan.specimen_id))
+        if space is not None:
+            current = current.where(Experiment.signature_space == space)
+        stmt = stmt.where(Experiment.id.in_(current))
     if label is not None:
         stmt = stmt.where(Specimen.label == label)
     if space is not None:
@@ -65,7 +76,11 @@ def get_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
         assert scan is not None
         spec = s.get(Specimen, scan.specimen_id)
         assert spec is not None
-        reruns = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of == e.id)))
+        rerun_rows = list(s.scalars(select(Experiment).where(Experiment.rerun_of == e.id)
+                                    .order_by(Experiment.id)))
+        reruns = [r.id for r in rerun_rows]
+        history = [{"fit_id": r.id, "created_at": iso(r.created_at), **_rerun_report(e, r)}
+                   for r in rerun_rows]
         return {
             **fit_summary(e, scan, spec),
             "uid": e.uid, "success": e.success, "message": e.message, "nfev": e.nfev,
@@ -74,7 +89,8 @@ def get_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
             "started_at": iso(e.started_at), "finished_at": iso(e.finished_at),
             "signature": signature_array(e.signature).tolist(),
             "signature_version": e.signature_version, "signature_dim": e.signature_dim,
-            "reruns": reruns,
+            "reruns": reruns, "rerun_history": history,
+            "rerun_report": (e.metrics or {}).get("rerun"),
             "scan": {"id": scan.id, "sha256": scan.sha256, "n_points": scan.n_points,
                      "dim": scan.dim, "source_name": scan.source_name,
                      "source_format": scan.source_format, "sampling": scan.sampling,
@@ -83,6 +99,22 @@ def get_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
             "specimen": {"id": spec.id, "name": spec.name, "label": spec.label,
                          "meta": spec.meta, "created_at": iso(spec.created_at)},
         }
+
+
+def _rerun_report(orig: Experiment, rerun: Experiment) -> dict[str, Any]:
+    """``match``, ``identical``, differences... of ``rerun`` against ``orig``: the report
+    stored with the rerun (its ``metrics["rerun"]``), or computed now for older reruns."""
+    stored = (rerun.metrics or {}).get("rerun")
+    if isinstance(stored, dict) and "match" in stored:
+        return {k: v for k, v in stored.items() if k != "of"}
+    from types import SimpleNamespace
+
+    from .maintenance import compare_rerun
+
+    old = {"params": orig.params, "signature": signature_array(orig.signature),
+           "eof": orig.eof, "versions": dict(orig.versions or {})}
+    return compare_rerun(old, SimpleNamespace(params=rerun.params, signature=rerun.signature,
+                                              eof=rerun.eof, versions=rerun.versions))
 
 
 def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None = None,
@@ -124,7 +156,7 @@ def get_specimen(db: ShapeDB, *, specimen_id: int) -> dict[str, Any]:
                                      .order_by(Scan.id))]
         out = {"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
                "created_at": iso(sp.created_at), "scans": scans}
-    out["fits"] = list_fits(db, specimen_id=int(specimen_id))
+    out["fits"] = list_fits(db, specimen_id=int(specimen_id), all_fits=True)
     return out
 
 

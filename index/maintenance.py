@@ -16,7 +16,7 @@ from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
 from .migrate import current_revision, head_revision, schema_diff
 from .models import Experiment, IndexState, Scan, Specimen
-from .records import load_core, run_fit
+from .records import load_core, replay_kwargs, run_fit
 from .sync import bump_state
 from .vectors import VectorIndex
 
@@ -59,15 +59,21 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, bool]:
 def rerun(
     db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
 ) -> list[dict[str, Any]]:
-    """Re-execute stored experiments from the stored points and config.
+    """Re-execute stored experiments from the stored points and resolved recipe.
 
-    Each rerun is stored as a new experiment with ``rerun_of`` set.
+    The rerun calls ``core.fit(points, **config)`` with the stored ``config`` (the resolved
+    recipe, see :func:`index.records.replay_kwargs`), so every choice the original fit's
+    pipeline made is replayed.  Each rerun is stored as a new experiment with ``rerun_of``
+    set and its report in ``metrics["rerun"]``.
 
     Returns
     -------
     list of dict
-        ``{"fit_id", "new_fit_id", "match", "max_param_diff", "max_signature_diff",
-        "eof_diff"}`` per rerun.
+        Per rerun: ``fit_id``, ``new_fit_id``, ``match`` (every parameter and signature
+        entry within ``DEFAULTS.rerun_atol + DEFAULTS.rerun_rtol * |value|``), ``identical``
+        (bit for bit), ``max_param_diff``, ``max_signature_diff``, ``eof_diff`` and
+        ``differences``: what differs, in words (values, provenance such as versions or
+        kernels), empty for an identical rerun.
     """
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
@@ -89,10 +95,13 @@ def rerun(
             scan = s.get(Scan, e.scan_id)
             assert scan is not None
             pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
-            kwargs, old_params, old_sig, old_eof = (dict(e.fit_kwargs), e.params,
-                                                    signature_array(e.signature), e.eof)
+            kwargs = replay_kwargs(e.config, e.fit_kwargs)
+            old = {"params": e.params, "signature": signature_array(e.signature),
+                   "eof": e.eof, "versions": dict(e.versions or {})}
             scan_id, old_space = scan.id, e.signature_space
         rec = run_fit(core, pts, kwargs=kwargs, key=None, space=old_space)
+        report = compare_rerun(old, rec)
+        rec.metrics["rerun"] = {"of": i, **report}
         with write_session(db.engine) as s:
             new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
             s.add(new)
@@ -101,16 +110,35 @@ def rerun(
             s.flush()
             new_id = new.id
         db.index.touch([rec.signature_space])
-        pa, pb = _leaves(old_params), _leaves(rec.params)
-        dp, okp = _max_diff(np.array(pa or []), np.array(pb or []))
-        ds, oks = _max_diff(old_sig.astype(np.float64),
-                            signature_array(rec.signature).astype(np.float64))
-        out.append({"fit_id": i, "new_fit_id": new_id, "match": okp and oks,
-                    "max_param_diff": dp, "max_signature_diff": ds,
-                    "eof_diff": None if old_eof is None or rec.eof is None
-                    else abs(rec.eof - old_eof)})
+        out.append({"fit_id": i, "new_fit_id": new_id, **report})
     db.index.save()
     return out
+
+
+def compare_rerun(old: dict[str, Any], rec: Any) -> dict[str, Any]:
+    """The rerun report of a new record ``rec`` against the stored ``old`` fit
+    (``params``, ``signature``, ``eof``, ``versions``); see :func:`rerun`."""
+    pa, pb = np.array(_leaves(old["params"]) or []), np.array(_leaves(rec.params) or [])
+    sa = old["signature"].astype(np.float64)
+    sb = signature_array(rec.signature).astype(np.float64)
+    dp, okp = _max_diff(pa, pb)
+    ds, oks = _max_diff(sa, sb)
+    identical = (pa.shape == pb.shape and bool(np.array_equal(pa, pb))
+                 and sa.shape == sb.shape and bool(np.array_equal(sa, sb)))
+    differences: list[str] = []
+    if not identical:
+        tol = f"tolerance {DEFAULTS.rerun_atol:g} + {DEFAULTS.rerun_rtol:g} x |value|"
+        differences.append(f"parameters differ by up to {dp:.3g}, signature by up to "
+                           f"{ds:.3g} ({tol}: {'within' if okp and oks else 'exceeded'})")
+        new_v = rec.versions or {}
+        for k in sorted(set(old["versions"]) | set(new_v)):
+            if k not in ("platform",) and old["versions"].get(k) != new_v.get(k):
+                differences.append(f"{k}: {old['versions'].get(k)!r} then, "
+                                   f"{new_v.get(k)!r} now")
+    return {"match": okp and oks, "identical": identical, "max_param_diff": dp,
+            "max_signature_diff": ds,
+            "eof_diff": None if old["eof"] is None or rec.eof is None
+            else abs(rec.eof - old["eof"]), "differences": differences}
 
 
 def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,

@@ -11,6 +11,7 @@ import copy
 import math
 import sys
 from collections import Counter
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -191,10 +192,85 @@ def _describe_rows(db: ShapeDB, ids: list[int]) -> list[Summary]:
         return [Summary(**r._mapping) for r in c.execute(stmt)]
 
 
+Describe = Callable[[list[int]], dict[int, dict[str, Any]]]
+
+
+def root_of(fit_id: int, describe_fn: Describe,
+            rows: dict[int, dict[str, Any]] | None = None) -> int:
+    """The original fit that ``fit_id`` is a rerun (of a rerun...) of; itself if original.
+
+    ``rows``: summary rows already at hand, looked in before ``describe_fn``.
+    """
+    seen = {int(fit_id)}
+    cur = int(fit_id)
+    while True:
+        row = (rows or {}).get(cur) or describe_fn([cur]).get(cur)
+        parent = None if row is None else row.get("rerun_of")
+        if parent is None or int(parent) in seen:
+            return cur
+        cur = int(parent)
+        seen.add(cur)
+
+
+def ranked_hits(search: Callable[[int], tuple[np.ndarray, np.ndarray]],
+                describe_fn: Describe, *, k: int, total: int, exclude: Iterable[int] = (),
+                query_fit: int | None = None, all_fits: bool = False
+                ) -> list[dict[str, Any]]:
+    """The ranked results of a k-NN search, one per specimen unless ``all_fits``.
+
+    Reruns are versions of an experiment, not new specimens: by default each specimen
+    appears once, with its nearest fit (of equally near ones, the newest: the current
+    version of a rerun experiment), and the search is widened until ``k`` specimens are
+    found or the index is exhausted.  ``query_fit``: the fit queried with; it, the original
+    it is a rerun of and every rerun of that original are never results.
+
+    Parameters
+    ----------
+    search : callable
+        ``search(n) -> (d2 (n,), ids (n,))``, the ``n`` nearest (ids < 0: none).
+    describe_fn : callable
+        Summary rows by id (``specimen_id`` and ``rerun_of`` are used).
+    k, total : int
+        Results wanted; vectors in the index (the widest search).
+    exclude : iterable of int
+        Ids never returned.
+    """
+    excl = {int(e) for e in exclude}
+    root = None if query_fit is None else root_of(int(query_fit), describe_fn)
+    if query_fit is not None:
+        excl.add(int(query_fit))
+    n = min(max(total, 1), int(k) + len(excl) if all_fits else 4 * (int(k) + len(excl)) + 16)
+    while True:
+        d2, ids = search(n)
+        hits = [(int(i), float(d)) for i, d in zip(ids, d2, strict=True)
+                if i >= 0 and int(i) not in excl]
+        info = describe_fn([i for i, _ in hits])
+        # a fit deleted by another process since the index was synced has no row
+        hits = [(i, d) for i, d in hits if i in info and (
+            root is None or root_of(i, describe_fn, info) != root)]
+        if all_fits:
+            picked = hits[: int(k)]
+            break
+        best: dict[int, tuple[int, float]] = {}
+        for i, d in hits:
+            sid = int(info[i]["specimen_id"])
+            if sid not in best or (d == best[sid][1] and i > best[sid][0]):
+                best[sid] = (i, d)
+        picked = sorted(best.values(), key=lambda h: h[1])[: int(k)]
+        if len(picked) >= int(k) or n >= total:
+            break
+        n = min(total, 4 * n)
+    return [{**info[i], "rank": rank, "distance": math.sqrt(max(d, 0.0))}
+            for rank, (i, d) in enumerate(picked, start=1)]
+
+
 def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
                  label: str | None = None, where: dict[str, str] | None = None,
-                 exclude: Any = ()) -> list[dict[str, Any]]:
-    """Ranked fits nearest to ``signature`` in ``space`` (Euclidean ``distance``)."""
+                 exclude: Any = (), query_fit: int | None = None,
+                 all_fits: bool = False) -> list[dict[str, Any]]:
+    """Ranked fits nearest to ``signature`` in ``space`` (Euclidean ``distance``), one per
+    specimen unless ``all_fits``; ``query_fit`` and its rerun family are left out (see
+    :func:`ranked_hits`)."""
     if not 1 <= int(k) <= MAX_K:
         raise BadRequest(f"k must be between 1 and {MAX_K}, got {k}")
     vi = db.index.get(space)
@@ -208,26 +284,27 @@ def query_vector(db: ShapeDB, signature: np.ndarray, *, space: str, k: int = 10,
         subset = subset[~np.isin(subset, list(excl))] if excl else subset
         if subset.size == 0:
             return []
-    d2, ids = vi.search(sig[None, :], int(k) + len(excl), subset=subset)
-    hits = [(int(i), float(d)) for i, d in zip(ids[0], d2[0], strict=True)
-            if i >= 0 and int(i) not in excl][: int(k)]
-    info = describe(db, [i for i, _ in hits], epoch=(space, vi.state_uid, vi.delete_seq))
-    out = []
-    for rank, (i, d) in enumerate(hits, start=1):
-        if i in info:  # a fit deleted by another process since the index was synced
-            out.append({**info[i], "rank": rank, "distance": math.sqrt(max(d, 0.0))})
-    return out
+    epoch = (space, vi.state_uid, vi.delete_seq)
+
+    def search(n: int) -> tuple[np.ndarray, np.ndarray]:
+        d2, ids = vi.search(sig[None, :], n, subset=subset)
+        return d2[0], ids[0]
+
+    return ranked_hits(search, lambda ids: describe(db, ids, epoch=epoch), k=int(k),
+                       total=int(vi.count if subset is None else subset.size), exclude=excl,
+                       query_fit=query_fit, all_fits=all_fits)
 
 
 def query(
     db: ShapeDB, *, path: str | Path | None = None, points: Any = None,
     fit_id: int | None = None, space: str | None = None, k: int = 10,
-    label: str | None = None, where: dict[str, str] | None = None,
+    label: str | None = None, where: dict[str, str] | None = None, all_fits: bool = False,
 ) -> dict[str, Any]:
     """Find the stored fits most similar to a file, a point array or a stored fit.
 
-    Exactly one of ``path``, ``points``, ``fit_id``.  A stored fit is excluded from its own
-    results.
+    Exactly one of ``path``, ``points``, ``fit_id``.  One result per specimen (its nearest,
+    current fit) unless ``all_fits``; a stored fit, the original it reruns and all reruns of
+    that original are excluded from its results (see :func:`ranked_hits`).
 
     Returns
     -------
@@ -246,7 +323,7 @@ def query(
         space = fit_space
         q = {"fit_id": int(fit_id)}
         results = query_vector(db, sig, space=space, k=k, label=label, where=where,
-                               exclude=[int(fit_id)])
+                               query_fit=int(fit_id), all_fits=all_fits)
         return {"space": space, "query": q, "results": results}
     core = load_core(db.core)
     clean = getattr(core, "ShapelibError", ValueError)
@@ -282,5 +359,6 @@ def query(
     q = {"source": info.get("source"), "fit_kwargs": ref["fit_kwargs"],
          "sampling": ref["sampling"], "eof": float(res.eof),
          "params": res.params.to_dict() if hasattr(res.params, "to_dict") else res.params}
-    results = query_vector(db, qsig, space=space, k=k, label=label, where=where)
+    results = query_vector(db, qsig, space=space, k=k, label=label, where=where,
+                           all_fits=all_fits)
     return {"space": space, "query": q, "results": results}

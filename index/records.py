@@ -18,7 +18,7 @@ from .models import Experiment, utcnow
 
 #: Keys of ``FitResult.to_dict()`` that have their own column (the rest go to ``metrics``).
 _COLUMNS = {"model", "params", "eof", "config", "runtime_s", "nfev", "success", "message",
-            "signature", "signature_space"}
+            "signature", "signature_space", "fit_kwargs", "provenance"}
 
 
 def load_core(name: str = "shapelib") -> ModuleType:
@@ -54,7 +54,12 @@ def _space_version(core: ModuleType, space: str) -> int:
     return int(m.group(1)) if m else 1
 
 
-def _versions(core: ModuleType, config: dict[str, Any]) -> dict[str, Any]:
+def _versions(core: ModuleType, res: Any, config: dict[str, Any]) -> dict[str, Any]:
+    """The fit's provenance (versions, git revision, platform, kernels) as the core gives
+    it; older cores kept the versions in ``config["versions"]``."""
+    prov = getattr(res, "provenance", None)
+    if isinstance(prov, dict) and prov:
+        return jsonable(dict(prov))
     if isinstance(config.get("versions"), dict):
         return dict(config["versions"])
     import scipy
@@ -131,6 +136,21 @@ def signature_in(core: ModuleType, res: Any, space: str | None = None) -> tuple[
     return np.asarray(fn(res, space=space), dtype=np.float32).ravel(), space
 
 
+#: Keys of a stored ``config`` that are not arguments of ``core.fit`` (older cores kept the
+#: library versions there).
+_NOT_ARGUMENTS = frozenset({"versions"})
+
+
+def replay_kwargs(config: dict[str, Any] | None, fit_kwargs: dict[str, Any] | None
+                  ) -> dict[str, Any]:
+    """The keyword arguments a rerun passes to ``core.fit``: the stored resolved recipe
+    (``config``, every choice the original pipeline made), or the requested ``fit_kwargs``
+    of a row that has no config."""
+    if config:
+        return {k: v for k, v in config.items() if k not in _NOT_ARGUMENTS}
+    return dict(fit_kwargs or {})
+
+
 def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
             key: str | None, space: str | None = None) -> FitRecord:
     """Fit ``points`` with ``core.fit(points, **kwargs)`` and describe the result.
@@ -160,7 +180,7 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
     return FitRecord(
         model=str(d.get("model", kwargs.get("model"))), dedup_key=key, fit_kwargs=fit_kwargs,
         config=config, seed=fit_kwargs.get("seed", kwargs.get("seed")),
-        versions=_versions(core, config), host=platform.node(), started_at=started,
+        versions=_versions(core, res, config), host=platform.node(), started_at=started,
         finished_at=finished, runtime_s=float(getattr(res, "runtime_s", wall)),
         nfev=None if getattr(res, "nfev", None) is None else int(res.nfev),
         status="ok" if success else "not_converged", success=success,

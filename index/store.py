@@ -363,10 +363,13 @@ class ShapeDB:
 
     def query_vector(self, signature: Any, *, space: str, k: int = 10,
                      label: str | None = None, where: dict[str, str] | None = None,
-                     exclude: Sequence[int] = ()) -> list[dict[str, Any]]:
-        """Ranked stored fits nearest to ``signature`` (dim,) in ``space``."""
+                     exclude: Sequence[int] = (), query_fit: int | None = None,
+                     all_fits: bool = False) -> list[dict[str, Any]]:
+        """Ranked stored fits nearest to ``signature`` (dim,) in ``space``, one per specimen
+        unless ``all_fits``; see :func:`index.query.query_vector`."""
         return query.query_vector(self, np.asarray(signature, np.float32), space=space, k=k,
-                                  label=label, where=where, exclude=exclude)
+                                  label=label, where=where, exclude=exclude,
+                                  query_fit=query_fit, all_fits=all_fits)
 
     def rerun(self, *, fit_id: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""

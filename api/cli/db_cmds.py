@@ -23,6 +23,10 @@ register_clean_error(StoreError)
 
 _F = Callable[..., Any]
 
+#: Exit status of ``rerun`` when a rerun does not match its original (1 is an error, 2 a
+#: usage error, as for every command).
+RERUN_MISMATCH_EXIT = 3
+
 
 def _db_options(fn: _F) -> _F:
     fn = click.option("--json", "as_json", is_flag=True, help="Print only JSON on stdout.")(fn)
@@ -145,17 +149,23 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
 @click.option("--space", default=None, help="Signature space (default: the largest).")
 @click.option("--label", default=None, help="Only specimens with this label.")
 @click.option("--where", multiple=True, metavar="KEY=VALUE", help="Only matching metadata.")
+@click.option("--all-fits", "all_fits", is_flag=True,
+              help="Rank every stored fit, reruns included (default: one per specimen).")
 @_db_options
 @clean_errors
 def query(file: str | None, fit_id: int | None, k: int, space: str | None, label: str | None,
-          where: tuple[str, ...], db_path: str | None, index_dir: str | None,
+          where: tuple[str, ...], all_fits: bool, db_path: str | None, index_dir: str | None,
           as_json: bool) -> None:
-    """Rank stored fits by shape distance to FILE or to a stored fit."""
+    """Rank stored specimens by shape distance to FILE or to a stored fit.
+
+    One result per specimen (its nearest, current fit) unless --all-fits; with --fit, the
+    fit, the original it reruns and that original's reruns are never results.
+    """
     if (file is None) == (fit_id is None):
         raise click.UsageError("give FILE or --fit ID (one of them)")
     with _open(db_path, index_dir) as db:
         res = db.query(path=file, fit_id=fit_id, k=k, space=space, label=label,
-                       where=_pairs(where, "--where") or None)
+                       where=_pairs(where, "--where") or None, all_fits=all_fits)
     if as_json:
         emit_json(res)
         return
@@ -175,32 +185,47 @@ def query(file: str | None, fit_id: int | None, k: int, space: str | None, label
 @clean_errors
 def rerun(fit_id: int | None, all_fits: bool, db_path: str | None, index_dir: str | None,
           as_json: bool) -> None:
-    """Re-execute stored fits from the stored points and config; report whether they match."""
+    """Re-execute stored fits from the stored points and resolved recipe; report whether
+    they match.
+
+    Exit status 0 when every rerun matches, 3 when at least one does not (1: an error).
+    --json prints ``{"reruns": [...], "match", "identical", "n_reruns", "n_mismatched"}``
+    either way.
+    """
     if (fit_id is None) == (not all_fits):
         raise click.UsageError("give FIT_ID or --all (one of them)")
     with _open(db_path, index_dir) as db:
         rows = db.rerun(fit_id=fit_id, all_fits=all_fits)
+    bad = [r for r in rows if not r["match"]]
     if as_json:
-        emit_json({"reruns": rows, "match": all(r["match"] for r in rows)})
-        return
-    for r in rows:
-        click.echo(f"fit {r['fit_id']} -> {r['new_fit_id']}: "
-                   f"{'match' if r['match'] else 'MISMATCH'}  max param diff "
-                   f"{_fmt(r['max_param_diff'])}, max signature diff "
-                   f"{_fmt(r['max_signature_diff'])}")
+        emit_json({"reruns": rows, "match": not bad,
+                   "identical": all(r["identical"] for r in rows), "n_reruns": len(rows),
+                   "n_mismatched": len(bad)})
+    else:
+        for r in rows:
+            click.echo(f"fit {r['fit_id']} -> {r['new_fit_id']}: {_match_word(r)}  max param "
+                       f"diff {_fmt(r['max_param_diff'])}, max signature diff "
+                       f"{_fmt(r['max_signature_diff'])}")
+            for d in r["differences"] if not r["match"] else []:
+                click.echo(f"    {d}")
+        click.echo(f"{len(rows) - len(bad)} of {len(rows)} reruns match")
+    if bad:
+        sys.exit(RERUN_MISMATCH_EXIT)
 
 
 # -- list / specimens / show -----------------------------------------------------------------------
 @cli.command("list")
 @click.option("--label", default=None, help="Only specimens with this label.")
 @click.option("--space", default=None, help="Only this signature space.")
+@click.option("--all-fits", "all_fits", is_flag=True,
+              help="Every stored fit, reruns included (default: each specimen's current fit).")
 @_db_options
 @clean_errors
-def list_cmd(label: str | None, space: str | None, db_path: str | None,
+def list_cmd(label: str | None, space: str | None, all_fits: bool, db_path: str | None,
              index_dir: str | None, as_json: bool) -> None:
-    """List stored fits."""
+    """List stored fits: each specimen's current (newest) fit, or --all-fits."""
     with _open(db_path, index_dir) as db:
-        fits = db.list_fits(label=label, space=space)
+        fits = db.list_fits(label=label, space=space, all_fits=all_fits)
     if as_json:
         emit_json({"fits": fits})
         return
@@ -258,8 +283,23 @@ def show(fit_id: int, db_path: str | None, index_dir: str | None, as_json: bool)
                f"sampling {json.dumps(sc['sampling'])}")
     if d["rerun_of"]:
         click.echo(f"  rerun of fit {d['rerun_of']}")
-    if d["reruns"]:
-        click.echo(f"  reruns: {', '.join(map(str, d['reruns']))}")
+    if d["rerun_report"]:
+        rr = d["rerun_report"]
+        click.echo(f"  rerun report: {_match_word(rr)}, max param diff "
+                   f"{_fmt(rr['max_param_diff'])}, max signature diff "
+                   f"{_fmt(rr['max_signature_diff'])}")
+    if d["rerun_history"]:
+        click.echo(f"  reruns ({len(d['rerun_history'])}):")
+        for h in d["rerun_history"]:
+            click.echo(f"    fit {h['fit_id']}  {h['created_at']}  {_match_word(h)}  max param "
+                       f"diff {_fmt(h['max_param_diff'])}, max signature diff "
+                       f"{_fmt(h['max_signature_diff'])}")
+
+
+def _match_word(report: dict[str, Any]) -> str:
+    if not report["match"]:
+        return "MISMATCH"
+    return "identical" if report.get("identical") else "match"
 
 
 # -- check / reindex / delete -------------------------------------------------------------------

@@ -6,11 +6,12 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Path, Query
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import geometry
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, WriteAuth
+from ..errors import error_body
 
 router = APIRouter(prefix="/fits", tags=["fits"])
 
@@ -24,10 +25,13 @@ async def list_fits(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     label: Annotated[str | None, Query(max_length=255)] = None,
     specimen_id: Annotated[int | None, Query(ge=1)] = None,
+    all_fits: Annotated[bool, Query(description="Every stored fit, reruns included "
+                                    "(default: each specimen's current fit)")] = False,
 ) -> dict[str, Any]:
-    """``{"fits": [...], "next_after": id or null}``."""
+    """``{"fits": [...], "next_after": id or null}``: each specimen's current fit (its newest)
+    unless ``all_fits``."""
     rows = await run_in_threadpool(svc.library.list_fits, label=label, after=after,
-                                   limit=limit + 1, specimen_id=specimen_id)
+                                   limit=limit + 1, specimen_id=specimen_id, all_fits=all_fits)
     page = rows[:limit]
     return {"fits": page, "limit": limit,
             "next_after": page[-1]["fit_id"] if len(rows) > limit else None}
@@ -122,9 +126,24 @@ async def get_geometry(
 
 
 @router.post("/{fit_id}/rerun", dependencies=WriteAuth,
-             summary="Re-execute a stored fit from its stored points and config")
-async def rerun(svc: ServicesDep, fit_id: FitId) -> dict[str, Any]:
-    """``{"match": bool, "fit_id", "new_fit_id", "max_param_diff", "max_signature_diff",
-    "eof_diff"}``; the rerun is stored as a new fit with ``rerun_of`` set."""
+             summary="Re-execute a stored fit from its stored points and resolved recipe",
+             responses={409: {"description": "strict=true and the rerun does not match: the "
+                                             "error body with the report under \"rerun\""}})
+async def rerun(
+    svc: ServicesDep, fit_id: FitId,
+    strict: Annotated[bool, Query(description="Answer 409 (with the report) when the rerun "
+                                  "does not match")] = False,
+) -> Any:
+    """The rerun report: ``match`` (true when every parameter and signature entry agrees
+    within the store's rerun tolerance), ``identical`` (bit for bit), ``fit_id``,
+    ``new_fit_id``, ``max_param_diff``, ``max_signature_diff``, ``eof_diff`` and
+    ``differences`` (in words).  The rerun is stored as a new fit with ``rerun_of`` set,
+    whether it matches or not; with ``strict=true`` a mismatch answers 409, the common error
+    body with the report under ``"rerun"``."""
     rows = await run_in_threadpool(svc.library.rerun, fit_id)
-    return rows[0]
+    report = rows[0]
+    if strict and not report["match"]:
+        body = error_body(409, f"rerun of fit {fit_id} does not match: "
+                               + "; ".join(report["differences"]), "rerun_mismatch")
+        return JSONResponse({**body, "rerun": report}, status_code=409)
+    return report

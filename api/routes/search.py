@@ -20,6 +20,8 @@ router = APIRouter(prefix="/search", tags=["search"])
 #: The largest ``k`` a search takes, and the longest label it filters on.
 K_MAX = 1000
 LABEL_MAX = 255
+ALL_FITS_HELP = ("Every stored fit, reruns included (default: one result per specimen, its "
+                 "nearest current fit)")
 
 
 def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -34,23 +36,27 @@ async def search_by_fit(
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
     k: Annotated[int, Query(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Query(max_length=LABEL_MAX)] = None,
+    all_fits: Annotated[bool, Query(description=ALL_FITS_HELP)] = False,
 ) -> FastJSONResponse:
     """``{"space", "query": {"fit_id"}, "results": [{"fit_id", "specimen_id", "name",
-    "label", "distance", "rank", ...}]}``; the query fit itself is left out.
+    "label", "distance", "rank", ...}]}``: one result per specimen (its nearest, current
+    fit) unless ``all_fits``; the query fit, the original it reruns and that original's
+    reruns are left out.
 
     Answered on the event loop when the index is current (a fraction of a millisecond), else
     in a thread (the index may first have to catch up with SQL)."""
     lib = svc.library
-    body = lib.search_by_fit_now(fit_id, k=k, label=label)
+    body = lib.search_by_fit_now(fit_id, k=k, label=label, all_fits=all_fits)
     if body is None:
-        body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label)
+        body = await run_in_threadpool(lib.search_by_fit, fit_id, k=k, label=label,
+                                       all_fits=all_fits)
     _decorate(body["results"])
     # plain JSON types already, so skip FastAPI's response encoding
     return FastJSONResponse(body)
 
 
 def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: str | None,
-                 space: str | None) -> dict[str, Any]:
+                 space: str | None, all_fits: bool = False) -> dict[str, Any]:
     """Fit an uploaded file as the stored fits of the chosen space were, then search."""
     lib = svc.library
     limit = svc.settings.max_upload_bytes
@@ -71,7 +77,7 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
         qsig, _ = signature_in(shapelib, res, chosen)
     except (shapelib.ShapelibError, ValueError) as exc:
         raise BadRequest(f"the query fit: {str(exc).splitlines()[0]}") from None
-    results = lib.search(qsig, space=chosen, k=k, label=label)
+    results = lib.search(qsig, space=chosen, k=k, label=label, all_fits=all_fits)
     return {"space": chosen,
             "query": {"source": info.get("source"), "n_points": int(len(pts)),
                       "fit_kwargs": ref["fit_kwargs"], "eof": float(res.eof),
@@ -86,8 +92,11 @@ async def search_by_file(
     k: Annotated[int, Form(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Form(max_length=LABEL_MAX)] = None,
     space: Annotated[str | None, Form(max_length=64)] = None,
+    all_fits: Annotated[bool, Form(description=ALL_FITS_HELP)] = False,
 ) -> dict[str, Any]:
-    """The file is fitted with the configuration of the stored fits (nothing is stored)."""
+    """The file is fitted with the configuration of the stored fits (nothing is stored);
+    one result per specimen unless ``all_fits``."""
     data = await read_upload(file, svc.settings.max_upload_bytes)
     return await run_in_threadpool(query_upload, svc, data, file.filename or "", k=k,
-                                   label=label or None, space=space or None)
+                                   label=label or None, space=space or None,
+                                   all_fits=all_fits)

@@ -85,6 +85,7 @@ class FakeResult:
     message: str = "converged"
     nfev: int = 1
     config: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"model": self.model, "dim": len(self.params.spread),
@@ -114,9 +115,8 @@ def fit(points: Any, model: str = "superquadric", seed: int = 0, **options: Any)
         eof=float(np.std(np.linalg.norm(x, axis=1))), signature=sig,
         signature_space=f"fake-{d}d-v1", fit_kwargs=kwargs, n_points=len(a),
         runtime_s=time.perf_counter() - t0, inliers=np.ones(len(a), bool),
-        config={"model": model, "seed": seed, "options": options,
-                "versions": {"shapelib": __version__, "numpy": np.__version__},
-                **config_extra},
+        config={"model": model, "seed": seed, **options, **config_extra},
+        provenance={"shapelib": __version__, "numpy": np.__version__},
     )
 
 

@@ -43,7 +43,7 @@ def test_real_fit_provenance(tmp_path: Path) -> None:
         item = db.ingest_points(pts, name="p", label="x")
         f = db.get_fit(item["fit_ids"][0])
         assert f["signature_space"] in shapelib.signature_spaces()
-        assert f["config"]["versions"]["numpy"] == np.__version__
+        assert f["versions"]["numpy"] == np.__version__ and f["versions"]["kernels"]
         assert f["fit_kwargs"]["seed"] == 0 and f["nfev"] > 0
         # the stored config reproduces the fit exactly
         res = shapelib.fit(pts, **f["fit_kwargs"])
