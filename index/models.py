@@ -143,6 +143,27 @@ class Experiment(Base):
     scan: Mapped[Scan] = relationship(back_populates="experiments", foreign_keys=[scan_id])
 
 
+class ImportedId(Base):
+    """One id an import could not keep: the row ``kind`` (``specimen``/``scan``/``fit``) had
+    ``source_id`` in the exported database and is ``new_id`` here (that id was taken).
+
+    Written by :func:`index.exchange.import_`, one ``import_uid`` per import; no foreign keys,
+    so the record outlives deletions.
+    """
+
+    __tablename__ = "imported_ids"
+    __table_args__ = (Index("ix_imported_ids_kind_source", "kind", "source_id"),
+                      {"sqlite_autoincrement": True})
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    import_uid: Mapped[str] = mapped_column(String(32), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    source_id: Mapped[int] = mapped_column(Integer)
+    new_id: Mapped[int] = mapped_column(Integer)
+    source: Mapped[str | None] = mapped_column(String(1024))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
 class IndexState(Base):
     """Per signature space: the change counters the vector index files are checked against.
 

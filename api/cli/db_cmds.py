@@ -393,14 +393,25 @@ def export_cmd(path: str, label: str | None, db_path: str | None, index_dir: str
 @_db_options
 @clean_errors
 def import_cmd(path: str, db_path: str | None, index_dir: str | None, as_json: bool) -> None:
-    """Read an export (all lines are checked before anything is written)."""
+    """Read an export (all lines are checked before anything is written).
+
+    Exported ids are kept where they are free (all of them in an empty database); the ids
+    that had to change are printed (old -> new) and stored in the imported_ids table.
+    """
     with _open(db_path, index_dir) as db:
         rep = db.import_(path)
     if as_json:
         emit_json(rep)
-    else:
-        click.echo(f"imported {rep['specimens']} specimens, {rep['scans']} scans, "
-                   f"{rep['fits']} fits ({rep['skipped']} already present)")
+        return
+    click.echo(f"imported {rep['specimens']} specimens, {rep['scans']} scans, "
+               f"{rep['fits']} fits ({rep['skipped']} already present)")
+    if rep["ids_kept"]:
+        click.echo("every exported id kept")
+        return
+    click.echo(f"ids that changed (import {rep['import_uid']}, stored in imported_ids):")
+    for kind, pairs in rep["id_map"].items():
+        for old, new in pairs.items():
+            click.echo(f"  {kind[:-1]} {old} -> {new}")
 
 
 # -- db -------------------------------------------------------------------------------------------

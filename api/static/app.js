@@ -326,12 +326,14 @@ async function saveFit() {
 // ------------------------------------------------------------------ 3. search
 async function runSearch(byFile) {
   const k = $("#search-k").value || "10", label = $("#search-label").value;
+  const allFits = $("#search-all-fits").checked;  // reruns too, not one row per specimen
   let out;
   if (byFile) {
     const fd = new FormData();
     fd.append("file", byFile);
     fd.append("k", k);
     if (label) fd.append("label", label);
+    if (allFits) fd.append("all_fits", "true");
     out = await api("/search", { method: "POST", body: fd });
     $("#search-info").textContent = `query ${out.query.source}: ${out.query.n_points} points, ` +
       `EOF ${fmt(out.query.eof)}; space ${out.space}`;
@@ -340,6 +342,7 @@ async function runSearch(byFile) {
     if (!fit) { toast("choose a file or give a fit id"); return; }
     const q = new URLSearchParams({ fit_id: fit, k });
     if (label) q.set("label", label);
+    if (allFits) q.set("all_fits", "true");
     out = await api(`/search?${q}`);
     $("#search-info").textContent = `query fit ${fit}; space ${out.space}`;
   }
