@@ -110,3 +110,32 @@ def test_extended_fit_upload_is_a_job_with_levels(client, h):
     assert r.status_code == 200
     g = client.get(f"/fits/{fit_id}/geometry", params={"points": 0}).json()
     assert "points" not in g and g["geometry"]["dim"] == 3
+
+
+def test_rerun_strict_is_409_with_the_report_on_mismatch(client, h, stored):
+    """Issue 14: ``match`` is in the report; strict=true fails loudly on a mismatch."""
+    from sqlalchemy import update
+
+    from index.models import Experiment
+
+    fit_id = stored["fit_id"]
+    ok = client.post(f"/fits/{fit_id}/rerun", params={"strict": "true"})
+    assert ok.status_code == 200 and ok.json()["match"] and ok.json()["identical"]
+    lib = client.app.state.services.library  # tamper with the stored result
+    with lib.writer.engine.begin() as c:
+        fit = client.get(f"/fits/{fit_id}").json()
+        size = [v * 1.01 for v in fit["params"]["size"]]
+        c.execute(update(Experiment).where(Experiment.id == fit_id)
+                  .values(params={**fit["params"], "size": size}))
+    loose = client.post(f"/fits/{fit_id}/rerun")
+    assert loose.status_code == 200 and loose.json()["match"] is False
+    r = client.post(f"/fits/{fit_id}/rerun", params={"strict": "true"})
+    assert r.status_code == 409, r.text
+    body = r.json()  # the common error shape, with the report beside it
+    assert set(body) == {"error", "rerun"} and body["error"]["status"] == 409
+    assert body["error"]["code"] == "rerun_mismatch"
+    assert "does not match" in body["error"]["message"]
+    assert body["rerun"]["match"] is False and body["rerun"]["differences"]
+    assert body["rerun"]["max_param_diff"] > 1e-3
+    hist = client.get(f"/fits/{fit_id}").json()["rerun_history"]
+    assert [x["match"] for x in hist] == [True, False, False]

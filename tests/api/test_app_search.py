@@ -97,3 +97,37 @@ def test_search_on_the_event_loop_matches_the_thread_path(client, h, library):
         lib.search_by_fit_now(4242)
     with lib._rw.exclusive():  # a sync in progress: never wait on the loop
         assert lib.search_by_fit_now(fid, k=3) is None
+
+
+def test_reruns_stay_out_of_search_and_listing(client, library):
+    """Issue 14: after every fit is rerun, GET /search and POST /search still give one
+    result per specimen (never the query's own experiment); all_fits=true the history."""
+    ids = [v["fit_id"] for v in library.values()]
+    reruns = {i: client.post(f"/fits/{i}/rerun").json()["new_fit_id"] for i in ids}
+    ball, ball2 = library["ball"]["fit_id"], library["ball2"]["fit_id"]
+    for query in (ball, reruns[ball]):
+        for k in (1, 4):
+            res = client.get("/search", params={"fit_id": query, "k": k}).json()["results"]
+            assert len(res) == k and len({r["specimen_id"] for r in res}) == k
+            assert not {ball, reruns[ball]} & {r["fit_id"] for r in res}
+        top = client.get("/search", params={"fit_id": query, "k": 1}).json()["results"][0]
+        assert top["name"] == "ball2" and top["fit_id"] == reruns[ball2]  # the current fit
+        every = client.get("/search", params={"fit_id": query, "k": 20,
+                                              "all_fits": "true"}).json()["results"]
+        assert len(every) == 8 and not {ball, reruns[ball]} & {r["fit_id"] for r in every}
+    current = client.get("/fits").json()["fits"]
+    assert sorted(f["fit_id"] for f in current) == sorted(reruns.values())
+    assert len(client.get("/fits", params={"all_fits": "true"}).json()["fits"]) == 10
+
+
+def test_post_search_one_result_per_specimen(client, h, library):
+    for v in library.values():
+        client.post(f"/fits/{v['fit_id']}/rerun")
+    data = h.xyz_bytes(h.cloud(100, size=(1, 1, 1), eps=(1, 1)))  # the "ball" points
+    r = client.post("/search", files={"file": ("q.xyz", data)}, data={"k": "5"})
+    res = r.json()["results"]
+    assert r.status_code == 200 and len({x["specimen_id"] for x in res}) == len(res) == 5
+    r = client.post("/search", files={"file": ("q.xyz", data)},
+                    data={"k": "10", "all_fits": "true"})
+    res = r.json()["results"]
+    assert len(res) == 10 and res[0]["distance"] == res[1]["distance"] < 1e-6
