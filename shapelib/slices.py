@@ -70,6 +70,10 @@ class SliceResult:
         Points in fitted layers.
     runtime_s : float
     config : dict
+        The arguments, and ``skipped_layers`` (as :attr:`skipped`).
+    skipped : tuple of dict
+        Every layer not fitted: ``{"layer", "height", "n_points", "reason"}`` (reason
+        ``"fewer than min_points"``, ``"degenerate"`` or ``"implausible contour"``).
     """
 
     axis: np.ndarray
@@ -83,6 +87,7 @@ class SliceResult:
     n_points: int
     runtime_s: float
     config: dict[str, Any]
+    skipped: tuple[dict[str, Any], ...] = ()
 
     model = "sliced"
     dim = 3
@@ -156,6 +161,7 @@ class SliceResult:
                 "rms_in_plane": self.rms_in_plane, "n_points": self.n_points,
                 "runtime_s": self.runtime_s,
                 "layers": [lay.to_dict() for lay in self.layers],
+                "skipped_layers": _jsonable(list(self.skipped)),
                 "config": _jsonable(self.config)}
 
 
@@ -226,24 +232,26 @@ def slice_fit(points: Any, *, axis: Any = None, thickness: float | None = None,
     k = np.minimum(((h - lo) / t).astype(int), n_layers - 1)
     layers: list[Any] = []
     heights, sq, n_used = [], 0.0, 0
-    skipped: list[tuple[int, str]] = []
+    skipped: list[dict[str, Any]] = []
     opts = dict(fit_options, model="extended", control_points=control_points, seed=seed)
     for j in range(n_layers):
         sel = k == j
+        where = {"layer": j, "height": lo + (j + 0.5) * t, "n_points": int(sel.sum())}
         if sel.sum() < min_points:
+            skipped.append({**where, "reason": "fewer than min_points"})
             continue
         uv = (x[sel] - origin) @ basis
         try:
             res = fit(uv, **opts)
         except ValueError:  # InvalidPointsError: a degenerate (collinear) layer
-            skipped.append((j, "degenerate"))
+            skipped.append({**where, "reason": "degenerate"})
             continue
         # an end layer that cuts a cap projects to a filled disc, not a contour; its fit can
         # run away.  Keep only contours no larger than the points they came from (+ 25%).
         reach = float(np.max(np.linalg.norm(uv - uv.mean(axis=0), axis=1)))
         line = res.mesh(32)
         if np.max(np.linalg.norm(line - uv.mean(axis=0), axis=1)) > 1.25 * reach:
-            skipped.append((j, "implausible contour"))
+            skipped.append({**where, "reason": "implausible contour"})
             continue
         layers.append(res)
         heights.append(lo + (j + 0.5) * t)
@@ -257,7 +265,7 @@ def slice_fit(points: Any, *, axis: Any = None, thickness: float | None = None,
         axis=a, basis=basis, origin=origin, heights=np.asarray(heights), thickness=t,
         layers=tuple(layers), n_params=int(sum(5 + lay.params.controls.size for lay in layers)),
         rms_in_plane=float(np.sqrt(sq / max(n_used, 1))), n_points=n_used,
-        runtime_s=time.perf_counter() - t0,
+        runtime_s=time.perf_counter() - t0, skipped=tuple(skipped),
         config={"axis": a.tolist(), "thickness": t, "control_points": control_points,
                 "min_points": min_points, "seed": seed, "skipped_layers": skipped,
                 **fit_options},

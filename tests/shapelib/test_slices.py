@@ -57,3 +57,23 @@ def test_given_axis_and_checks(elongated):
         shapelib.slice_fit(pts, axis=[0, 0, 0])
     with pytest.raises(InvalidParameterError, match="layers"):
         shapelib.slice_fit(pts, thickness=1e-4)
+
+
+def test_every_layer_is_fitted_or_recorded_as_skipped(elongated):
+    """Issue 14: a layer with fewer than min_points points is recorded, not dropped."""
+    pts, truth = elongated
+    axis = truth.rotation[:, 2]
+    # five strays beyond one end: a sparse layer (and empty ones before it)
+    tip = pts[np.argmax(pts @ axis)] + 0.9 * axis
+    extra = tip + 0.01 * np.random.default_rng(0).standard_normal((5, 3))
+    res = shapelib.slice_fit(np.vstack([pts, extra]), axis=axis, thickness=0.4,
+                             control_points=(1, 2))
+    h = (np.vstack([pts, extra]) - res.origin) @ res.axis
+    n_layers = int(np.ceil((h.max() - h.min()) / 0.4 - 1e-9))
+    assert len(res.layers) + len(res.skipped) == n_layers
+    sparse = [s for s in res.skipped if s["reason"] == "fewer than min_points"]
+    assert sparse and all(s["n_points"] < 30 for s in sparse)
+    assert any(s["n_points"] == 5 for s in sparse)
+    assert res.to_dict()["skipped_layers"] == res.config["skipped_layers"] == list(res.skipped)
+    fitted = {round(float(v), 9) for v in res.heights}
+    assert not fitted & {round(s["height"], 9) for s in res.skipped}
