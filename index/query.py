@@ -239,7 +239,8 @@ def ranked_hits(search: Callable[[int], tuple[np.ndarray, np.ndarray]],
     root = None if query_fit is None else root_of(int(query_fit), describe_fn)
     if query_fit is not None:
         excl.add(int(query_fit))
-    n = min(max(total, 1), int(k) + len(excl) if all_fits else 4 * (int(k) + len(excl)) + 16)
+    # one rerun per fit (rerun --all) doubles the hits per specimen: fetch for that first
+    n = min(max(total, 1), int(k) + len(excl) if all_fits else 2 * (int(k) + len(excl)) + 8)
     while True:
         d2, ids = search(n)
         hits = [(int(i), float(d)) for i, d in zip(ids, d2, strict=True)

@@ -160,3 +160,29 @@ def test_cli_rerun_exit_status_and_json(cli_runner: Any, env: Path, backend: Any
     show = cli_runner("show", "2")
     assert show.exit_code == 0 and "reruns (3):" in show.output and "MISMATCH" in show.output
     assert "identical" in show.output  # the first rerun, made before the tampering
+
+
+def test_ranked_hits_widens_until_k_specimens_and_prefers_the_newest_version() -> None:
+    from index.query import ranked_hits
+
+    # 10 specimens with 5 versions each (ids 5s+1..5s+5, all at the specimen's distance)
+    rows = {5 * s + v: {"fit_id": 5 * s + v, "specimen_id": s,
+                        "rerun_of": None if v == 1 else 5 * s + 1} for s in range(10)
+            for v in range(1, 6)}
+    order = sorted(rows, key=lambda i: (rows[i]["specimen_id"], i))
+    calls: list[int] = []
+
+    def search(n: int) -> tuple[np.ndarray, np.ndarray]:
+        calls.append(n)
+        ids = np.array(order[:n])
+        return np.array([float(rows[i]["specimen_id"]) for i in ids]), ids
+
+    def describe(ids: list[int]) -> dict[int, dict[str, Any]]:
+        return {i: rows[i] for i in ids if i in rows}
+
+    res = ranked_hits(search, describe, k=5, total=50, query_fit=3)
+    assert [r["specimen_id"] for r in res] == [1, 2, 3, 4, 5]  # specimen 0 is the query's
+    assert [r["fit_id"] for r in res] == [10, 15, 20, 25, 30]  # the newest of each
+    assert len(calls) > 1 and calls[-1] <= 50
+    every = ranked_hits(search, describe, k=50, total=50, query_fit=3, all_fits=True)
+    assert len(every) == 45 and not {1, 2, 3, 4, 5} & {r["fit_id"] for r in every}
