@@ -95,12 +95,23 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         the tests behind ``"auto"`` would decide otherwise on another version;
         ``res.provenance`` says where it was computed (:func:`shapelib.provenance.provenance`).
     """
-    from .validate import check_budget, check_count, check_optimizer, check_options, check_points
-
-    t0 = time.perf_counter()
     if kernels is not None and kernels not in _kernels.KERNELS:
         raise InvalidParameterError(f"kernels must be one of {', '.join(_kernels.KERNELS)} or "
                                     f"None; got {kernels!r}")
+    with _kernels.use(kernels):  # the whole fit, its final EOF and metrics included
+        return _fit(points, model, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
+                    multistart=multistart, max_nfev=max_nfev, escalate=escalate,
+                    finish=finish, kernels=kernels, **options)
+
+
+def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | None = None,
+        optimizer: str = "lm", robust: str | bool = "auto", multistart: bool = True,
+        max_nfev: int | None = None, escalate: str | bool = "auto", finish: str = "auto",
+        kernels: str | None = None, **options: Any) -> FitResult:
+    """:func:`fit` with ``kernels`` already in use."""
+    from .validate import check_budget, check_count, check_optimizer, check_options, check_points
+
+    t0 = time.perf_counter()
     arr = check_points(points)  # any array-like; raises the precise shape/value error
     dim = arr.shape[1]
     name = _resolve_model(model, dim)
@@ -114,9 +125,8 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         if escalate != "auto" or finish != "auto":
             raise InvalidParameterError("escalate and finish apply to the plain models, not "
                                         "'extended'")
-        with _kernels.use(kernels):
-            ext = fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
-                               multistart=multistart, max_nfev=max_nfev, **options)
+        ext = fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
+                           multistart=multistart, max_nfev=max_nfev, **options)
         return dataclasses.replace(ext, requested=requested)
     opt = check_optimizer(optimizer, OPTIMIZERS)
     if robust not in ("auto", True, False):
@@ -151,7 +161,7 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     # 1e-16 differences into different answers.
     frame = canonical_axes(xn)
     xn = np.round(xn @ frame, 9)
-    with single_threaded_blas(), _kernels.use(kernels):
+    with single_threaded_blas():
         used_kernels = _kernels.state()
         if opt == "lm":
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,

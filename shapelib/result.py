@@ -168,10 +168,13 @@ class FitResult:
 
     @cached_property
     def signature(self) -> np.ndarray:
-        """Pose-invariant shape signature (1-D float32), see :mod:`shapelib.signature`."""
+        """Pose-invariant shape signature (1-D float32), see :mod:`shapelib.signature`;
+        computed with the kernels the fit ran with (``config["kernels"]``)."""
+        from . import _kernels
         from .signature import signature
 
-        return signature(self)
+        with _kernels.use(self.config.get("kernels")):
+            return signature(self)
 
     @property
     def signature_space(self) -> str:
