@@ -78,3 +78,10 @@ def test_2d_parts_signature():
     other_pts, _ = union_cloud(UNIONS_2D["tee3"], 500, seed=1)
     other = shapelib.fit(other_pts, model="parts", max_parts=3).signature
     assert np.linalg.norm(copy - res.signature) < 0.2 * np.linalg.norm(other - res.signature)
+
+
+def test_config_replays_the_fit(snowman, snowman_fit):
+    assert snowman_fit.config["model"] == "parts"
+    again = shapelib.fit(snowman, **snowman_fit.config)
+    assert again.config == snowman_fit.config and again.eof == snowman_fit.eof
+    np.testing.assert_array_equal(again.signature, snowman_fit.signature)
