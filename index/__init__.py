@@ -13,19 +13,24 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from .errors import BadRequest, Conflict, IndexCorrupt, NotFound, SchemaOutdated, StoreError
-from .settings import StoreSettings, load_settings
 
 if TYPE_CHECKING:
+    from .settings import StoreSettings, load_settings
     from .store import ShapeDB, expand_paths
 
 
 def __getattr__(name: str) -> Any:
-    """PEP 562: the store (Alembic, FAISS, every service module) is imported on first use,
-    so that ingest worker processes, which only need :mod:`index.worker`, start lighter."""
+    """PEP 562: the store (SQLAlchemy, FAISS, every service module) and the settings
+    (SQLAlchemy's URL parser) are imported on first use, so that ingest worker processes,
+    which only need :mod:`index.worker`, and the CLI's ``--version`` start lighter."""
     if name in ("ShapeDB", "expand_paths"):
         from . import store
 
         return getattr(store, name)
+    if name in ("StoreSettings", "load_settings"):
+        from . import settings
+
+        return getattr(settings, name)
     raise AttributeError(f"module 'index' has no attribute {name!r}")
 
 

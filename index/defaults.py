@@ -60,3 +60,12 @@ class StoreDefaults:
 
 
 DEFAULTS = StoreDefaults()
+
+#: Concrete vector index types (see :mod:`index.vectors`).
+INDEX_TYPES = ("flat", "hnsw", "ivf")
+#: What a space may be configured with: a concrete type, or ``auto`` (chosen by size).
+INDEX_CHOICES = ("auto", *INDEX_TYPES)
+AUTO = "auto"
+#: The signature space of ``shapelib bench-index`` (plain superquadric, 3D).  Kept here, with
+#: no imports, so that the CLI can name it in its help without loading FAISS.
+DEFAULT_SPACE = "superquadric-3d-v1"

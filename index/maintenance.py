@@ -6,7 +6,6 @@ import time
 from collections import Counter
 from typing import TYPE_CHECKING, Any
 
-import faiss
 import numpy as np
 from sqlalchemy import delete, func, select, text
 
@@ -155,6 +154,8 @@ def measure_recall(vi: VectorIndex, ids: np.ndarray, vecs: np.ndarray, *,
     rng = np.random.default_rng(seed)
     k = min(k, len(ids))
     pick = rng.choice(len(ids), size=min(n_queries, len(ids)), replace=False)
+    import faiss  # on use: the CLI loads FAISS only for commands that search
+
     exact = faiss.IndexFlatL2(vi.dim)
     exact.add(np.ascontiguousarray(vecs, np.float32))
     _, ie = exact.search(np.ascontiguousarray(vecs[pick], np.float32), k)

@@ -2,22 +2,27 @@
 
 A new (empty) database is brought to head automatically when opened; an older one raises
 :class:`~index.errors.SchemaOutdated` unless ``upgrade=True`` (``shapelib db upgrade``).
+Alembic is imported only when a migration runs or the scripts are read: opening a database
+already at :data:`HEAD_REVISION` reads one row (CLI start-up).
 """
 
 from __future__ import annotations
 
 from importlib.resources import files
+from typing import TYPE_CHECKING
 
-from alembic import command
-from alembic.autogenerate import compare_metadata
-from alembic.config import Config
-from alembic.runtime.migration import MigrationContext
-from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Engine, inspect, text
 
 from .db import writer
 from .errors import SchemaOutdated
 from .models import Base
+
+if TYPE_CHECKING:
+    from alembic.config import Config
+
+#: The newest revision in ``migrations/versions`` (a test checks it against Alembic's head;
+#: a new migration script must update it).
+HEAD_REVISION = "0001"
 
 #: Key of the PostgreSQL advisory lock held while the schema is migrated ("shapelib" in hex).
 SCHEMA_LOCK_KEY = 0x7368_6170_656C_6962
@@ -25,6 +30,8 @@ SCHEMA_LOCK_KEY = 0x7368_6170_656C_6962
 
 def alembic_config(url: str | None = None) -> Config:
     """An Alembic :class:`Config` pointing at the ``migrations`` package."""
+    from alembic.config import Config
+
     cfg = Config()
     cfg.set_main_option("script_location", str(files("migrations")))
     if url is not None:
@@ -45,7 +52,9 @@ def lock_schema(conn: Connection) -> None:
 
 
 def head_revision() -> str:
-    """The newest revision id shipped with this shapelib."""
+    """The newest revision id shipped with this shapelib (read from the scripts)."""
+    from alembic.script import ScriptDirectory
+
     head = ScriptDirectory.from_config(alembic_config()).get_current_head()
     if head is None:  # pragma: no cover - packaging error
         raise RuntimeError("no migration scripts found")
@@ -54,6 +63,8 @@ def head_revision() -> str:
 
 def current_revision(engine: Engine) -> str | None:
     """The revision the database is at (``None`` for a new database)."""
+    from alembic.runtime.migration import MigrationContext
+
     with engine.connect() as conn:
         return MigrationContext.configure(conn).get_current_revision()
 
@@ -67,9 +78,12 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
         ``None`` (default): migrate a new database only, refuse an outdated one.
         ``True``: always migrate to head.  ``False``: never migrate; refuse anything not at head.
     """
+    if _stored_revision(engine) == HEAD_REVISION:
+        return HEAD_REVISION
+    from alembic import command
+    from alembic.runtime.migration import MigrationContext
+
     head = head_revision()
-    if current_revision(engine) == head:
-        return head
     # Re-check under the write lock: another process may be creating the same database.
     with writer(engine).begin() as conn:
         lock_schema(conn)
@@ -88,8 +102,19 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
     return head
 
 
+def _stored_revision(engine: Engine) -> str | None:
+    """The single row of Alembic's version table, read without Alembic (``None`` if absent)."""
+    with engine.connect() as conn:
+        if not inspect(conn).has_table("alembic_version"):
+            return None
+        rows = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
+    return rows[0] if len(rows) == 1 else None
+
+
 def downgrade(engine: Engine, revision: str = "base") -> None:
     """Downgrade the schema to ``revision`` (tests and emergencies)."""
+    from alembic import command
+
     with writer(engine).begin() as conn:
         lock_schema(conn)
         cfg = alembic_config()
@@ -99,6 +124,9 @@ def downgrade(engine: Engine, revision: str = "base") -> None:
 
 def schema_diff(engine: Engine) -> list[object]:
     """Differences autogenerate finds between the models and the database (empty = in sync)."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.runtime.migration import MigrationContext
+
     with engine.connect() as conn:
         mc = MigrationContext.configure(conn, opts={"compare_type": True,
                                                     "render_as_batch": True})

@@ -24,13 +24,13 @@ from typing import Any
 import faiss
 import numpy as np
 
+from .defaults import DEFAULT_SPACE
 from .errors import BadRequest
 from .records import load_core
 from .vectors import INDEX_CHOICES, VectorIndex, auto_index_type, index_options
 
-#: The default signature space (plain superquadric, 3D) and its length when the core does
-#: not say (``superquadric-3d-v1`` had 26 components when this was written).
-DEFAULT_SPACE = "superquadric-3d-v1"
+#: The default space's length when the core does not say (``superquadric-3d-v1`` had 26
+#: components when this was written).
 FALLBACK_DIM = 26
 #: Latent shape parameters, shape classes, noise (standardised units) of the generator.
 LATENT_DIM = 6

@@ -18,7 +18,7 @@ from sqlalchemy import CursorResult, bindparam, insert, select
 from sqlalchemy.exc import ArgumentError, DatabaseError, IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
-from . import catalog, exchange, executors, maintenance, query
+from . import catalog, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
@@ -188,6 +188,8 @@ class ShapeDB:
             full; the fits are stored regardless); each item has ``path``, ``name``,
             ``status`` (stored/exists/failed), ``fit_ids`` and ``error``.
         """
+        from . import executors  # on use, as the other services the read commands never need
+
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
         if executor == "local":
@@ -260,6 +262,8 @@ class ShapeDB:
              meta: dict[str, Any] | None, jobs: int, save_every: int,
              progress: ProgressFn | None, executor: str = "local",
              scheduler: str | None = None) -> dict[str, Any]:
+        from . import executors
+
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
@@ -370,20 +374,28 @@ class ShapeDB:
 
     def rerun(self, *, fit_id: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""
+        from . import maintenance
+
         return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
         """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""
+        from . import maintenance
+
         return maintenance.check(self, deep=deep)
 
     def reindex(self, *, space: str | None = None, index_type: str | None = None,
                 options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
         """Rebuild indexes from SQL (optionally switching type); reports recall vs exact."""
+        from . import maintenance
+
         return maintenance.reindex(self, space=space, index_type=index_type, options=options)
 
     def delete_specimen(self, *, specimen_id: int | None = None,
                         name: str | None = None) -> dict[str, Any]:
         """Delete a specimen with its scans, fits and vectors."""
+        from . import maintenance
+
         return maintenance.delete_specimen(self, specimen_id=specimen_id, name=name)
 
     def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
@@ -442,10 +454,14 @@ class ShapeDB:
 
     def export(self, path: str | os.PathLike[str], *, label: str | None = None) -> dict[str, Any]:
         """Write specimens, scans (points) and fits as JSON lines; see :mod:`index.exchange`."""
+        from . import exchange
+
         return exchange.export(self, path=path, label=label)
 
     def import_(self, path: str | os.PathLike[str]) -> dict[str, Any]:
         """Read an export; all lines are validated before anything is written."""
+        from . import exchange
+
         return exchange.import_(self, path=path)
 
 

@@ -32,21 +32,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import faiss
 import numpy as np
 
-from .defaults import DEFAULTS
+from .defaults import AUTO, DEFAULTS, INDEX_CHOICES, INDEX_TYPES
 from .errors import BadRequest, IndexCorrupt
+
+
+def _faiss() -> Any:
+    """The ``faiss`` module, imported on first use (the CLI's read commands never need it)."""
+    import faiss
+
+    return faiss
+
 
 try:  # POSIX advisory locks; elsewhere the checksums still catch a torn pair
     import fcntl
 except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
-INDEX_TYPES = ("flat", "hnsw", "ivf")
-#: What a space may be configured with: a concrete type, or ``auto`` (chosen by size).
-INDEX_CHOICES = ("auto", *INDEX_TYPES)
-AUTO = "auto"
 #: Default options per index type (merged under the options the user gives).
 DEFAULT_OPTIONS: dict[str, dict[str, Any]] = {
     "flat": {},
@@ -66,17 +69,17 @@ def _single_thread(active: bool) -> Iterator[None]:
     if not active:
         yield
         return
-    before = faiss.omp_get_max_threads()
-    faiss.omp_set_num_threads(1)
+    before = _faiss().omp_get_max_threads()
+    _faiss().omp_set_num_threads(1)
     try:
         yield
     finally:
-        faiss.omp_set_num_threads(before)
+        _faiss().omp_set_num_threads(before)
 
 
 def id_selector(ids: np.ndarray) -> Any:
     """A FAISS selector of ``ids`` (s,) int64 for :meth:`VectorIndex.search`."""
-    return faiss.IDSelectorBatch(np.ascontiguousarray(ids, np.int64))
+    return _faiss().IDSelectorBatch(np.ascontiguousarray(ids, np.int64))
 
 
 def auto_index_type(n: int, current: str | None = None) -> str:
@@ -168,22 +171,22 @@ class VectorIndex:
                 else np.ascontiguousarray(vectors, np.float32).reshape(-1, dim))
         inner: Any
         if index_type == "flat":
-            inner = faiss.IndexFlatL2(dim)
+            inner = _faiss().IndexFlatL2(dim)
         elif index_type == "hnsw":
-            inner = faiss.IndexHNSWFlat(dim, int(opts["M"]))
+            inner = _faiss().IndexHNSWFlat(dim, int(opts["M"]))
             inner.hnsw.efConstruction = int(opts["ef_construction"])
             inner.hnsw.efSearch = int(opts["ef_search"])
         else:
             n = len(vecs)
             nlist = opts["nlist"] or max(1, min(int(4 * math.sqrt(max(n, 1))), n // 39))
-            quantizer = faiss.IndexFlatL2(dim)
-            inner = faiss.IndexIVFFlat(quantizer, dim, int(nlist), faiss.METRIC_L2)
+            quantizer = _faiss().IndexFlatL2(dim)
+            inner = _faiss().IndexIVFFlat(quantizer, dim, int(nlist), _faiss().METRIC_L2)
             inner.train(vecs if n >= nlist else np.zeros((max(int(nlist), 1), dim), np.float32))
             inner.nprobe = min(int(opts["nprobe"]), int(nlist))
             # ownership passes to the C++ index (no double free when Python lets go)
             quantizer.this.disown()  # type: ignore[attr-defined]
             inner.own_fields = True
-        idmap = faiss.IndexIDMap2(inner)
+        idmap = _faiss().IndexIDMap2(inner)
         inner.this.disown()
         idmap.own_fields = True
         vi = cls(space=space, dim=dim, index_type=index_type, options=opts, index=idmap)
@@ -198,7 +201,7 @@ class VectorIndex:
 
     def ids(self) -> np.ndarray:
         """All ids, (count,) int64."""
-        return faiss.vector_to_array(self.index.id_map).astype(np.int64)
+        return _faiss().vector_to_array(self.index.id_map).astype(np.int64)
 
     @property
     def last_id(self) -> int:
@@ -221,7 +224,7 @@ class VectorIndex:
             return True
         if self.index_type != "flat":
             return False
-        self.index.remove_ids(faiss.IDSelectorBatch(ids))
+        self.index.remove_ids(_faiss().IDSelectorBatch(ids))
         return True
 
     def reconstruct(self, ids: np.ndarray) -> np.ndarray:
@@ -260,13 +263,13 @@ class VectorIndex:
         if selector is not None:
             sel = selector
             if self.index_type == "hnsw":
-                params = faiss.SearchParametersHNSW(  # type: ignore[attr-defined,call-arg]
+                params = _faiss().SearchParametersHNSW(  # type: ignore[attr-defined,call-arg]
                     sel=sel, efSearch=int(self.options["ef_search"]))
             elif self.index_type == "ivf":
-                params = faiss.SearchParametersIVF(  # type: ignore[attr-defined,call-arg]
+                params = _faiss().SearchParametersIVF(  # type: ignore[attr-defined,call-arg]
                     sel=sel, nprobe=int(self.options["nprobe"]))
             else:
-                params = faiss.SearchParameters(sel=sel)  # type: ignore[call-arg]
+                params = _faiss().SearchParameters(sel=sel)  # type: ignore[call-arg]
             params._sel = sel  # keep alive during the call
         with _single_thread(len(q) <= _SMALL_BATCH):
             d2, ids = self.index.search(q, k, params=params)
@@ -275,20 +278,20 @@ class VectorIndex:
 
     def to_bytes(self) -> bytes:
         """FAISS serialisation of the index."""
-        return faiss.serialize_index(self.index).tobytes()
+        return _faiss().serialize_index(self.index).tobytes()
 
     @classmethod
     def from_bytes(cls, data: bytes, **fields: Any) -> VectorIndex:
         """Inverse of :meth:`to_bytes`; ``fields`` are the dataclass fields other than index."""
-        index = faiss.deserialize_index(np.frombuffer(data, dtype=np.uint8))
-        if not isinstance(index, faiss.IndexIDMap2):
+        index = _faiss().deserialize_index(np.frombuffer(data, dtype=np.uint8))
+        if not isinstance(index, _faiss().IndexIDMap2):
             raise IndexCorrupt("index file is not an IndexIDMap2")
         vi = cls(index=index, **fields)
         if vi.index_type == "hnsw":
-            hnsw: Any = faiss.downcast_index(index.index)
+            hnsw: Any = _faiss().downcast_index(index.index)
             hnsw.hnsw.efSearch = int(vi.options["ef_search"])
         elif vi.index_type == "ivf":
-            ivf = faiss.extract_index_ivf(index)
+            ivf = _faiss().extract_index_ivf(index)
             ivf.nprobe = min(int(vi.options["nprobe"]), int(ivf.nlist))
         return vi
 
@@ -377,7 +380,7 @@ class IndexFiles:
             "count": vi.count, "index_type": vi.index_type, "index_options": vi.options,
             "last_id": vi.last_id, "state_uid": vi.state_uid, "seq": vi.seq,
             "delete_seq": vi.delete_seq, "file": name, "sha256": digest,
-            "faiss_version": faiss.__version__,
+            "faiss_version": _faiss().__version__,
         }
         with self._lock(exclusive=True):
             atomic_write(self.dir / name, data)  # even if present: it may be corrupt

@@ -8,8 +8,7 @@ from __future__ import annotations
 import click
 
 from index import StoreError
-from index.scale import DEFAULT_SPACE, bench_index
-from index.vectors import INDEX_CHOICES
+from index.defaults import DEFAULT_SPACE, INDEX_CHOICES
 
 from .common import clean_errors, cli, emit_json, register_clean_error
 
@@ -36,6 +35,8 @@ KEYS = ("index_type", "build_s", "memory_mb", "query_p50_ms", "query_p99_ms", "r
 def bench_index_cmd(n: int, dim: int | None, index_type: str, n_queries: int, seed: int,
                     as_json: bool) -> None:
     """Build an index of N seeded synthetic signatures; time queries, measure recall@10."""
+    from index.scale import bench_index  # on use: FAISS, numba and the core
+
     res = bench_index(n, dim=dim, index_type=index_type, n_queries=n_queries, seed=seed)
     if as_json:
         emit_json({k: res[k] for k in KEYS} | {"n": res["n"], "dim": res["dim"],

@@ -10,16 +10,18 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from index import ShapeDB, StoreError
-from index.migrate import current_revision, head_revision
+from index import StoreError
 
 from .common import clean_errors, cli, emit_json, register_clean_error
 
 register_clean_error(StoreError)
+
+if TYPE_CHECKING:
+    from index import ShapeDB
 
 _F = Callable[..., Any]
 
@@ -36,6 +38,8 @@ def _db_options(fn: _F) -> _F:
 
 
 def _open(db_path: str | None, index_dir: str | None, **kw: Any) -> ShapeDB:
+    from index import ShapeDB  # on use: the store loads SQLAlchemy's ORM and numpy
+
     return ShapeDB(db_path, index_dir=index_dir, **kw)
 
 
@@ -374,6 +378,8 @@ def db() -> None:
 @clean_errors
 def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Migrate the database schema to the newest revision."""
+    from index.migrate import head_revision
+
     with _open(db_path, index_dir, upgrade=True) as store:
         rev = store.revision
         url = store.settings.url
@@ -389,6 +395,7 @@ def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
 def current(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Show the schema revision of the database (without migrating it)."""
     from index.db import make_engine
+    from index.migrate import current_revision, head_revision
     from index.settings import load_settings
 
     settings = load_settings(db_path, index_dir=index_dir)

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
 
 import shapelib
 from shapelib.errors import InvalidParameterError
@@ -210,6 +209,8 @@ def demo_cmd(n: int, per_class: int, seed: int, no_library: bool, db_path: str |
     classes in the database (--db, SHAPELIB_DB, default ./shapelib.db), queries it, reruns an
     experiment and reports precision@5.
     """
+    import numpy as np
+
     from shapelib.metrics import surface_distance
 
     # Compile the fitting kernels before the first timed fit (a fresh install compiles them

@@ -81,3 +81,11 @@ def test_sqlite_pragmas(tmp_path: Path) -> None:
         assert c.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
         assert c.exec_driver_sql("PRAGMA busy_timeout").scalar() == 7000
     engine.dispose()
+
+
+def test_head_constant_matches_the_scripts() -> None:
+    """Opening a database at head skips Alembic by comparing with ``HEAD_REVISION``; a new
+    migration script must update that constant."""
+    from index.migrate import HEAD_REVISION
+
+    assert HEAD_REVISION == head_revision()

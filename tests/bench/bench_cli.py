@@ -1,0 +1,141 @@
+"""CLI start-up: wall and CPU time of the quick commands, hyperfine-style (issue 15, item 2).
+
+Usage (from the repository root)::
+
+    python tests/bench/bench_cli.py [--runs 9] [--ref /path/to/other/checkout]
+
+A small database (six synthetic specimens, real core) is made in a temporary directory first;
+then each command of :data:`COMMANDS` runs ``--runs`` times (after one warm-up run) as a fresh
+``shapelib`` process, pinned to one core.  Reported per command: median wall and CPU seconds
+(user + system of the child, less sensitive to a loaded machine than wall time) and the
+``python -X importtime`` total of one run.  ``--ref`` runs the same commands against another
+checkout (e.g. the code before the change) on the same database.  Prints a table and writes
+``tests/bench/results/cli.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import REPO, pin_one_core, table, write_json  # noqa: E402
+
+#: Issue 15's target for every command below (wall seconds on the 2-core machine).
+TARGET_S = 0.5
+#: The commands measured (``{db}`` is the benchmark database).
+COMMANDS = [
+    ("--version", ["--version"]),
+    ("list", ["list", "--db", "{db}"]),
+    ("show", ["show", "1", "--db", "{db}"]),
+    ("query --fit", ["query", "--fit", "1", "--db", "{db}"]),
+    ("check", ["check", "--db", "{db}"]),
+]
+#: The console script's body.
+ENTRY = "import sys; from api.cli import main; main(sys.argv[1:])"
+
+
+def _env(repo: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
+    env["PYTHONPATH"] = str(repo)
+    return env
+
+
+def make_db(directory: Path) -> Path:
+    """A database of six synthetic specimens fitted by the real core."""
+    import shapelib
+    from index import ShapeDB
+
+    src = directory / "scans"
+    src.mkdir()
+    for i in range(6):
+        pts = shapelib.generate(size=[1.0, 0.5 + 0.05 * i, 0.4], eps=[0.3 + 0.2 * i, 1.0],
+                                n=1000, seed=i)
+        shapelib.save_points(src / f"s{i}.xyz", pts)
+    db = directory / "bench.db"
+    with ShapeDB(db) as store:
+        rep = store.ingest([src], label="bench")
+    if rep["stored"] != 6:
+        raise SystemExit(f"benchmark database not built: {rep}")
+    return db
+
+
+def run_once(repo: Path, args: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``shapelib ARGS`` process (it must exit 0)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-c", ENTRY, *args], env=_env(repo),
+                         capture_output=True, text=True, cwd=str(repo))
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if res.returncode != 0:
+        raise SystemExit(f"shapelib {' '.join(args)} failed in {repo}: {res.stderr.strip()}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def import_total_s(repo: Path, args: list[str]) -> float:
+    """Sum of the top-level cumulative ``-X importtime`` entries of one run (seconds)."""
+    res = subprocess.run([sys.executable, "-X", "importtime", "-c", ENTRY, *args],
+                         env=_env(repo), capture_output=True, text=True, cwd=str(repo))
+    top = re.compile(r"^import time:\s+\d+ \|\s+(\d+) \| (\S.*)$")  # nesting level 0
+    return sum(int(m.group(1)) for line in res.stderr.splitlines()
+               if (m := top.match(line))) / 1e6
+
+
+def measure(repo: Path, db: Path, runs: int) -> list[dict[str, Any]]:
+    rows = []
+    for name, template in COMMANDS:
+        args = [a.format(db=db) for a in template]
+        run_once(repo, args)  # warm-up: page cache, numba/pyc caches
+        samples = [run_once(repo, args) for _ in range(runs)]
+        wall = statistics.median(s[0] for s in samples)
+        rows.append({"command": name, "wall_median_s": wall,
+                     "wall_min_s": min(s[0] for s in samples),
+                     "cpu_median_s": statistics.median(s[1] for s in samples),
+                     "import_s": import_total_s(repo, args), "met": wall <= TARGET_S})
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=9, help="Timed runs per command.")
+    ap.add_argument("--ref", type=Path, default=None,
+                    help="Another checkout measured the same way (the 'before').")
+    a = ap.parse_args()
+    pinned = pin_one_core()
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        db = make_db(Path(tmp))
+        rows = measure(REPO, db, a.runs)
+        ref_rows = measure(a.ref.resolve(), db, a.runs) if a.ref else None
+    if ref_rows is not None:
+        for r, b in zip(rows, ref_rows, strict=True):
+            r.update(before_wall_s=b["wall_median_s"], before_cpu_s=b["cpu_median_s"],
+                     before_import_s=b["import_s"])
+    cols = ["command", "wall_median_s", "cpu_median_s", "import_s", "met"]
+    if ref_rows is not None:
+        cols[1:1] = ["before_wall_s", "before_cpu_s", "before_import_s"]
+    print(f"shapelib start-up, median of {a.runs} runs, one core "
+          f"(pinned: {pinned}; load average {load_before[0]:.1f} before, "
+          f"{os.getloadavg()[0]:.1f} after; shared machine), target {TARGET_S} s wall")
+    print(table(rows, cols))
+    path = write_json("cli", {
+        "config": {"runs": a.runs, "target_s": TARGET_S, "pinned_one_core": pinned,
+                   "ref": str(a.ref) if a.ref else None, "argv": sys.argv[1:],
+                   "load_average": [load_before[0], os.getloadavg()[0]]},
+        "rows": rows})
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
