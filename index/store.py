@@ -22,7 +22,7 @@ from . import catalog, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
-from .errors import BadRequest, Conflict, StoreError
+from .errors import BadRequest, Conflict, NotFound, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
@@ -48,22 +48,35 @@ _KEYS_OF_SCAN = select(Experiment.dedup_key, Experiment.id).where(
 _SPACE_DIM = select(IndexState.dim).where(IndexState.space == bindparam("space"))
 
 
-def expand_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+def expand_paths(paths: Iterable[str | os.PathLike[str]], *,
+                 strict: bool = False) -> list[Path]:
     """Files named by ``paths``: files as given, directories recursively, globs expanded.
 
     A name that matches nothing is kept (and reported as failed when it is loaded).
+
+    Raises
+    ------
+    BadRequest
+        ``strict`` and a directory holds no shape file or a glob matches no file.
     """
     out: list[Path] = []
     for raw in paths:
         s = os.fspath(raw)
         p = Path(s)
         if p.is_dir():
-            out += sorted(q for q in p.rglob("*") if q.is_file()
-                          and q.suffix.lower() in SCAN_SUFFIXES and not _hidden(q.relative_to(p)))
+            found = sorted(q for q in p.rglob("*") if q.is_file()
+                           and q.suffix.lower() in SCAN_SUFFIXES
+                           and not _hidden(q.relative_to(p)))
+            if strict and not found:
+                raise BadRequest(f"directory {s} holds no shape file "
+                                 f"({', '.join(SCAN_SUFFIXES)})")
         elif not p.exists() and glob.has_magic(s):
-            out += sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
+            found = sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
+            if strict and not found:
+                raise BadRequest(f"no file matches {s!r}")
         else:
-            out.append(p)
+            found = [p]
+        out += found
     seen: set[Path] = set()
     return [p for p in out if not (p in seen or seen.add(p))]  # type: ignore[func-returns-value]
 
@@ -84,12 +97,15 @@ class ShapeDB:
         ``shapelib``; tests pass a fake).
     settings : StoreSettings, optional
         Ready settings (then ``url`` and ``index_dir`` are ignored).
+    create : bool
+        Create a missing SQLite file (default); ``False`` raises :class:`NotFound` instead
+        (read-only uses, so that a mistyped path is an error, not a new empty database).
     """
 
     def __init__(
         self, url: str | os.PathLike[str] | None = None, *,
         index_dir: str | os.PathLike[str] | None = None, upgrade: bool | None = None,
-        core: str | None = None, settings: StoreSettings | None = None,
+        core: str | None = None, settings: StoreSettings | None = None, create: bool = True,
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
@@ -98,6 +114,8 @@ class ShapeDB:
         path = self.settings.sqlite_path
         if path is not None and not path.parent.is_dir():
             raise BadRequest(f"directory of database {path} does not exist")
+        if path is not None and not create and not path.is_file():
+            raise NotFound(f"no database at {path}")
         self.core = core or self.settings.core
         try:
             self.engine = make_engine(self.settings.url,
@@ -194,7 +212,7 @@ class ShapeDB:
         executors.check_executor(executor, scheduler)
         if executor == "local":
             executors.check_main_process(jobs)
-        files = expand_paths(paths)
+        files = expand_paths(paths, strict=True)
         if names is not None and len(names) != len(files):
             raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
         self._check_space(space)

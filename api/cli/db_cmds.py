@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
@@ -37,10 +38,44 @@ def _db_options(fn: _F) -> _F:
     return fn
 
 
-def _open(db_path: str | None, index_dir: str | None, **kw: Any) -> ShapeDB:
+def _open(db_path: str | None, index_dir: str | None, *, create: bool = False,
+          **kw: Any) -> ShapeDB:
+    """The store; only writing commands pass ``create=True`` (a read of a missing SQLite file
+    is one ``Error: no database at PATH`` line, never a new empty database)."""
     from index import ShapeDB  # on use: the store loads SQLAlchemy's ORM and numpy
 
-    return ShapeDB(db_path, index_dir=index_dir, **kw)
+    return ShapeDB(db_path, index_dir=index_dir, create=create, **kw)
+
+
+def _new_files(db_path: str | None, index_dir: str | None) -> list[Path]:
+    """The SQLite file, its WAL side files and the index directory that do not exist yet
+    (what a first write creates); empty for server databases and unparsable URLs."""
+    from sqlalchemy.exc import ArgumentError
+
+    from index import load_settings
+
+    try:
+        settings = load_settings(db_path, index_dir=index_dir)
+        path = settings.sqlite_path
+    except (ArgumentError, ValueError):  # ShapeDB reports the bad URL
+        return []
+    if path is None:
+        return []
+    cands = [path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")]
+    if settings.index_dir is not None:
+        cands.append(settings.index_dir)
+    return [p for p in cands if not p.exists()] if not path.exists() else []
+
+
+def _remove_new(paths: list[Path]) -> None:
+    """Remove what a failed first write created (the database had nothing before)."""
+    import shutil
+
+    for p in paths:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def _pairs(values: tuple[str, ...], what: str, *, parse_json: bool = False) -> dict[str, Any]:
@@ -101,29 +136,17 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
         raise click.UsageError("--scheduler needs --executor dask")
     meta_d = _pairs(meta, "--meta")
     opts = _pairs(options, "--option", parse_json=True)
-    with _open(db_path, index_dir) as db:
-        files = None
-        progress = None
-        bar = None
-        if not as_json and sys.stderr.isatty():
-            from rich.progress import Progress
-
-            from index import expand_paths
-
-            files = expand_paths(paths)
-            bar = Progress(transient=True)
-            task = bar.add_task("ingest", total=len(files))
-            bar.start()
-
-            def progress(item: dict[str, Any]) -> None:
-                bar.update(task, advance=1, description=str(item["name"]))
-        try:
-            rep = db.ingest(list(paths), label=label, meta=meta_d, models=models or None,
-                            seed=seed, options=opts, n_samples=n_samples, jobs=jobs,
-                            progress=progress, executor=executor, scheduler=scheduler)
-        finally:
-            if bar is not None:
-                bar.stop()
+    new = _new_files(db_path, index_dir)
+    try:
+        rep = _ingest(paths, db_path=db_path, index_dir=index_dir, as_json=as_json,
+                      label=label, meta=meta_d, models=models or None, seed=seed,
+                      options=opts, n_samples=n_samples, jobs=jobs, executor=executor,
+                      scheduler=scheduler)
+    except BaseException:
+        _remove_new(new)
+        raise
+    if rep["stored"] == 0 and rep["exists"] == 0:
+        _remove_new(new)
     if as_json:
         emit_json(rep)
     else:
@@ -138,6 +161,31 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
         bad = [str(it["path"]) for it in rep["items"] if it["status"] == "failed"]
         _fail(f"{len(bad)} of {len(rep['items'])} inputs failed: {', '.join(bad[:5])}"
               + (" ..." if len(bad) > 5 else ""))
+
+
+def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | None,
+            as_json: bool, **kwargs: Any) -> dict[str, Any]:
+    """``ShapeDB.ingest`` with a progress bar on an interactive terminal."""
+    with _open(db_path, index_dir, create=True) as db:
+        progress = None
+        bar = None
+        if not as_json and sys.stderr.isatty():
+            from rich.progress import Progress
+
+            from index import expand_paths
+
+            files = expand_paths(paths, strict=True)
+            bar = Progress(transient=True)
+            task = bar.add_task("ingest", total=len(files))
+            bar.start()
+
+            def progress(item: dict[str, Any]) -> None:
+                bar.update(task, advance=1, description=str(item["name"]))
+        try:
+            return db.ingest(list(paths), progress=progress, **kwargs)
+        finally:
+            if bar is not None:
+                bar.stop()
 
 
 # -- query --------------------------------------------------------------------------------------
@@ -358,8 +406,15 @@ def export_cmd(path: str, label: str | None, db_path: str | None, index_dir: str
 @clean_errors
 def import_cmd(path: str, db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Read an export (all lines are checked before anything is written)."""
-    with _open(db_path, index_dir) as db:
-        rep = db.import_(path)
+    new = _new_files(db_path, index_dir)
+    try:
+        with _open(db_path, index_dir, create=True) as db:
+            rep = db.import_(path)
+    except BaseException:
+        _remove_new(new)
+        raise
+    if rep["specimens"] == 0 and rep["skipped"] == 0:
+        _remove_new(new)
     if as_json:
         emit_json(rep)
     else:
@@ -380,7 +435,7 @@ def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Migrate the database schema to the newest revision."""
     from index.migrate import head_revision
 
-    with _open(db_path, index_dir, upgrade=True) as store:
+    with _open(db_path, index_dir, create=True, upgrade=True) as store:
         rev = store.revision
         url = store.settings.url
     if as_json:

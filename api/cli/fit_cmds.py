@@ -237,7 +237,7 @@ def demo_cmd(n: int, per_class: int, seed: int, no_library: bool, db_path: str |
     if not no_library:
         from index.demo import build_library
 
-        db = _open(db_path, index_dir)
+        db = _open(db_path, index_dir, create=True)
         try:
             library = build_library(db, n_per_class=per_class, seed=seed)
         finally:
