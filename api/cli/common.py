@@ -13,6 +13,18 @@ import click
 import shapelib
 from shapelib.errors import ShapelibError
 
+#: Top-level modules of the optional extras (``pip install 'shapelib[EXTRA]'``): a command
+#: that meets one missing says which extra it needs, in one line.
+EXTRA_OF_MODULE = {
+    "matplotlib": "plot",
+    "skimage": "image",
+    "fastapi": "web", "starlette": "web", "uvicorn": "web", "pydantic_settings": "web",
+    "multipart": "web", "python_multipart": "web", "orjson": "web", "plotly": "web",
+    "dask": "dask", "distributed": "dask",
+    "psycopg": "postgres", "psycopg2": "postgres",
+    "pyefd": "compare",
+}
+
 #: Exception types that are turned into a one-line message (the index layer adds its own).
 CLEAN_ERRORS: list[type[BaseException]] = [ShapelibError]
 
@@ -54,8 +66,26 @@ def clean_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except tuple(CLEAN_ERRORS) as exc:
             raise click.ClickException(str(exc).splitlines()[0] if str(exc) else
                                        type(exc).__name__) from None
+        except ModuleNotFoundError as exc:
+            message = missing_extra_message(exc)
+            if message is None:
+                raise
+            raise click.ClickException(message) from None
 
     return wrapper
+
+
+def missing_extra_message(exc: ModuleNotFoundError) -> str | None:
+    """``"shapelib plot needs the plot extra ..."`` when ``exc`` is a missing optional
+    dependency, else ``None`` (a missing required module is a broken install: traceback)."""
+    root = (exc.name or "").partition(".")[0]
+    extra = EXTRA_OF_MODULE.get(root)
+    if extra is None:
+        return None
+    ctx = click.get_current_context(silent=True)
+    what = ctx.command_path if ctx is not None else "this command"
+    return (f"{what} needs the {extra} extra (module {root!r} is not installed): "
+            f"pip install 'shapelib[{extra}]'")
 
 
 def main(argv: list[str] | None = None) -> None:
