@@ -51,6 +51,16 @@ def parse_control_points(text: str | None) -> list[int] | None:
     return vals
 
 
+def check_space(space: str | None) -> str | None:
+    """``space`` if it names a signature space of the core (``None`` = the fit's own)."""
+    if space is None or not space.strip():
+        return None
+    known = sorted(shapelib.signature_spaces())
+    if space not in known:
+        raise Invalid(f"space must be one of {', '.join(known)}; got {space!r}")
+    return space
+
+
 def fit_request(*, model: str | None, control_points: str | None, seed: int,
                 options: str | None) -> dict[str, Any]:
     """The fit part of a job request: ``model`` (or ``None`` = plain by dimension),
@@ -157,7 +167,7 @@ def ingest(library: Library, points: np.ndarray, req: dict[str, Any],
         points, name=req["name"], label=req.get("label"), meta=req.get("meta") or {},
         models=[model] if model else None, seed=int(req.get("seed", 0)),
         options=req.get("options") or {}, source=req.get("filename"),
-        info=req.get("info") or {})
+        info=req.get("info") or {}, space=req.get("space"))
     fit_ids = item["fit_ids"]
     return {"specimen_id": item["specimen_id"], "fit_id": fit_ids[0] if fit_ids else None,
             "fit_ids": fit_ids, "scan_id": item["scan_id"], "name": item["name"],
@@ -175,5 +185,6 @@ def check_points_for_fit(points: np.ndarray, req: dict[str, Any]) -> None:
     check_points(points)
 
 
-__all__ = ["MODELS", "check_points_for_fit", "fit_request", "history_levels", "ingest",
-           "load_upload", "parse_control_points", "parse_json_object", "preview", "run_fit"]
+__all__ = ["MODELS", "check_points_for_fit", "check_space", "fit_request", "history_levels",
+           "ingest", "load_upload", "parse_control_points", "parse_json_object", "preview",
+           "run_fit"]

@@ -125,12 +125,15 @@ def _fmt(x: Any, nd: int = 4) -> str:
               show_default=True, help="Surface samples drawn from meshes.")
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Extra fit option (value parsed as JSON when it can be).")
+@click.option("--space", default=None, metavar="SPACE",
+              help="Signature space to store (default: the fit's own; `shapelib spaces` "
+                   "lists them), e.g. superquadric-3d-v2 for real scans.")
 @_db_options
 @clean_errors
 def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
            models: tuple[str, ...], jobs: int, executor: str, scheduler: str | None,
-           seed: int, n_samples: int, options: tuple[str, ...], db_path: str | None,
-           index_dir: str | None, as_json: bool) -> None:
+           seed: int, n_samples: int, options: tuple[str, ...], space: str | None,
+           db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Fit and store files, directories or globs (idempotent; bad files are reported)."""
     if scheduler is not None and executor != "dask":
         raise click.UsageError("--scheduler needs --executor dask")
@@ -141,7 +144,7 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
         rep = _ingest(paths, db_path=db_path, index_dir=index_dir, as_json=as_json,
                       label=label, meta=meta_d, models=models or None, seed=seed,
                       options=opts, n_samples=n_samples, jobs=jobs, executor=executor,
-                      scheduler=scheduler)
+                      scheduler=scheduler, space=space)
     except BaseException:
         _remove_new(new)
         raise
@@ -194,7 +197,9 @@ def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | Non
 @click.option("--fit", "fit_id", type=int, default=None, help="Query with a stored fit.")
 @click.option("-k", type=click.IntRange(min=1), default=5, show_default=True,
               help="Number of results.")
-@click.option("--space", default=None, help="Signature space (default: the largest).")
+@click.option("--space", default=None,
+              help="Signature space to search (default: the one with most fits of the "
+                   "query's dimension; `shapelib spaces` lists them).")
 @click.option("--label", default=None, help="Only specimens with this label.")
 @click.option("--where", multiple=True, metavar="KEY=VALUE", help="Only matching metadata.")
 @_db_options
@@ -217,6 +222,51 @@ def query(file: str | None, fit_id: int | None, k: int, space: str | None, label
                    f"  [{r['label'] or '-'}]")
     if not res["results"]:
         click.echo("no results")
+
+
+# -- spaces -------------------------------------------------------------------------------------
+#: What each signature space is for (the core's descriptions say how it is built).
+SPACE_USE = {
+    "superquadric-3d-v1": "3D, default of plain fits: the fitted model's shape and the "
+                          "residual profile of the data about it",
+    "superquadric-3d-v2": "3D real scans: the model's shape plus pose-invariant descriptors of "
+                          "the points (better retrieval on PSB and the real scans; choose it "
+                          "with --space)",
+    "superellipse-2d-v1": "2D outlines, default of plain fits",
+    "extended-3d-v1": "3D extended fits (spline exponent functions): finer shape detail",
+    "extended-2d-v1": "2D extended fits (spline exponent function): finer outline detail",
+}
+
+
+@cli.command()
+@_db_options
+@clean_errors
+def spaces(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
+    """List the signature spaces: dimension, model, what each is for, fits stored in each
+    (when the database exists)."""
+    import shapelib
+    from index import NotFound
+
+    core = shapelib.signature_spaces()
+    stored: dict[str, dict[str, Any]] = {}
+    try:
+        with _open(db_path, index_dir) as db:
+            stored = {r["space"]: r for r in db.spaces()}
+    except NotFound:  # no database: the core's spaces only
+        pass
+    rows = []
+    for name in sorted(set(core) | set(stored)):
+        c, st = core.get(name, {}), stored.get(name, {})
+        rows.append({"space": name, "dim": c.get("dim", st.get("dim")),
+                     "model": c.get("model"), "spatial_dim": c.get("spatial_dim"),
+                     "use": SPACE_USE.get(name) or str(c.get("description", "")).split(".")[0],
+                     "fits": st.get("count", 0), "index_type": st.get("index_type"),
+                     "description": c.get("description")})
+    if as_json:
+        emit_json({"spaces": rows})
+        return
+    for r in rows:
+        click.echo(f"{r['space']:20} {r['dim']:>3} values  {r['fits']:>6} fits  {r['use']}")
 
 
 # -- rerun --------------------------------------------------------------------------------------

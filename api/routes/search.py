@@ -85,7 +85,9 @@ async def search_by_file(
     file: Annotated[UploadFile, File(description="Mesh or point file")],
     k: Annotated[int, Form(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Form(max_length=LABEL_MAX)] = None,
-    space: Annotated[str | None, Form(max_length=64)] = None,
+    space: Annotated[str | None, Form(max_length=64, description="Signature space to search "
+                                      "(default: the one with most fits of the file's "
+                                      "dimension; GET /spaces)")] = None,
 ) -> dict[str, Any]:
     """The file is fitted with the configuration of the stored fits (nothing is stored)."""
     data = await read_upload(file, svc.settings.max_upload_bytes)

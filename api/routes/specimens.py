@@ -44,10 +44,13 @@ async def create_specimen(
     seed: Annotated[int, Form(ge=0, le=MAX_INT)] = 0,
     options: Annotated[str | None, Form(description="JSON object of extra fit options")] = None,
     background: Annotated[bool, Form(description="Always fit in a background job")] = False,
+    space: Annotated[str | None, Form(max_length=64, description="Signature space to store "
+                                      "(default: the fit's own; GET /spaces)")] = None,
 ) -> Any:
     """Fit the uploaded file and store it: 201 with ``specimen_id`` and ``fit_id``, or 202 with
     a ``job_id`` for large or extended fits.  A rejected upload stores nothing."""
     meta_d = fitting.parse_json_object(meta, "meta")
+    chosen_space = fitting.check_space(space)
     req = fitting.fit_request(model=model, control_points=control_points, seed=seed,
                               options=options)
     s = svc.settings
@@ -57,7 +60,7 @@ async def create_specimen(
     if not spec_name:
         raise Invalid("name: give a specimen name (the file name has none)")
     req.update(name=spec_name, label=label or None, meta=meta_d, filename=filename,
-               info=info)
+               info=info, space=chosen_space)
     await run_in_threadpool(fitting.check_points_for_fit, points, req)
     if background or req["model"] == "extended" or len(points) > s.sync_max_points:
         return job_accepted(svc.jobs.submit("ingest", points, req))
