@@ -165,6 +165,10 @@ class Library:
         with self.writing() as db:
             return db.delete_specimen(specimen_id=specimen_id)
 
+    def set_label(self, specimen_id: int, label: str | None) -> dict[str, Any]:
+        with self.writing() as db:
+            return db.set_label(specimen_id=specimen_id, label=label)
+
     def rerun(self, fit_id: int) -> list[dict[str, Any]]:
         with self.writing() as db:
             return db.rerun(fit_id=fit_id)

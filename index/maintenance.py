@@ -145,6 +145,27 @@ def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,
     return out
 
 
+def delete_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
+    """Delete one fit and the reruns of it (one transaction), then their vectors."""
+    with write_session(db.engine) as s:
+        exp = s.get(Experiment, int(fit_id))
+        if exp is None:
+            raise NotFound(f"no fit with id {fit_id}")
+        rows = s.execute(select(Experiment.id, Experiment.signature_space).where(
+            (Experiment.id == exp.id) | (Experiment.rerun_of == exp.id))).all()
+        per_space = Counter(r.signature_space for r in rows)
+        for sp, n in per_space.items():
+            bump_state(s, space=sp, dim=0, version=0, deleted=True, count=n)
+        s.execute(delete(Experiment).where(Experiment.rerun_of == exp.id))
+        s.execute(delete(Experiment).where(Experiment.id == exp.id))
+        out = {"fit_id": int(fit_id), "fit_ids": sorted(r.id for r in rows),
+               "specimen_id": None, "fits": len(rows)}
+        out["specimen_id"] = s.scalar(select(Scan.specimen_id).where(Scan.id == exp.scan_id))
+    db.index.touch(per_space)
+    db.index.save()
+    return out
+
+
 def measure_recall(vi: VectorIndex, ids: np.ndarray, vecs: np.ndarray, *,
                    k: int = DEFAULTS.recall_k, n_queries: int = DEFAULTS.recall_queries,
                    seed: int = 0) -> float:

@@ -164,6 +164,8 @@ class ShapeDB:
         jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
         progress: ProgressFn | None = None, executor: str = "local",
         scheduler: str | None = None, space: str | None = None,
+        labels: Sequence[str | None] | None = None,
+        metas: Sequence[dict[str, Any] | None] | None = None,
     ) -> dict[str, Any]:
         """Fit and store files; idempotent; a bad file is reported and the rest goes on.
 
@@ -173,6 +175,10 @@ class ShapeDB:
             Files, directories (recursive) or glob patterns.
         label, meta : optional
             Label and free metadata of new specimens (named by file stem unless ``names``).
+        labels, metas : sequence, optional
+            Per-file label and metadata, one per file ``paths`` expands to (as ``names``;
+            :func:`index.labels.labels_for` builds them from a CSV, the parent folder or
+            the file stem); an entry ``None`` falls back to ``label`` / ``meta``.
         models : sequence of str, optional
             Models to fit (default: ``superquadric`` for 3D, ``superellipse`` for 2D).
         seed : int
@@ -213,14 +219,18 @@ class ShapeDB:
         if executor == "local":
             executors.check_main_process(jobs)
         files = expand_paths(paths, strict=True)
-        if names is not None and len(names) != len(files):
-            raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
+        for what, seq in (("names", names), ("labels", labels), ("metas", metas)):
+            if seq is not None and len(seq) != len(files):
+                raise BadRequest(f"{what} has {len(seq)} entries for {len(files)} files")
         self._check_space(space)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
                           url=self.settings.url, space=space) for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
-        return self._run(tasks, item_names, label=label, meta=meta, jobs=jobs,
+        item_labels = [label if lb is None else lb for lb in labels or [None] * len(files)]
+        item_metas = [meta if m is None else {**(meta or {}), **m}
+                      for m in metas or [None] * len(files)]
+        return self._run(tasks, item_names, labels=item_labels, metas=item_metas, jobs=jobs,
                          save_every=save_every, progress=progress, executor=executor,
                          scheduler=scheduler)
 
@@ -249,7 +259,7 @@ class ShapeDB:
         task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
                         options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
                         points=arr, info=inf, space=space)
-        rep = self._run([task], [name], label=label, meta=meta, jobs=1, save_every=1,
+        rep = self._run([task], [name], labels=[label], metas=[meta], jobs=1, save_every=1,
                         progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
@@ -276,8 +286,8 @@ class ShapeDB:
         if jobs < 1:
             raise BadRequest(f"jobs must be >= 1, got {jobs}")
 
-    def _run(self, tasks: list[FileTask], names: list[str], *, label: str | None,
-             meta: dict[str, Any] | None, jobs: int, save_every: int,
+    def _run(self, tasks: list[FileTask], names: list[str], *, labels: list[str | None],
+             metas: list[dict[str, Any] | None], jobs: int, save_every: int,
              progress: ProgressFn | None, executor: str = "local",
              scheduler: str | None = None) -> dict[str, Any]:
         from . import executors
@@ -285,8 +295,10 @@ class ShapeDB:
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
-        for prep, name in executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
-                                             executor=executor, scheduler=scheduler):
+        stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
+                                    executor=executor, scheduler=scheduler)
+        # ``prepared`` yields in input order, so labels and metadata pair up by position
+        for (prep, name), label, meta in zip(stream, labels, metas, strict=True):
             item = self._store(prep, name=name, label=label, meta=meta)
             items.append(item)
             if item["status"] == "stored":
@@ -408,6 +420,26 @@ class ShapeDB:
         from . import maintenance
 
         return maintenance.reindex(self, space=space, index_type=index_type, options=options)
+
+    def set_label(self, *, label: str | None, specimen_id: int | None = None,
+                  name: str | None = None) -> dict[str, Any]:
+        """Relabel a specimen (by id or name); see :func:`index.labels.set_label`."""
+        from . import labels
+
+        return labels.set_label(self, label=label, specimen_id=specimen_id, name=name)
+
+    def find_specimen(self, key: str | int) -> int:
+        """Id of the specimen ``key`` names: an id, or else a name (see
+        :func:`index.labels.find_specimen`)."""
+        from . import labels
+
+        return labels.find_specimen(self, key)
+
+    def delete_fit(self, fit_id: int) -> dict[str, Any]:
+        """Delete one fit (with its reruns) and its vector; the specimen and scan stay."""
+        from . import maintenance
+
+        return maintenance.delete_fit(self, fit_id=fit_id)
 
     def delete_specimen(self, *, specimen_id: int | None = None,
                         name: str | None = None) -> dict[str, Any]:

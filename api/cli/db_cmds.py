@@ -107,6 +107,12 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @cli.command()
 @click.argument("paths", nargs=-1, required=True)
 @click.option("--label", default=None, help="Label of new specimens.")
+@click.option("--labels", "labels_csv", type=click.Path(dir_okay=False, exists=True),
+              default=None, metavar="CSV",
+              help="Per-file labels: a CSV with columns file,label (file relative to the "
+                   "CSV's folder); other columns become metadata.")
+@click.option("--label-from", type=click.Choice(["parent", "stem"]), default=None,
+              help="Label each file by its folder's name or its file name (the CSV wins).")
 @click.option("--meta", multiple=True, metavar="KEY=VALUE", help="Metadata of new specimens.")
 @click.option("--model", "models", multiple=True, help="Model(s) to fit (default by dimension).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
@@ -130,8 +136,9 @@ def _fmt(x: Any, nd: int = 4) -> str:
                    "lists them), e.g. superquadric-3d-v2 for real scans.")
 @_db_options
 @clean_errors
-def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
-           models: tuple[str, ...], jobs: int, executor: str, scheduler: str | None,
+def ingest(paths: tuple[str, ...], label: str | None, labels_csv: str | None,
+           label_from: str | None, meta: tuple[str, ...], models: tuple[str, ...],
+           jobs: int, executor: str, scheduler: str | None,
            seed: int, n_samples: int, options: tuple[str, ...], space: str | None,
            db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Fit and store files, directories or globs (idempotent; bad files are reported)."""
@@ -142,7 +149,8 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
     new = _new_files(db_path, index_dir)
     try:
         rep = _ingest(paths, db_path=db_path, index_dir=index_dir, as_json=as_json,
-                      label=label, meta=meta_d, models=models or None, seed=seed,
+                      labels_csv=labels_csv, label_from=label_from, label=label,
+                      meta=meta_d, models=models or None, seed=seed,
                       options=opts, n_samples=n_samples, jobs=jobs, executor=executor,
                       scheduler=scheduler, space=space)
     except BaseException:
@@ -167,15 +175,25 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
 
 
 def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | None,
-            as_json: bool, **kwargs: Any) -> dict[str, Any]:
-    """``ShapeDB.ingest`` with a progress bar on an interactive terminal."""
+            as_json: bool, labels_csv: str | None, label_from: str | None,
+            **kwargs: Any) -> dict[str, Any]:
+    """``ShapeDB.ingest`` with per-file labels and a progress bar on an interactive
+    terminal."""
+    from index import expand_paths
+
+    inputs: list[Any] = list(paths)
+    if labels_csv is not None or label_from is not None:
+        from index.labels import labels_for
+
+        files = expand_paths(paths, strict=True)
+        kwargs["labels"], kwargs["metas"] = labels_for(files, labels_csv=labels_csv,
+                                                       label_from=label_from)
+        inputs = [str(f) for f in files]
     with _open(db_path, index_dir, create=True) as db:
         progress = None
         bar = None
         if not as_json and sys.stderr.isatty():
             from rich.progress import Progress
-
-            from index import expand_paths
 
             files = expand_paths(paths, strict=True)
             bar = Progress(transient=True)
@@ -185,7 +203,7 @@ def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | Non
             def progress(item: dict[str, Any]) -> None:
                 bar.update(task, advance=1, description=str(item["name"]))
         try:
-            return db.ingest(list(paths), progress=progress, **kwargs)
+            return db.ingest(inputs, progress=progress, **kwargs)
         finally:
             if bar is not None:
                 bar.stop()
@@ -334,13 +352,35 @@ def specimens(label: str | None, after: int | None, limit: int, db_path: str | N
 
 
 @cli.command()
-@click.argument("fit_id", type=int)
+@click.argument("specimen", required=False)
+@click.option("--fit", "fit_id", type=int, default=None, help="Show this fit instead.")
 @_db_options
 @clean_errors
-def show(fit_id: int, db_path: str | None, index_dir: str | None, as_json: bool) -> None:
-    """Show everything about one fit, provenance included."""
+def show(specimen: str | None, fit_id: int | None, db_path: str | None, index_dir: str | None,
+         as_json: bool) -> None:
+    """Show a specimen (id or name) with its scans and fits, or one fit (--fit ID) with
+    everything about it, provenance included."""
+    if (specimen is None) == (fit_id is None):
+        raise click.UsageError("give SPECIMEN (id or name) or --fit ID (one of them)")
     with _open(db_path, index_dir) as db:
-        d = db.get_fit(fit_id)
+        if fit_id is None:
+            assert specimen is not None
+            sp = db.get_specimen(db.find_specimen(specimen))
+        else:
+            d = db.get_fit(fit_id)
+    if fit_id is None:
+        if as_json:
+            emit_json(sp)
+            return
+        click.echo(f"specimen {sp['id']} {sp['name']} [{sp['label'] or '-'}] "
+                   f"{json.dumps(sp['meta'])}")
+        for sc in sp["scans"]:
+            click.echo(f"  scan {sc['id']}: {sc['source_name']} ({sc['source_format']}), "
+                       f"{sc['n_points']}x{sc['dim']} points")
+        for f in sp["fits"]:
+            click.echo(f"  fit {f['fit_id']}: {f['model']}  eof {_fmt(f['eof'])}  "
+                       f"{f['status']}  {f.get('signature_space') or ''}".rstrip())
+        return
     if as_json:
         emit_json(d)
         return
@@ -414,22 +454,51 @@ def reindex(space: str | None, index_type: str | None, options: tuple[str, ...],
 
 
 @cli.command()
-@click.argument("specimen")
+@click.argument("specimen", required=False)
 @click.option("--name", "by_name", is_flag=True, help="SPECIMEN is a name even if numeric.")
+@click.option("--fit", "fit_id", type=int, default=None,
+              help="Delete only this fit (and its reruns); the specimen stays.")
 @_db_options
 @clean_errors
-def delete(specimen: str, by_name: bool, db_path: str | None, index_dir: str | None,
-           as_json: bool) -> None:
-    """Delete a specimen (id or name) with its scans, fits and vectors."""
+def delete(specimen: str | None, by_name: bool, fit_id: int | None, db_path: str | None,
+           index_dir: str | None, as_json: bool) -> None:
+    """Delete a specimen (id or name) with its scans, fits and vectors, or one fit (--fit)."""
+    if (specimen is None) == (fit_id is None):
+        raise click.UsageError("give SPECIMEN (id or name) or --fit ID (one of them)")
     with _open(db_path, index_dir) as db:
-        if specimen.isdigit() and not by_name:
-            rep = db.delete_specimen(specimen_id=int(specimen))
-        else:
+        if fit_id is not None:
+            rep = db.delete_fit(fit_id)
+        elif by_name:
             rep = db.delete_specimen(name=specimen)
+        else:
+            assert specimen is not None
+            rep = db.delete_specimen(specimen_id=db.find_specimen(specimen))
+    if as_json:
+        emit_json(rep)
+    elif fit_id is not None:
+        click.echo(f"deleted fit {fit_id} ({rep['fits']} fits with its reruns)")
+    else:
+        click.echo(f"deleted specimen {rep['name']} ({rep['scans']} scans, {rep['fits']} fits)")
+
+
+@cli.command("label")
+@click.argument("specimen")
+@click.argument("label", required=False)
+@click.option("--remove", is_flag=True, help="Remove the label instead.")
+@_db_options
+@clean_errors
+def label_cmd(specimen: str, label: str | None, remove: bool, db_path: str | None,
+          index_dir: str | None, as_json: bool) -> None:
+    """Give SPECIMEN (id or name) the label LABEL (or --remove its label)."""
+    if (label is None) != remove:
+        raise click.UsageError("give LABEL or --remove (one of them)")
+    with _open(db_path, index_dir) as db:
+        rep = db.set_label(specimen_id=db.find_specimen(specimen), label=label)
     if as_json:
         emit_json(rep)
     else:
-        click.echo(f"deleted specimen {rep['name']} ({rep['scans']} scans, {rep['fits']} fits)")
+        click.echo(f"specimen {rep['name']}: label {rep['previous'] or '-'} -> "
+                   f"{rep['label'] or '-'}")
 
 
 # -- export / import ------------------------------------------------------------------------------

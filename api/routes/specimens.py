@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, Query, UploadFile
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
@@ -89,6 +90,22 @@ async def list_specimens(
 @router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits")
 async def get_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
     return await run_in_threadpool(svc.library.get_specimen, specimen_id)
+
+
+class LabelUpdate(BaseModel):
+    """Body of ``PATCH /specimens/{specimen_id}``."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str | None = Field(min_length=1, max_length=255,
+                              description="The new label; null removes it")
+
+
+@router.patch("/{specimen_id}", dependencies=WriteAuth, summary="Relabel a specimen")
+async def patch_specimen(svc: ServicesDep, specimen_id: SpecimenId,
+                         body: LabelUpdate) -> dict[str, Any]:
+    """``{"specimen_id", "name", "label", "previous"}``; searches filtered by label see the
+    new label at once."""
+    return await run_in_threadpool(svc.library.set_label, specimen_id, body.label)
 
 
 @router.delete("/{specimen_id}", dependencies=WriteAuth,

@@ -32,13 +32,16 @@ from _common import REPO, pin_one_core, table, write_json  # noqa: E402
 
 #: Issue 15's target for every command below (wall seconds on the 2-core machine).
 TARGET_S = 0.5
-#: The commands measured (``{db}`` is the benchmark database).
-COMMANDS = [
-    ("--version", ["--version"]),
-    ("list", ["list", "--db", "{db}"]),
-    ("show", ["show", "1", "--db", "{db}"]),
-    ("query --fit", ["query", "--fit", "1", "--db", "{db}"]),
-    ("check", ["check", "--db", "{db}"]),
+#: The commands measured (``{db}`` is the benchmark database), with the arguments a ``--ref``
+#: checkout from before issue 15 takes for the same work (``None``: it has no such command).
+COMMANDS: list[tuple[str, list[str], list[str] | None]] = [
+    ("--version", ["--version"], ["--version"]),
+    ("list", ["list", "--db", "{db}"], ["list", "--db", "{db}"]),
+    ("show --fit", ["show", "--fit", "1", "--db", "{db}"], ["show", "1", "--db", "{db}"]),
+    ("show SPECIMEN", ["show", "s0", "--db", "{db}"], None),
+    ("query --fit", ["query", "--fit", "1", "--db", "{db}"],
+     ["query", "--fit", "1", "--db", "{db}"]),
+    ("check", ["check", "--db", "{db}"], ["check", "--db", "{db}"]),
 ]
 #: The console script's body.
 ENTRY = "import sys; from api.cli import main; main(sys.argv[1:])"
@@ -92,10 +95,13 @@ def import_total_s(repo: Path, args: list[str]) -> float:
                if (m := top.match(line))) / 1e6
 
 
-def measure(repo: Path, db: Path, runs: int) -> list[dict[str, Any]]:
-    rows = []
-    for name, template in COMMANDS:
-        args = [a.format(db=db) for a in template]
+def measure(repo: Path, db: Path, runs: int, *, ref: bool = False) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    for name, template, legacy in COMMANDS:
+        if ref and legacy is None:
+            rows.append({"command": name})
+            continue
+        args = [a.format(db=db) for a in (legacy if ref and legacy else template)]
         run_once(repo, args)  # warm-up: page cache, numba/pyc caches
         samples = [run_once(repo, args) for _ in range(runs)]
         wall = statistics.median(s[0] for s in samples)
@@ -117,11 +123,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         db = make_db(Path(tmp))
         rows = measure(REPO, db, a.runs)
-        ref_rows = measure(a.ref.resolve(), db, a.runs) if a.ref else None
+        ref_rows = measure(a.ref.resolve(), db, a.runs, ref=True) if a.ref else None
     if ref_rows is not None:
         for r, b in zip(rows, ref_rows, strict=True):
-            r.update(before_wall_s=b["wall_median_s"], before_cpu_s=b["cpu_median_s"],
-                     before_import_s=b["import_s"])
+            r.update(before_wall_s=b.get("wall_median_s"), before_cpu_s=b.get("cpu_median_s"),
+                     before_import_s=b.get("import_s"))
     cols = ["command", "wall_median_s", "cpu_median_s", "import_s", "met"]
     if ref_rows is not None:
         cols[1:1] = ["before_wall_s", "before_cpu_s", "before_import_s"]

@@ -9,7 +9,7 @@ from typing import Any
 from store_helpers import write_clouds
 
 COMMANDS = ["ingest", "query", "rerun", "list", "specimens", "show", "check", "reindex",
-            "delete", "export", "import", "db"]
+            "delete", "export", "import", "db", "label", "spaces"]
 
 
 def test_every_command_has_help(cli_runner: Any) -> None:
@@ -37,7 +37,7 @@ def test_workflow_json(cli_runner: Any, env: Path, backend: Any) -> None:
     assert q2["results"][0]["name"] == "s003" and q2["results"][0]["distance"] < 1e-6
     fits = json.loads(cli_runner("list", "--label", "a", "--json").stdout)["fits"]
     assert len(fits) == 6
-    show = json.loads(cli_runner("show", "1", "--json").stdout)
+    show = json.loads(cli_runner("show", "--fit", "1", "--json").stdout)
     assert show["scan"]["sha256"] and show["versions"]
     rr = json.loads(cli_runner("rerun", "--all", "--json").stdout)
     assert rr["match"] and len(rr["reruns"]) == 6
@@ -87,5 +87,5 @@ def test_human_output(cli_runner: Any, env: Path) -> None:
     assert "3 stored" in cli_runner("ingest", str(env / "in")).output
     assert "fit 2" in cli_runner("query", "--fit", "1").output
     assert "s001" in cli_runner("list").output
-    assert "sha256" in cli_runner("show", "1").output
+    assert "sha256" in cli_runner("show", "--fit", "1").output
     assert cli_runner("check").output.startswith("ok")
