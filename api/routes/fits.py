@@ -11,13 +11,15 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import geometry
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, WriteAuth
+from ..schemas import ERRORS, FitGeometry, FitPublic, FitsPage, Rerun
 
 router = APIRouter(prefix="/fits", tags=["fits"])
 
 FitId = Annotated[int, Path(ge=1, le=MAX_INT, description="Fit (experiment) id")]
 
 
-@router.get("", dependencies=ReadAuth, summary="List fits (keyset pagination)")
+@router.get("", dependencies=ReadAuth, summary="List fits (keyset pagination)",
+            response_model=FitsPage, response_model_exclude_unset=True, responses=ERRORS)
 async def list_fits(
     svc: ServicesDep,
     after: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
@@ -34,7 +36,8 @@ async def list_fits(
 
 
 @router.get("/{fit_id}", dependencies=ReadAuth,
-            summary="One fit: parameters, signature and provenance")
+            summary="One fit: parameters, signature and provenance",
+            response_model=FitPublic, response_model_exclude_unset=True, responses=ERRORS)
 async def get_fit(svc: ServicesDep, fit_id: FitId) -> dict[str, Any]:
     return await run_in_threadpool(svc.library.get_fit, fit_id)
 
@@ -101,7 +104,8 @@ async def get_thumb(svc: ServicesDep, fit_id: FitId,
 
 
 @router.get("/{fit_id}/geometry", dependencies=ReadAuth,
-            summary="Model geometry, exponent splines and a subsample of the data, as JSON")
+            summary="Model geometry, exponent splines and a subsample of the data, as JSON",
+            response_model=FitGeometry, response_model_exclude_unset=True, responses=ERRORS)
 async def get_geometry(
     svc: ServicesDep, fit_id: FitId,
     resolution: Annotated[int, Query(ge=4, le=128)] = 32,
@@ -122,7 +126,8 @@ async def get_geometry(
 
 
 @router.post("/{fit_id}/rerun", dependencies=WriteAuth,
-             summary="Re-execute a stored fit from its stored points and config")
+             summary="Re-execute a stored fit from its stored points and config",
+             response_model=Rerun, response_model_exclude_unset=True, responses=ERRORS)
 async def rerun(svc: ServicesDep, fit_id: FitId) -> dict[str, Any]:
     """``{"match": bool, "fit_id", "new_fit_id", "max_param_diff", "max_signature_diff",
     "eof_diff"}``; the rerun is stored as a new fit with ``rerun_of`` set."""

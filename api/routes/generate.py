@@ -11,6 +11,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import geometry
 from ..deps import MAX_INT
 from ..errors import Invalid
+from ..schemas import ERRORS, GeneratedShape
 
 router = APIRouter(tags=["generate"])
 
@@ -32,7 +33,8 @@ def _floats(text: str | None, what: str, *, lo: float, hi: float) -> list[float]
     return vals
 
 
-@router.get("/generate", summary="Mesh (3D) or outline (2D) of a shape from parameters")
+@router.get("/generate", summary="Mesh (3D) or outline (2D) of a shape from parameters",
+            response_model=GeneratedShape, response_model_exclude_unset=True, responses=ERRORS)
 async def generate(
     size: Annotated[str, Query(description="Semi-axes, 2 or 3 comma-separated values")]
     = "1,0.7,0.5",

@@ -11,6 +11,7 @@ from starlette.concurrency import run_in_threadpool
 from .. import fitting
 from ..deps import ReadAuth, ServicesDep, WriteAuth
 from ..errors import ApiError, Invalid
+from ..schemas import ERRORS, JobAccepted, JobPublic
 from .specimens import job_accepted
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -18,7 +19,8 @@ router = APIRouter(prefix="/jobs", tags=["jobs"])
 JobId = Annotated[str, Path(pattern=r"^[0-9a-f]{32}$", description="Job id")]
 
 
-@router.get("/{job_id}", dependencies=ReadAuth, summary="Status, progress and result of a job")
+@router.get("/{job_id}", dependencies=ReadAuth, summary="Status, progress and result of a job",
+            response_model=JobPublic, response_model_exclude_unset=True, responses=ERRORS)
 async def get_job(svc: ServicesDep, job_id: JobId) -> dict[str, Any]:
     """``status`` is queued, running, done or failed; ``progress`` has the stage, and for
     extended fits the levels done so far (control points, EOF, evaluations); ``result`` is set
@@ -31,7 +33,8 @@ async def get_job(svc: ServicesDep, job_id: JobId) -> dict[str, Any]:
 
 
 @router.post("/{job_id}/save", dependencies=WriteAuth, status_code=202,
-             summary="Store the points and fit of a finished preview job in the library")
+             summary="Store the points and fit of a finished preview job in the library",
+             response_model=JobAccepted, response_model_exclude_unset=True, responses=ERRORS)
 async def save_job(
     svc: ServicesDep, job_id: JobId,
     name: Annotated[str | None, Form(max_length=255)] = None,

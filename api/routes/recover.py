@@ -15,13 +15,15 @@ from starlette.concurrency import run_in_threadpool
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points, read_upload
 from ..errors import Invalid, NotAvailable
+from ..schemas import ERRORS, JobAccepted, OutlinePublic
 from .specimens import job_accepted
 
 router = APIRouter(tags=["recovery"])
 
 
 @router.post("/fit", dependencies=WriteAuth, status_code=202,
-             summary="Fit an uploaded file in a background job (nothing is stored)")
+             summary="Fit an uploaded file in a background job (nothing is stored)",
+             response_model=JobAccepted, response_model_exclude_unset=True, responses=ERRORS)
 async def fit_preview(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],
@@ -44,7 +46,8 @@ async def fit_preview(
 
 
 @router.post("/outline", dependencies=ReadAuth,
-             summary="Extract the outline of the main object in an image")
+             summary="Extract the outline of the main object in an image",
+             response_model=OutlinePublic, response_model_exclude_unset=True, responses=ERRORS)
 async def outline(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="PNG, JPEG, TIFF or BMP image")],

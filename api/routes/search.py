@@ -14,6 +14,7 @@ from index.records import signature_in
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
 from ..responses import FastJSONResponse
+from ..schemas import ERRORS, SearchResults
 
 router = APIRouter(prefix="/search", tags=["search"])
 
@@ -28,7 +29,8 @@ def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return results
 
 
-@router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit")
+@router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit",
+            response_model=SearchResults, response_model_exclude_unset=True, responses=ERRORS)
 async def search_by_fit(
     svc: ServicesDep,
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
@@ -79,7 +81,8 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             "results": _decorate(results)}
 
 
-@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file")
+@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file",
+             response_model=SearchResults, response_model_exclude_unset=True, responses=ERRORS)
 async def search_by_file(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],

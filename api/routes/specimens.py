@@ -13,6 +13,15 @@ from starlette.concurrency import run_in_threadpool
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points
 from ..errors import Invalid
+from ..schemas import (
+    ERRORS,
+    JobAccepted,
+    LabelChanged,
+    SpecimenDeleted,
+    SpecimenPublic,
+    SpecimensPage,
+    Stored,
+)
 
 router = APIRouter(prefix="/specimens", tags=["specimens"])
 
@@ -28,9 +37,12 @@ def job_accepted(job_id: str) -> JSONResponse:
 
 @router.post("", dependencies=WriteAuth, status_code=201,
              summary="Upload a scan: fit it and store the specimen",
-             responses={200: {"description": "The same scan and fit were already stored"},
+             response_model=Stored, response_model_exclude_unset=True,
+             responses={200: {"description": "The same scan and fit were already stored",
+                              "model": Stored},
                         202: {"description": "Queued as a background job (large or extended "
-                                             "fits); poll GET /jobs/{job_id}"}})
+                                             "fits); poll GET /jobs/{job_id}",
+                              "model": JobAccepted}, **ERRORS})
 async def create_specimen(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh (ply, obj, stl, off, glb) or point "
@@ -69,7 +81,8 @@ async def create_specimen(
     return JSONResponse(out, status_code=201 if out["status"] == "stored" else 200)
 
 
-@router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)")
+@router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)",
+            response_model=SpecimensPage, response_model_exclude_unset=True, responses=ERRORS)
 async def list_specimens(
     svc: ServicesDep,
     after: Annotated[int | None, Query(
@@ -87,7 +100,8 @@ async def list_specimens(
             + (f"&label={label}" if label else "")}
 
 
-@router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits")
+@router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits",
+            response_model=SpecimenPublic, response_model_exclude_unset=True, responses=ERRORS)
 async def get_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
     return await run_in_threadpool(svc.library.get_specimen, specimen_id)
 
@@ -100,7 +114,8 @@ class LabelUpdate(BaseModel):
                               description="The new label; null removes it")
 
 
-@router.patch("/{specimen_id}", dependencies=WriteAuth, summary="Relabel a specimen")
+@router.patch("/{specimen_id}", dependencies=WriteAuth, summary="Relabel a specimen",
+              response_model=LabelChanged, response_model_exclude_unset=True, responses=ERRORS)
 async def patch_specimen(svc: ServicesDep, specimen_id: SpecimenId,
                          body: LabelUpdate) -> dict[str, Any]:
     """``{"specimen_id", "name", "label", "previous"}``; searches filtered by label see the
@@ -109,7 +124,8 @@ async def patch_specimen(svc: ServicesDep, specimen_id: SpecimenId,
 
 
 @router.delete("/{specimen_id}", dependencies=WriteAuth,
-               summary="Delete a specimen with its scans, fits and index vectors")
+               summary="Delete a specimen with its scans, fits and index vectors",
+               response_model=SpecimenDeleted, response_model_exclude_unset=True, responses=ERRORS)
 async def delete_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
     out = await run_in_threadpool(svc.library.delete_specimen, specimen_id)
     ids = set(out.get("fit_ids", []))

@@ -81,6 +81,24 @@ def docs(request: Request) -> HTMLResponse:
                                swagger_favicon_url="/static/favicon.svg")
 
 
+#: ReDoc's standalone bundle (no Python package ships it); offline, the page falls back to
+#: the plain route list.
+REDOC_JS = "https://cdn.jsdelivr.net/npm/redoc@2/bundles/redoc.standalone.js"
+
+
+@router.get("/redoc")
+def redoc() -> HTMLResponse:
+    """ReDoc reference of the OpenAPI schema (the plain route list when ReDoc cannot load)."""
+    body = ("<!doctype html><html><head><meta charset='utf-8'><title>shapelib API (ReDoc)"
+            "</title><meta name='viewport' content='width=device-width, initial-scale=1'>"
+            "<link rel='icon' href='/static/favicon.svg'></head><body>"
+            "<noscript>ReDoc needs JavaScript: see <a href='/docs/routes'>the route list"
+            "</a>.</noscript><redoc spec-url='/openapi.json'></redoc>"
+            f"<script src='{REDOC_JS}' onerror=\"location.replace('/docs/routes')\">"
+            "</script></body></html>")
+    return HTMLResponse(body)
+
+
 @router.get("/docs/routes")
 def docs_routes(request: Request) -> HTMLResponse:
     """Every route of the OpenAPI schema with its summary (no JavaScript, no network)."""
