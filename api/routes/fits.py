@@ -49,7 +49,7 @@ def _params(svc: Services, fit_id: int) -> tuple[dict[str, Any], Any]:
 
 @router.get("/{fit_id}/mesh", dependencies=ReadAuth, summary="The fitted model as a mesh file",
             response_class=Response,
-            responses={200: {"content": {"application/octet-stream": {}}}})
+            responses={200: {"content": {"application/octet-stream": {}}}, **ERRORS})
 async def get_mesh(
     svc: ServicesDep, fit_id: FitId,
     format: Annotated[Literal["ply", "obj", "stl", "glb"], Query()] = "ply",
@@ -66,7 +66,7 @@ async def get_mesh(
 
 
 @router.get("/{fit_id}/plot.png", dependencies=ReadAuth, summary="PNG plot of the fit",
-            response_class=Response, responses={200: {"content": {"image/png": {}}}})
+            response_class=Response, responses={200: {"content": {"image/png": {}}}, **ERRORS})
 async def get_plot(
     svc: ServicesDep, fit_id: FitId,
     kind: Annotated[Literal["fit", "controls", "history"], Query()] = "fit",
@@ -89,7 +89,7 @@ async def get_plot(
 
 
 @router.get("/{fit_id}/thumb.svg", dependencies=ReadAuth, summary="Small SVG rendering",
-            response_class=Response, responses={200: {"content": {"image/svg+xml": {}}}})
+            response_class=Response, responses={200: {"content": {"image/svg+xml": {}}}, **ERRORS})
 async def get_thumb(svc: ServicesDep, fit_id: FitId,
                     size: Annotated[int, Query(ge=16, le=512)] = 96) -> Response:
     key = ("thumb", fit_id, size)

@@ -52,6 +52,7 @@ def _index_html() -> str:
 
 @router.get("/")
 def root() -> RedirectResponse:
+    """Redirect to the web interface."""
     return RedirectResponse("/ui", status_code=307)
 
 
@@ -63,6 +64,7 @@ def ui() -> HTMLResponse:
 
 @router.get("/vendor/plotly.min.js")
 def plotly_route() -> Response:
+    """Plotly for the web interface, from the installed plotly package."""
     p = plotly_js()
     if p is None:
         raise NotFound("plotly.min.js not found: install the plotly Python package")

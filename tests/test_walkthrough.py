@@ -1,0 +1,49 @@
+"""The walkthrough in docs/walkthrough.md, run as a user would: every ``bash`` block, in order,
+in a fresh directory, through the ``shapelib`` entry point; each command must succeed."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "walkthrough.md"
+BLOCK = re.compile(r"^```bash\n(.*?)^```", re.S | re.M)
+
+
+def blocks(text: str) -> list[str]:
+    """The ``bash`` code blocks of a markdown page."""
+    return [m.group(1) for m in BLOCK.finditer(text)]
+
+
+def test_walkthrough_has_the_steps_the_issue_asks_for() -> None:
+    script = "\n".join(blocks(DOC.read_text()))
+    for step in ("shapelib ingest", "--labels", "shapelib query", "shapelib show",
+                 "shapelib rerun", "shapelib label", "shapelib check"):
+        assert step in script, step
+    assert "shapelib serve" in DOC.read_text()
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_walkthrough_runs(shared_data: Path, tmp_path: Path) -> None:
+    if not (shared_data / "specimens" / "primate-molars" / "labels.csv").is_file():
+        pytest.skip("primate molars absent")
+    entry = f"{sys.executable} -c 'import sys; from api.cli import main; main(sys.argv[1:])'"
+    script = "\n".join(blocks(DOC.read_text())).replace(
+        "M=../shared/data/", f"M={shared_data}/")
+    lines = [ln for ln in script.splitlines() if ln.strip()]
+    prelude = f"set -euo pipefail\nshapelib() {{ {entry} \"$@\"; }}\n"
+    res = subprocess.run(["bash", "-c", prelude + "\n".join(lines)], cwd=tmp_path,
+                         capture_output=True, text=True, env={"PYTHONPATH": str(REPO),
+                                                              "PATH": "/usr/bin:/bin"},
+                         timeout=1800)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "59 stored, 0 already stored, 0 failed" in res.stdout
+    assert "match  max param diff" in res.stdout and "ok: 59 specimens" in res.stdout
+    # the stored Mirza file finds itself first, at distance 0
+    assert re.search(r"^\s+1\s+0\s+fit \d+ .*\[Mirza\]$", res.stdout, re.M), res.stdout
