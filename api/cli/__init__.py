@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import click
 
-from . import bench_cmds, db_cmds, fit_cmds, serve_cmds  # noqa: F401  (register commands)
+from . import bench_cmds, catalog_cmds, db_cmds, fit_cmds, serve_cmds  # noqa: F401  (register commands)
 from .common import cli, main
 
 __all__ = ["cli", "click", "main"]
