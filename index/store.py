@@ -18,11 +18,11 @@ from sqlalchemy import CursorResult, bindparam, insert, select
 from sqlalchemy.exc import ArgumentError, DatabaseError, IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
-from . import catalog, exchange, executors, maintenance, query
+from . import catalog, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
-from .errors import BadRequest, Conflict, StoreError
+from .errors import BadRequest, Conflict, NotFound, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
@@ -48,22 +48,35 @@ _KEYS_OF_SCAN = select(Experiment.dedup_key, Experiment.id).where(
 _SPACE_DIM = select(IndexState.dim).where(IndexState.space == bindparam("space"))
 
 
-def expand_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+def expand_paths(paths: Iterable[str | os.PathLike[str]], *,
+                 strict: bool = False) -> list[Path]:
     """Files named by ``paths``: files as given, directories recursively, globs expanded.
 
     A name that matches nothing is kept (and reported as failed when it is loaded).
+
+    Raises
+    ------
+    BadRequest
+        ``strict`` and a directory holds no shape file or a glob matches no file.
     """
     out: list[Path] = []
     for raw in paths:
         s = os.fspath(raw)
         p = Path(s)
         if p.is_dir():
-            out += sorted(q for q in p.rglob("*") if q.is_file()
-                          and q.suffix.lower() in SCAN_SUFFIXES and not _hidden(q.relative_to(p)))
+            found = sorted(q for q in p.rglob("*") if q.is_file()
+                           and q.suffix.lower() in SCAN_SUFFIXES
+                           and not _hidden(q.relative_to(p)))
+            if strict and not found:
+                raise BadRequest(f"directory {s} holds no shape file "
+                                 f"({', '.join(SCAN_SUFFIXES)})")
         elif not p.exists() and glob.has_magic(s):
-            out += sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
+            found = sorted(Path(q) for q in glob.glob(s, recursive=True) if Path(q).is_file())
+            if strict and not found:
+                raise BadRequest(f"no file matches {s!r}")
         else:
-            out.append(p)
+            found = [p]
+        out += found
     seen: set[Path] = set()
     return [p for p in out if not (p in seen or seen.add(p))]  # type: ignore[func-returns-value]
 
@@ -84,12 +97,15 @@ class ShapeDB:
         ``shapelib``; tests pass a fake).
     settings : StoreSettings, optional
         Ready settings (then ``url`` and ``index_dir`` are ignored).
+    create : bool
+        Create a missing SQLite file (default); ``False`` raises :class:`NotFound` instead
+        (read-only uses, so that a mistyped path is an error, not a new empty database).
     """
 
     def __init__(
         self, url: str | os.PathLike[str] | None = None, *,
         index_dir: str | os.PathLike[str] | None = None, upgrade: bool | None = None,
-        core: str | None = None, settings: StoreSettings | None = None,
+        core: str | None = None, settings: StoreSettings | None = None, create: bool = True,
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
@@ -98,6 +114,8 @@ class ShapeDB:
         path = self.settings.sqlite_path
         if path is not None and not path.parent.is_dir():
             raise BadRequest(f"directory of database {path} does not exist")
+        if path is not None and not create and not path.is_file():
+            raise NotFound(f"no database at {path}")
         self.core = core or self.settings.core
         try:
             self.engine = make_engine(self.settings.url,
@@ -146,6 +164,8 @@ class ShapeDB:
         jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
         progress: ProgressFn | None = None, executor: str = "local",
         scheduler: str | None = None, space: str | None = None,
+        labels: Sequence[str | None] | None = None,
+        metas: Sequence[dict[str, Any] | None] | None = None,
     ) -> dict[str, Any]:
         """Fit and store files; idempotent; a bad file is reported and the rest goes on.
 
@@ -155,6 +175,10 @@ class ShapeDB:
             Files, directories (recursive) or glob patterns.
         label, meta : optional
             Label and free metadata of new specimens (named by file stem unless ``names``).
+        labels, metas : sequence, optional
+            Per-file label and metadata, one per file ``paths`` expands to (as ``names``;
+            :func:`index.labels.labels_for` builds them from a CSV, the parent folder or
+            the file stem); an entry ``None`` falls back to ``label`` / ``meta``.
         models : sequence of str, optional
             Models to fit (default: ``superquadric`` for 3D, ``superellipse`` for 2D).
         seed : int
@@ -188,19 +212,25 @@ class ShapeDB:
             full; the fits are stored regardless); each item has ``path``, ``name``,
             ``status`` (stored/exists/failed), ``fit_ids`` and ``error``.
         """
+        from . import executors  # on use, as the other services the read commands never need
+
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
         if executor == "local":
             executors.check_main_process(jobs)
-        files = expand_paths(paths)
-        if names is not None and len(names) != len(files):
-            raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
+        files = expand_paths(paths, strict=True)
+        for what, seq in (("names", names), ("labels", labels), ("metas", metas)):
+            if seq is not None and len(seq) != len(files):
+                raise BadRequest(f"{what} has {len(seq)} entries for {len(files)} files")
         self._check_space(space)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
                           url=self.settings.url, space=space) for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
-        return self._run(tasks, item_names, label=label, meta=meta, jobs=jobs,
+        item_labels = [label if lb is None else lb for lb in labels or [None] * len(files)]
+        item_metas = [meta if m is None else {**(meta or {}), **m}
+                      for m in metas or [None] * len(files)]
+        return self._run(tasks, item_names, labels=item_labels, metas=item_metas, jobs=jobs,
                          save_every=save_every, progress=progress, executor=executor,
                          scheduler=scheduler)
 
@@ -229,7 +259,7 @@ class ShapeDB:
         task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
                         options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
                         points=arr, info=inf, space=space)
-        rep = self._run([task], [name], label=label, meta=meta, jobs=1, save_every=1,
+        rep = self._run([task], [name], labels=[label], metas=[meta], jobs=1, save_every=1,
                         progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
@@ -256,15 +286,19 @@ class ShapeDB:
         if jobs < 1:
             raise BadRequest(f"jobs must be >= 1, got {jobs}")
 
-    def _run(self, tasks: list[FileTask], names: list[str], *, label: str | None,
-             meta: dict[str, Any] | None, jobs: int, save_every: int,
+    def _run(self, tasks: list[FileTask], names: list[str], *, labels: list[str | None],
+             metas: list[dict[str, Any] | None], jobs: int, save_every: int,
              progress: ProgressFn | None, executor: str = "local",
              scheduler: str | None = None) -> dict[str, Any]:
+        from . import executors
+
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
-        for prep, name in executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
-                                             executor=executor, scheduler=scheduler):
+        stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
+                                    executor=executor, scheduler=scheduler)
+        # ``prepared`` yields in input order, so labels and metadata pair up by position
+        for (prep, name), label, meta in zip(stream, labels, metas, strict=True):
             item = self._store(prep, name=name, label=label, meta=meta)
             items.append(item)
             if item["status"] == "stored":
@@ -373,20 +407,48 @@ class ShapeDB:
 
     def rerun(self, *, fit_id: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""
+        from . import maintenance
+
         return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
         """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""
+        from . import maintenance
+
         return maintenance.check(self, deep=deep)
 
     def reindex(self, *, space: str | None = None, index_type: str | None = None,
                 options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
         """Rebuild indexes from SQL (optionally switching type); reports recall vs exact."""
+        from . import maintenance
+
         return maintenance.reindex(self, space=space, index_type=index_type, options=options)
+
+    def set_label(self, *, label: str | None, specimen_id: int | None = None,
+                  name: str | None = None) -> dict[str, Any]:
+        """Relabel a specimen (by id or name); see :func:`index.labels.set_label`."""
+        from . import labels
+
+        return labels.set_label(self, label=label, specimen_id=specimen_id, name=name)
+
+    def find_specimen(self, key: str | int) -> int:
+        """Id of the specimen ``key`` names: an id, or else a name (see
+        :func:`index.labels.find_specimen`)."""
+        from . import labels
+
+        return labels.find_specimen(self, key)
+
+    def delete_fit(self, fit_id: int) -> dict[str, Any]:
+        """Delete one fit (with its reruns) and its vector; the specimen and scan stay."""
+        from . import maintenance
+
+        return maintenance.delete_fit(self, fit_id=fit_id)
 
     def delete_specimen(self, *, specimen_id: int | None = None,
                         name: str | None = None) -> dict[str, Any]:
         """Delete a specimen with its scans, fits and vectors."""
+        from . import maintenance
+
         return maintenance.delete_specimen(self, specimen_id=specimen_id, name=name)
 
     def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
@@ -445,10 +507,14 @@ class ShapeDB:
 
     def export(self, path: str | os.PathLike[str], *, label: str | None = None) -> dict[str, Any]:
         """Write specimens, scans (points) and fits as JSON lines; see :mod:`index.exchange`."""
+        from . import exchange
+
         return exchange.export(self, path=path, label=label)
 
     def import_(self, path: str | os.PathLike[str]) -> dict[str, Any]:
         """Read an export; all lines are validated before anything is written."""
+        from . import exchange
+
         return exchange.import_(self, path=path)
 
 

@@ -10,16 +10,19 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from index import ShapeDB, StoreError
-from index.migrate import current_revision, head_revision
+from index import StoreError
 
 from .common import clean_errors, cli, emit_json, register_clean_error
 
 register_clean_error(StoreError)
+
+if TYPE_CHECKING:
+    from index import ShapeDB
 
 _F = Callable[..., Any]
 
@@ -39,8 +42,44 @@ def _db_options(fn: _F) -> _F:
     return fn
 
 
-def _open(db_path: str | None, index_dir: str | None, **kw: Any) -> ShapeDB:
-    return ShapeDB(db_path, index_dir=index_dir, **kw)
+def _open(db_path: str | None, index_dir: str | None, *, create: bool = False,
+          **kw: Any) -> ShapeDB:
+    """The store; only writing commands pass ``create=True`` (a read of a missing SQLite file
+    is one ``Error: no database at PATH`` line, never a new empty database)."""
+    from index import ShapeDB  # on use: the store loads SQLAlchemy's ORM and numpy
+
+    return ShapeDB(db_path, index_dir=index_dir, create=create, **kw)
+
+
+def _new_files(db_path: str | None, index_dir: str | None) -> list[Path]:
+    """The SQLite file, its WAL side files and the index directory that do not exist yet
+    (what a first write creates); empty for server databases and unparsable URLs."""
+    from sqlalchemy.exc import ArgumentError
+
+    from index import load_settings
+
+    try:
+        settings = load_settings(db_path, index_dir=index_dir)
+        path = settings.sqlite_path
+    except (ArgumentError, ValueError):  # ShapeDB reports the bad URL
+        return []
+    if path is None:
+        return []
+    cands = [path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")]
+    if settings.index_dir is not None:
+        cands.append(settings.index_dir)
+    return [p for p in cands if not p.exists()] if not path.exists() else []
+
+
+def _remove_new(paths: list[Path]) -> None:
+    """Remove what a failed first write created (the database had nothing before)."""
+    import shutil
+
+    for p in paths:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def _pairs(values: tuple[str, ...], what: str, *, parse_json: bool = False) -> dict[str, Any]:
@@ -72,6 +111,12 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @cli.command()
 @click.argument("paths", nargs=-1, required=True)
 @click.option("--label", default=None, help="Label of new specimens.")
+@click.option("--labels", "labels_csv", type=click.Path(dir_okay=False, exists=True),
+              default=None, metavar="CSV",
+              help="Per-file labels: a CSV with columns file,label (file relative to the "
+                   "CSV's folder); other columns become metadata.")
+@click.option("--label-from", type=click.Choice(["parent", "stem"]), default=None,
+              help="Label each file by its folder's name or its file name (the CSV wins).")
 @click.option("--meta", multiple=True, metavar="KEY=VALUE", help="Metadata of new specimens.")
 @click.option("--model", "models", multiple=True, help="Model(s) to fit (default by dimension).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
@@ -90,40 +135,33 @@ def _fmt(x: Any, nd: int = 4) -> str:
               show_default=True, help="Surface samples drawn from meshes.")
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Extra fit option (value parsed as JSON when it can be).")
+@click.option("--space", default=None, metavar="SPACE",
+              help="Signature space to store (default: the fit's own; `shapelib spaces` "
+                   "lists them), e.g. superquadric-3d-v2 for real scans.")
 @_db_options
 @clean_errors
-def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
-           models: tuple[str, ...], jobs: int, executor: str, scheduler: str | None,
-           seed: int, n_samples: int, options: tuple[str, ...], db_path: str | None,
-           index_dir: str | None, as_json: bool) -> None:
+def ingest(paths: tuple[str, ...], label: str | None, labels_csv: str | None,
+           label_from: str | None, meta: tuple[str, ...], models: tuple[str, ...],
+           jobs: int, executor: str, scheduler: str | None,
+           seed: int, n_samples: int, options: tuple[str, ...], space: str | None,
+           db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Fit and store files, directories or globs (idempotent; bad files are reported)."""
     if scheduler is not None and executor != "dask":
         raise click.UsageError("--scheduler needs --executor dask")
     meta_d = _pairs(meta, "--meta")
     opts = _pairs(options, "--option", parse_json=True)
-    with _open(db_path, index_dir) as db:
-        files = None
-        progress = None
-        bar = None
-        if not as_json and sys.stderr.isatty():
-            from rich.progress import Progress
-
-            from index import expand_paths
-
-            files = expand_paths(paths)
-            bar = Progress(transient=True)
-            task = bar.add_task("ingest", total=len(files))
-            bar.start()
-
-            def progress(item: dict[str, Any]) -> None:
-                bar.update(task, advance=1, description=str(item["name"]))
-        try:
-            rep = db.ingest(list(paths), label=label, meta=meta_d, models=models or None,
-                            seed=seed, options=opts, n_samples=n_samples, jobs=jobs,
-                            progress=progress, executor=executor, scheduler=scheduler)
-        finally:
-            if bar is not None:
-                bar.stop()
+    new = _new_files(db_path, index_dir)
+    try:
+        rep = _ingest(paths, db_path=db_path, index_dir=index_dir, as_json=as_json,
+                      labels_csv=labels_csv, label_from=label_from, label=label,
+                      meta=meta_d, models=models or None, seed=seed,
+                      options=opts, n_samples=n_samples, jobs=jobs, executor=executor,
+                      scheduler=scheduler, space=space)
+    except BaseException:
+        _remove_new(new)
+        raise
+    if rep["stored"] == 0 and rep["exists"] == 0:
+        _remove_new(new)
     if as_json:
         emit_json(rep)
     else:
@@ -140,13 +178,50 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
               + (" ..." if len(bad) > 5 else ""))
 
 
+def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | None,
+            as_json: bool, labels_csv: str | None, label_from: str | None,
+            **kwargs: Any) -> dict[str, Any]:
+    """``ShapeDB.ingest`` with per-file labels and a progress bar on an interactive
+    terminal."""
+    from index import expand_paths
+
+    inputs: list[Any] = list(paths)
+    if labels_csv is not None or label_from is not None:
+        from index.labels import labels_for
+
+        files = expand_paths(paths, strict=True)
+        kwargs["labels"], kwargs["metas"] = labels_for(files, labels_csv=labels_csv,
+                                                       label_from=label_from)
+        inputs = [str(f) for f in files]
+    with _open(db_path, index_dir, create=True) as db:
+        progress = None
+        bar = None
+        if not as_json and sys.stderr.isatty():
+            from rich.progress import Progress
+
+            files = expand_paths(paths, strict=True)
+            bar = Progress(transient=True)
+            task = bar.add_task("ingest", total=len(files))
+            bar.start()
+
+            def progress(item: dict[str, Any]) -> None:
+                bar.update(task, advance=1, description=str(item["name"]))
+        try:
+            return db.ingest(inputs, progress=progress, **kwargs)
+        finally:
+            if bar is not None:
+                bar.stop()
+
+
 # -- query --------------------------------------------------------------------------------------
 @cli.command()
 @click.argument("file", required=False, type=click.Path(dir_okay=False))
 @click.option("--fit", "fit_id", type=int, default=None, help="Query with a stored fit.")
 @click.option("-k", type=click.IntRange(min=1), default=5, show_default=True,
               help="Number of results.")
-@click.option("--space", default=None, help="Signature space (default: the largest).")
+@click.option("--space", default=None,
+              help="Signature space to search (default: the one with most fits of the "
+                   "query's dimension; `shapelib spaces` lists them).")
 @click.option("--label", default=None, help="Only specimens with this label.")
 @click.option("--where", multiple=True, metavar="KEY=VALUE", help="Only matching metadata.")
 @click.option("--all-fits", "all_fits", is_flag=True,
@@ -257,13 +332,35 @@ def specimens(label: str | None, after: int | None, limit: int, db_path: str | N
 
 
 @cli.command()
-@click.argument("fit_id", type=int)
+@click.argument("specimen", required=False)
+@click.option("--fit", "fit_id", type=int, default=None, help="Show this fit instead.")
 @_db_options
 @clean_errors
-def show(fit_id: int, db_path: str | None, index_dir: str | None, as_json: bool) -> None:
-    """Show everything about one fit, provenance included."""
+def show(specimen: str | None, fit_id: int | None, db_path: str | None, index_dir: str | None,
+         as_json: bool) -> None:
+    """Show a specimen (id or name) with its scans and fits, or one fit (--fit ID) with
+    everything about it, provenance included."""
+    if (specimen is None) == (fit_id is None):
+        raise click.UsageError("give SPECIMEN (id or name) or --fit ID (one of them)")
     with _open(db_path, index_dir) as db:
-        d = db.get_fit(fit_id)
+        if fit_id is None:
+            assert specimen is not None
+            sp = db.get_specimen(db.find_specimen(specimen))
+        else:
+            d = db.get_fit(fit_id)
+    if fit_id is None:
+        if as_json:
+            emit_json(sp)
+            return
+        click.echo(f"specimen {sp['id']} {sp['name']} [{sp['label'] or '-'}] "
+                   f"{json.dumps(sp['meta'])}")
+        for sc in sp["scans"]:
+            click.echo(f"  scan {sc['id']}: {sc['source_name']} ({sc['source_format']}), "
+                       f"{sc['n_points']}x{sc['dim']} points")
+        for f in sp["fits"]:
+            click.echo(f"  fit {f['fit_id']}: {f['model']}  eof {_fmt(f['eof'])}  "
+                       f"{f['status']}  {f.get('signature_space') or ''}".rstrip())
+        return
     if as_json:
         emit_json(d)
         return
@@ -352,20 +449,29 @@ def reindex(space: str | None, index_type: str | None, options: tuple[str, ...],
 
 
 @cli.command()
-@click.argument("specimen")
+@click.argument("specimen", required=False)
 @click.option("--name", "by_name", is_flag=True, help="SPECIMEN is a name even if numeric.")
+@click.option("--fit", "fit_id", type=int, default=None,
+              help="Delete only this fit (and its reruns); the specimen stays.")
 @_db_options
 @clean_errors
-def delete(specimen: str, by_name: bool, db_path: str | None, index_dir: str | None,
-           as_json: bool) -> None:
-    """Delete a specimen (id or name) with its scans, fits and vectors."""
+def delete(specimen: str | None, by_name: bool, fit_id: int | None, db_path: str | None,
+           index_dir: str | None, as_json: bool) -> None:
+    """Delete a specimen (id or name) with its scans, fits and vectors, or one fit (--fit)."""
+    if (specimen is None) == (fit_id is None):
+        raise click.UsageError("give SPECIMEN (id or name) or --fit ID (one of them)")
     with _open(db_path, index_dir) as db:
-        if specimen.isdigit() and not by_name:
-            rep = db.delete_specimen(specimen_id=int(specimen))
-        else:
+        if fit_id is not None:
+            rep = db.delete_fit(fit_id)
+        elif by_name:
             rep = db.delete_specimen(name=specimen)
+        else:
+            assert specimen is not None
+            rep = db.delete_specimen(specimen_id=db.find_specimen(specimen))
     if as_json:
         emit_json(rep)
+    elif fit_id is not None:
+        click.echo(f"deleted fit {fit_id} ({rep['fits']} fits with its reruns)")
     else:
         click.echo(f"deleted specimen {rep['name']} ({rep['scans']} scans, {rep['fits']} fits)")
 
@@ -398,8 +504,15 @@ def import_cmd(path: str, db_path: str | None, index_dir: str | None, as_json: b
     Exported ids are kept where they are free (all of them in an empty database); the ids
     that had to change are printed (old -> new) and stored in the imported_ids table.
     """
-    with _open(db_path, index_dir) as db:
-        rep = db.import_(path)
+    new = _new_files(db_path, index_dir)
+    try:
+        with _open(db_path, index_dir, create=True) as db:
+            rep = db.import_(path)
+    except BaseException:
+        _remove_new(new)
+        raise
+    if rep["specimens"] == 0 and rep["skipped"] == 0:
+        _remove_new(new)
     if as_json:
         emit_json(rep)
         return
@@ -425,7 +538,9 @@ def db() -> None:
 @clean_errors
 def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Migrate the database schema to the newest revision."""
-    with _open(db_path, index_dir, upgrade=True) as store:
+    from index.migrate import head_revision
+
+    with _open(db_path, index_dir, create=True, upgrade=True) as store:
         rev = store.revision
         url = store.settings.url
     if as_json:
@@ -440,6 +555,7 @@ def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
 def current(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Show the schema revision of the database (without migrating it)."""
     from index.db import make_engine
+    from index.migrate import current_revision, head_revision
     from index.settings import load_settings
 
     settings = load_settings(db_path, index_dir=index_dir)

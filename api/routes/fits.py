@@ -12,13 +12,15 @@ from starlette.concurrency import run_in_threadpool
 from .. import geometry
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, WriteAuth
 from ..errors import error_body
+from ..schemas import ERRORS, FitGeometry, FitPublic, FitsPage, Rerun
 
 router = APIRouter(prefix="/fits", tags=["fits"])
 
 FitId = Annotated[int, Path(ge=1, le=MAX_INT, description="Fit (experiment) id")]
 
 
-@router.get("", dependencies=ReadAuth, summary="List fits (keyset pagination)")
+@router.get("", dependencies=ReadAuth, summary="List fits (keyset pagination)",
+            response_model=FitsPage, response_model_exclude_unset=True, responses=ERRORS)
 async def list_fits(
     svc: ServicesDep,
     after: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
@@ -38,7 +40,8 @@ async def list_fits(
 
 
 @router.get("/{fit_id}", dependencies=ReadAuth,
-            summary="One fit: parameters, signature and provenance")
+            summary="One fit: parameters, signature and provenance",
+            response_model=FitPublic, response_model_exclude_unset=True, responses=ERRORS)
 async def get_fit(svc: ServicesDep, fit_id: FitId) -> dict[str, Any]:
     return await run_in_threadpool(svc.library.get_fit, fit_id)
 
@@ -50,7 +53,7 @@ def _params(svc: Services, fit_id: int) -> tuple[dict[str, Any], Any]:
 
 @router.get("/{fit_id}/mesh", dependencies=ReadAuth, summary="The fitted model as a mesh file",
             response_class=Response,
-            responses={200: {"content": {"application/octet-stream": {}}}})
+            responses={200: {"content": {"application/octet-stream": {}}}, **ERRORS})
 async def get_mesh(
     svc: ServicesDep, fit_id: FitId,
     format: Annotated[Literal["ply", "obj", "stl", "glb"], Query()] = "ply",
@@ -67,7 +70,7 @@ async def get_mesh(
 
 
 @router.get("/{fit_id}/plot.png", dependencies=ReadAuth, summary="PNG plot of the fit",
-            response_class=Response, responses={200: {"content": {"image/png": {}}}})
+            response_class=Response, responses={200: {"content": {"image/png": {}}}, **ERRORS})
 async def get_plot(
     svc: ServicesDep, fit_id: FitId,
     kind: Annotated[Literal["fit", "controls", "history"], Query()] = "fit",
@@ -90,7 +93,7 @@ async def get_plot(
 
 
 @router.get("/{fit_id}/thumb.svg", dependencies=ReadAuth, summary="Small SVG rendering",
-            response_class=Response, responses={200: {"content": {"image/svg+xml": {}}}})
+            response_class=Response, responses={200: {"content": {"image/svg+xml": {}}}, **ERRORS})
 async def get_thumb(svc: ServicesDep, fit_id: FitId,
                     size: Annotated[int, Query(ge=16, le=512)] = 96) -> Response:
     key = ("thumb", fit_id, size)
@@ -105,7 +108,8 @@ async def get_thumb(svc: ServicesDep, fit_id: FitId,
 
 
 @router.get("/{fit_id}/geometry", dependencies=ReadAuth,
-            summary="Model geometry, exponent splines and a subsample of the data, as JSON")
+            summary="Model geometry, exponent splines and a subsample of the data, as JSON",
+            response_model=FitGeometry, response_model_exclude_unset=True, responses=ERRORS)
 async def get_geometry(
     svc: ServicesDep, fit_id: FitId,
     resolution: Annotated[int, Query(ge=4, le=128)] = 32,
@@ -127,8 +131,10 @@ async def get_geometry(
 
 @router.post("/{fit_id}/rerun", dependencies=WriteAuth,
              summary="Re-execute a stored fit from its stored points and resolved recipe",
-             responses={409: {"description": "strict=true and the rerun does not match: the "
-                                             "error body with the report under \"rerun\""}})
+             response_model=Rerun, response_model_exclude_unset=True,
+             responses={**ERRORS, 409: {"description": "strict=true and the rerun does not "
+                                              "match: the error body with the report under "
+                                              "\"rerun\""}})
 async def rerun(
     svc: ServicesDep, fit_id: FitId,
     strict: Annotated[bool, Query(description="Answer 409 (with the report) when the rerun "

@@ -14,6 +14,7 @@ from index.records import params_dict, signature_in
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
 from ..responses import FastJSONResponse
+from ..schemas import ERRORS, SearchResults
 
 router = APIRouter(prefix="/search", tags=["search"])
 
@@ -30,7 +31,8 @@ def _decorate(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return results
 
 
-@router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit")
+@router.get("", dependencies=ReadAuth, summary="Specimens most similar to a stored fit",
+            response_model=SearchResults, response_model_exclude_unset=True, responses=ERRORS)
 async def search_by_fit(
     svc: ServicesDep,
     fit_id: Annotated[int, Query(ge=1, le=MAX_INT, description="Query with this stored fit")],
@@ -85,13 +87,16 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             "results": _decorate(results)}
 
 
-@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file")
+@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file",
+             response_model=SearchResults, response_model_exclude_unset=True, responses=ERRORS)
 async def search_by_file(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],
     k: Annotated[int, Form(ge=1, le=K_MAX)] = 10,
     label: Annotated[str | None, Form(max_length=LABEL_MAX)] = None,
-    space: Annotated[str | None, Form(max_length=64)] = None,
+    space: Annotated[str | None, Form(max_length=64, description="Signature space to search "
+                                      "(default: the one with most fits of the file's "
+                                      "dimension; GET /spaces)")] = None,
     all_fits: Annotated[bool, Form(description=ALL_FITS_HELP)] = False,
 ) -> dict[str, Any]:
     """The file is fitted with the configuration of the stored fits (nothing is stored);

@@ -7,11 +7,21 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Path, Query, UploadFile
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
 from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points
 from ..errors import Invalid
+from ..schemas import (
+    ERRORS,
+    JobAccepted,
+    LabelChanged,
+    SpecimenDeleted,
+    SpecimenPublic,
+    SpecimensPage,
+    Stored,
+)
 
 router = APIRouter(prefix="/specimens", tags=["specimens"])
 
@@ -27,9 +37,12 @@ def job_accepted(job_id: str) -> JSONResponse:
 
 @router.post("", dependencies=WriteAuth, status_code=201,
              summary="Upload a scan: fit it and store the specimen",
-             responses={200: {"description": "The same scan and fit were already stored"},
+             response_model=Stored, response_model_exclude_unset=True,
+             responses={200: {"description": "The same scan and fit were already stored",
+                              "model": Stored},
                         202: {"description": "Queued as a background job (large or extended "
-                                             "fits); poll GET /jobs/{job_id}"}})
+                                             "fits); poll GET /jobs/{job_id}",
+                              "model": JobAccepted}, **ERRORS})
 async def create_specimen(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh (ply, obj, stl, off, glb) or point "
@@ -44,10 +57,13 @@ async def create_specimen(
     seed: Annotated[int, Form(ge=0, le=MAX_INT)] = 0,
     options: Annotated[str | None, Form(description="JSON object of extra fit options")] = None,
     background: Annotated[bool, Form(description="Always fit in a background job")] = False,
+    space: Annotated[str | None, Form(max_length=64, description="Signature space to store "
+                                      "(default: the fit's own; GET /spaces)")] = None,
 ) -> Any:
     """Fit the uploaded file and store it: 201 with ``specimen_id`` and ``fit_id``, or 202 with
     a ``job_id`` for large or extended fits.  A rejected upload stores nothing."""
     meta_d = fitting.parse_json_object(meta, "meta")
+    chosen_space = fitting.check_space(space)
     req = fitting.fit_request(model=model, control_points=control_points, seed=seed,
                               options=options)
     s = svc.settings
@@ -57,7 +73,7 @@ async def create_specimen(
     if not spec_name:
         raise Invalid("name: give a specimen name (the file name has none)")
     req.update(name=spec_name, label=label or None, meta=meta_d, filename=filename,
-               info=info)
+               info=info, space=chosen_space)
     await run_in_threadpool(fitting.check_points_for_fit, points, req)
     if background or req["model"] == "extended" or len(points) > s.sync_max_points:
         return job_accepted(svc.jobs.submit("ingest", points, req))
@@ -65,7 +81,8 @@ async def create_specimen(
     return JSONResponse(out, status_code=201 if out["status"] == "stored" else 200)
 
 
-@router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)")
+@router.get("", dependencies=ReadAuth, summary="List specimens (keyset pagination)",
+            response_model=SpecimensPage, response_model_exclude_unset=True, responses=ERRORS)
 async def list_specimens(
     svc: ServicesDep,
     after: Annotated[int | None, Query(
@@ -83,13 +100,32 @@ async def list_specimens(
             + (f"&label={label}" if label else "")}
 
 
-@router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits")
+@router.get("/{specimen_id}", dependencies=ReadAuth, summary="One specimen with its fits",
+            response_model=SpecimenPublic, response_model_exclude_unset=True, responses=ERRORS)
 async def get_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
     return await run_in_threadpool(svc.library.get_specimen, specimen_id)
 
 
+class LabelUpdate(BaseModel):
+    """Body of ``PATCH /specimens/{specimen_id}``."""
+
+    model_config = ConfigDict(extra="forbid")
+    label: str | None = Field(min_length=1, max_length=255,
+                              description="The new label; null removes it")
+
+
+@router.patch("/{specimen_id}", dependencies=WriteAuth, summary="Relabel a specimen",
+              response_model=LabelChanged, response_model_exclude_unset=True, responses=ERRORS)
+async def patch_specimen(svc: ServicesDep, specimen_id: SpecimenId,
+                         body: LabelUpdate) -> dict[str, Any]:
+    """``{"specimen_id", "name", "label", "previous"}``; searches filtered by label see the
+    new label at once."""
+    return await run_in_threadpool(svc.library.set_label, specimen_id, body.label)
+
+
 @router.delete("/{specimen_id}", dependencies=WriteAuth,
-               summary="Delete a specimen with its scans, fits and index vectors")
+               summary="Delete a specimen with its scans, fits and index vectors",
+               response_model=SpecimenDeleted, response_model_exclude_unset=True, responses=ERRORS)
 async def delete_specimen(svc: ServicesDep, specimen_id: SpecimenId) -> dict[str, Any]:
     out = await run_in_threadpool(svc.library.delete_specimen, specimen_id)
     ids = set(out.get("fit_ids", []))

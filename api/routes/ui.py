@@ -52,6 +52,7 @@ def _index_html() -> str:
 
 @router.get("/")
 def root() -> RedirectResponse:
+    """Redirect to the web interface."""
     return RedirectResponse("/ui", status_code=307)
 
 
@@ -63,6 +64,7 @@ def ui() -> HTMLResponse:
 
 @router.get("/vendor/plotly.min.js")
 def plotly_route() -> Response:
+    """Plotly for the web interface, from the installed plotly package."""
     p = plotly_js()
     if p is None:
         raise NotFound("plotly.min.js not found: install the plotly Python package")
@@ -79,6 +81,24 @@ def docs(request: Request) -> HTMLResponse:
                                swagger_js_url="/docs/assets/swagger-ui-bundle.js",
                                swagger_css_url="/docs/assets/swagger-ui.css",
                                swagger_favicon_url="/static/favicon.svg")
+
+
+#: ReDoc's standalone bundle (no Python package ships it); offline, the page falls back to
+#: the plain route list.
+REDOC_JS = "https://cdn.jsdelivr.net/npm/redoc@2/bundles/redoc.standalone.js"
+
+
+@router.get("/redoc")
+def redoc() -> HTMLResponse:
+    """ReDoc reference of the OpenAPI schema (the plain route list when ReDoc cannot load)."""
+    body = ("<!doctype html><html><head><meta charset='utf-8'><title>shapelib API (ReDoc)"
+            "</title><meta name='viewport' content='width=device-width, initial-scale=1'>"
+            "<link rel='icon' href='/static/favicon.svg'></head><body>"
+            "<noscript>ReDoc needs JavaScript: see <a href='/docs/routes'>the route list"
+            "</a>.</noscript><redoc spec-url='/openapi.json'></redoc>"
+            f"<script src='{REDOC_JS}' onerror=\"location.replace('/docs/routes')\">"
+            "</script></body></html>")
+    return HTMLResponse(body)
 
 
 @router.get("/docs/routes")
