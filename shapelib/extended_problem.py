@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from . import _kernels
-from .contour import FOOT_GRID, FOOT_STEPS, orthogonal_residuals
+from .contour import FOOT_GRID, FOOT_STEPS, grid_table, orthogonal_residuals
 from .defaults import EXT, TOL
 from .eof import EOF_NAMES, KernelArrays, check_eof, eof3_scale
 from .errors import InvalidParameterError
@@ -111,7 +111,7 @@ class ExtendedProblem(KernelArrays):
     @cached_property
     def kernel_spec(self) -> tuple:
         """The ``ext`` tuple of :mod:`shapelib._kernels.extended`: spline maps, exponent floor,
-        foot-search grid and steps."""
+        foot-search grid table and steps."""
         splines = ([latitude_spline(self.counts[0]), longitude_spline(self.counts[1])]
                    if self.dim == 3 else [longitude_spline(self.counts[0])])
         # writable copies (the cached maps are read-only): one kernel signature
@@ -120,7 +120,9 @@ class ExtendedProblem(KernelArrays):
                 for s in splines]
         if len(maps) == 1:
             maps.append(np.zeros((1, 1)))
-        return (maps[0], maps[1], float(EPS_FLOOR), int(FOOT_GRID), int(FOOT_STEPS))
+        table = (np.array(grid_table(FOOT_GRID)) if self.eof == "orthogonal"
+                 else np.zeros((4, 1)))
+        return (maps[0], maps[1], float(EPS_FLOOR), table, int(FOOT_STEPS))
 
     @property
     def n(self) -> int:
