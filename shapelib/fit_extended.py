@@ -409,9 +409,9 @@ def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
     orthogonal distance for an orthogonal fit, else the radial one)."""
     from .fit_em import mixture_weights
 
-    if eof == "orthogonal":
-        d = orthogonal_residuals(model.to_object(xn), model.size, model.controls,
-                                 derivatives=False).r
+    if eof == "orthogonal":  # the compiled foot search when enabled (numpy otherwise)
+        prob = ExtendedProblem(x=xn, eof=eof, counts=(len(model.controls),))
+        d = prob.residuals(prob.pack(model))
     else:
         d = model.radial_distance(xn)
     sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)
