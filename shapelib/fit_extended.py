@@ -37,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from ._threads import single_threaded_blas
-from .contour import orthogonal_residuals
 from .defaults import EXT, TOL, ExtendedDefaults
 from .errors import InvalidParameterError
 from .extended import ExtendedParams
@@ -288,8 +287,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "residual_profile_version": 1,
     }
     if dim == 2:  # RMS distance to the nearest curve point, world units
-        od = orthogonal_residuals(best.to_object(x), best.size, best.controls,
-                                  derivatives=False).r
+        od = _orthogonal_distances(best, x)
         metrics["rms_orthogonal"] = (float(np.sqrt(np.mean(od[inl] ** 2))) if inl.any()
                                      else float("nan"))
     w_ro = np.array(weights, copy=True)
@@ -403,15 +401,21 @@ def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, 
     return prob.unpack(th), k, ok, msg
 
 
+def _orthogonal_distances(model: ExtendedParams, x: np.ndarray) -> np.ndarray:
+    """Signed distances (N,) of points ``x`` (N, 2) to the nearest point of a 2D model, by
+    the compiled foot search when the kernels are enabled (else :mod:`shapelib.contour`)."""
+    prob = ExtendedProblem(x=x, eof="orthogonal", counts=(len(model.controls),))
+    return prob.residuals(prob.pack(model))
+
+
 def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
                 eof: str = "eof2") -> np.ndarray:
     """One EM update of the inlier probabilities from the current model's residuals (the
     orthogonal distance for an orthogonal fit, else the radial one)."""
     from .fit_em import mixture_weights
 
-    if eof == "orthogonal":  # the compiled foot search when enabled (numpy otherwise)
-        prob = ExtendedProblem(x=xn, eof=eof, counts=(len(model.controls),))
-        d = prob.residuals(prob.pack(model))
+    if eof == "orthogonal":
+        d = _orthogonal_distances(model, xn)
     else:
         d = model.radial_distance(xn)
     sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)

@@ -39,11 +39,11 @@ def _curve(t, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
     lg, sx = logaddexp_libm(ca, cb)
     sy = 1.0 - sx
     dlng_de = 0.5 * (sx * ca + sy * cb - lg)
-    sgc = 1.0 if cs > 0 else (-1.0 if cs < 0 else 0.0)
-    sgs = 1.0 if sn > 0 else (-1.0 if sn < 0 else 0.0)
-    # sx tan t and sy cot t without dividing by a vanishing cosine or sine (2 / e > 1)
-    sx_tan = math.exp(ca - lg - lc) * sgc * sn
-    sy_cot = math.exp(cb - lg - ls) * sgs * cs
+    # sx tan t and sy cot t: sx = |cos|^(2/e) / (...) vanishes faster than the cosine
+    # (2 / e > 1), so dividing by the cosine clamped like its log is exact and finite
+    # (two divisions instead of the two exponentials of shapelib.contour)
+    sx_tan = sx * sn / (cs if abs(cs) > TINY else math.copysign(TINY, cs))
+    sy_cot = sy * cs / (sn if abs(sn) > TINY else math.copysign(TINY, sn))
     dlng_dt = sx_tan - sy_cot + dlng_de * e_t
     g = math.exp(-0.5 * e * lg)
     s0 = a0 * cs * g
