@@ -31,7 +31,7 @@ from .spline import latitude_spline, longitude_spline
 #: Messages of the compiled polish by its status (see :func:`shapelib._kernels.lm`).
 _POLISH_MESSAGES = {
     0: "iteration budget (max_nfev) reached before convergence",
-    1: "converged: relative EOF decrease below EXT.lm_rtol, or parameters settled",
+    1: "converged: relative EOF decrease below rtol, or parameters settled",
     2: "converged: no damped step lowers the EOF further",
 }
 
@@ -266,13 +266,14 @@ class ExtendedProblem(KernelArrays):
         return jac if scale is None else scale[:, None] * jac
 
 
-def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
-               ) -> tuple[np.ndarray, int, bool, str]:
+def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
+               rtol: float = EXT.lm_rtol) -> tuple[np.ndarray, int, bool, str]:
     """Bounded LM from ``theta0``; returns theta, nfev, success, message.
 
     With the compiled kernels: the projected Marquardt loop of the plain fit, until an accepted
-    step lowers the EOF by less than ``EXT.lm_rtol`` or no damped step lowers it (at most
-    ``max_nfev`` steps).  Without them: :func:`scipy.optimize.least_squares` (``trf``).
+    step lowers the EOF by less than ``rtol`` (relative; default ``EXT.lm_rtol``) or no damped
+    step lowers it (at most ``max_nfev`` steps).  Without them:
+    :func:`scipy.optimize.least_squares` (``trf``, ``ftol=rtol``).
     """
     lo, hi = prob.bounds()
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
@@ -280,7 +281,7 @@ def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
         th, _, nfev, status = _kernels.lm_ext(
             prob.xt, prob.sw, np.ascontiguousarray(theta0), prob.r0, prob.code,
             prob.kernel_spec, np.where(np.isfinite(lo), lo, -1e6),
-            np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, EXT.lm_rtol)
+            np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, float(rtol))
         return th, int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
     cache: dict[str, np.ndarray] = {}
 
@@ -295,7 +296,7 @@ def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
         return prob.evaluate(t)[1]
 
     sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-                        ftol=1e-8, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+                        ftol=float(rtol), xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
     return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
 
 

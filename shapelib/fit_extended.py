@@ -208,7 +208,9 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         use_weights, weights = False, np.ones(len(x))
     plain_n = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
     nfev = int(plain.nfev)
-    lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev,
+    # 2D levels (every point) stop at a looser relative decrease (EXT.level_rtol_2d)
+    level_rtol = EXT.level_rtol_2d if dim == 2 else EXT.lm_rtol
+    lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev, "rtol": level_rtol,
                "ga_pop": int(population) if population is not None else EXT.ga_population,
                "ga_gen": int(generations) if generations is not None else EXT.ga_generations,
                "centre": centre, "scale": scale}
@@ -230,7 +232,8 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         sw = np.sqrt(weights[work]) if use_weights else None
         with single_threaded_blas():
             ref, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
-                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev})
+                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev,
+                                       "rtol": EXT.lm_rtol})
         if use_weights:
             weights = _em_weights(ref, xn, weights, eof_name)
         plain_n, plain_nfev = ref, plain_nfev + k
@@ -252,7 +255,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
             tl = time.perf_counter()
             sw = np.sqrt(weights) if use_weights else None
             pol, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
-                                         {**lm_opts, "opt": "lm"})
+                                         {**lm_opts, "opt": "lm", "rtol": EXT.lm_rtol})
             nfev += k
             success, message = ok, msg
             if use_weights:
@@ -396,7 +399,7 @@ def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, 
         th, k, ok, msg = _ga_level(prob, th, o["seed"] + p, o["ga_pop"], o["ga_gen"],
                                    EXT.ga_points)
     if o["opt"] in ("lm", "hybrid"):
-        th, k2, ok, msg = polish_ext(prob, th, o["max_nfev"])
+        th, k2, ok, msg = polish_ext(prob, th, o["max_nfev"], o["rtol"])
         k += k2
     return prob.unpack(th), k, ok, msg
 
