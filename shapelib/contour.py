@@ -36,10 +36,12 @@ from .extended import EPS_FLOOR
 from .spline import longitude_spline, positive
 
 #: Curve vertices of the foot search (equally spaced in the scaled polar angle).  With the
-#: Gauss-Newton refinement the feet are exact to rounding; 512 only has to put the start in the
-#: right basin of the nearest curve point (measured: 256 and 1024 give the same fits on the
-#: Momocs outlines).
-FOOT_GRID = 512
+#: Newton refinement the feet are exact to rounding; the grid only has to put the start in the
+#: right basin of the nearest curve point.  Measured on the quick benchmark's 21 Momocs
+#: outlines: 256 gives the contour errors of 512 at p = 1, 2, 10 (0.0607 instead of 0.0608 at
+#: p = 6; the feet of the fitted models differ by at most 6e-8 of the RMS radius) at a tenth
+#: less time per evaluation; 128 moves feet by up to 2e-7.
+FOOT_GRID = 256
 
 #: Gauss-Newton steps refining each foot from its grid vertex.
 FOOT_STEPS = 3
