@@ -275,14 +275,22 @@ def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
     step lowers it (at most ``max_nfev`` steps).  Without them:
     :func:`scipy.optimize.least_squares` (``trf``, ``ftol=rtol``).
     """
+    th, _, nfev, ok, msg = polish_ext_cost(prob, theta0, max_nfev, rtol)
+    return th, nfev, ok, msg
+
+
+def polish_ext_cost(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
+                    rtol: float = EXT.lm_rtol) -> tuple[np.ndarray, float, int, bool, str]:
+    """:func:`polish_ext` that also returns the cost ``sum r^2`` at the returned theta:
+    ``(theta, cost, nfev, success, message)``."""
     lo, hi = prob.bounds()
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     if _kernels.enabled() and len(prob.x) > prob.n:
-        th, _, nfev, status = _kernels.lm_ext(
+        th, cost, nfev, status = _kernels.lm_ext(
             prob.xt, prob.sw, np.ascontiguousarray(theta0), prob.r0, prob.code,
             prob.kernel_spec, np.where(np.isfinite(lo), lo, -1e6),
             np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, float(rtol))
-        return th, int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
+        return th, float(cost), int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
     cache: dict[str, np.ndarray] = {}
 
     def fun(t: np.ndarray) -> np.ndarray:
@@ -297,8 +305,9 @@ def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
 
     sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
                         ftol=float(rtol), xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
-    return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
+    return (sol.x, float(2.0 * sol.cost), int(sol.nfev), bool(sol.status > 0),
+            str(sol.message))
 
 
-__all__ = ["EXT_EOF_NAMES", "ExtendedProblem", "check_ext_eof", "polish_ext",
+__all__ = ["EXT_EOF_NAMES", "ExtendedProblem", "check_ext_eof", "polish_ext", "polish_ext_cost",
            "pose_derivatives"]

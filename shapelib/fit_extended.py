@@ -45,6 +45,7 @@ from .extended_problem import (
     ExtendedProblem,
     check_ext_eof,
     polish_ext,
+    polish_ext_cost,
     pose_derivatives,
 )
 from .extended_result import ExtendedFitResult, result_from_dict
@@ -218,20 +219,29 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     def world(pn: ExtendedParams) -> ExtendedParams:
         return _to_world(pn, centre, scale)
 
-    def world_eof(pn: ExtendedParams, w: np.ndarray) -> tuple[float, float]:
-        pw = world(pn)
-        rad = pw.radial_distance(x)
+    def world_eof(pn: ExtendedParams, w: np.ndarray, cost: float | None = None
+                  ) -> tuple[float, float]:
+        """World-frame EOF and RMS radial distance of a normalised-frame model; ``cost``, if
+        given, is its unweighted orthogonal cost on every normalised point (distances scale
+        with the frame, so the EOF is ``scale^2 cost``)."""
+        rad = pn.radial_distance(xn) * scale
         inl = w >= TOL.robust_min_weight
         rms = float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan")
-        return ext_eof_value(pw, x, eof_name, w), rms
+        if cost is not None:
+            return cost * scale**2, rms
+        return ext_eof_value(world(pn), x, eof_name, w), rms
 
     work = _subset(n, EXT.level_points, rng)
+    # a level's own polish cost is its world EOF (up to the frame's scale) when it fitted
+    # every point unweighted in the orthogonal distance
+    lm_opts["cost_is_eof"] = (eof_name == "orthogonal" and len(work) == n and not use_weights
+                              and bool(np.all(weights == 1.0)))
     plain_time, plain_nfev = plain.runtime_s, int(plain.nfev)
     if eof_name == "orthogonal":  # level 1 (still a plain superellipse) in the final metric
         tl = time.perf_counter()
         sw = np.sqrt(weights[work]) if use_weights else None
         with single_threaded_blas():
-            ref, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
+            ref, _, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
                                       {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev,
                                        "rtol": EXT.lm_rtol})
         if use_weights:
@@ -254,7 +264,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         if p_best > 1 and len(work) < n:  # final polish of the chosen level on every point
             tl = time.perf_counter()
             sw = np.sqrt(weights) if use_weights else None
-            pol, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
+            pol, _, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
                                          {**lm_opts, "opt": "lm", "rtol": EXT.lm_rtol})
             nfev += k
             success, message = ok, msg
@@ -325,11 +335,11 @@ class _Run:
              world_eof) -> None:
         tl = time.perf_counter()
         sw = np.sqrt(self.weights[work]) if use_weights else None
-        new, k, self.ok, self.msg = _fit_level(self.cur, xn[work], sw, eof, p, o)
+        new, cost, k, self.ok, self.msg = _fit_level(self.cur, xn[work], sw, eof, p, o)
         self.nfev += k
         if use_weights:
             self.weights = _em_weights(new, xn, self.weights, eof)
-        ew, rms = world_eof(new, self.weights)
+        ew, rms = world_eof(new, self.weights, cost if o["cost_is_eof"] else None)
         improved = (self.best_eof - ew) / max(self.best_eof, 1e-300) >= rel_tol
         self.history.append(_level_record(_scaled(new, o), p, ew, rms, k,
                                           time.perf_counter() - tl, improved))
@@ -387,21 +397,24 @@ def _subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, eof: str,
-               p: int, o: dict[str, Any]) -> tuple[ExtendedParams, int, bool, str]:
-    """One level: resample ``start`` to ``p`` controls and refit by LM, GA or both."""
+               p: int, o: dict[str, Any]
+               ) -> tuple[ExtendedParams, float | None, int, bool, str]:
+    """One level: resample ``start`` to ``p`` controls and refit by LM, GA or both.  Returns
+    the model, the LM's final cost ``sum w r^2`` (None after GA alone), the evaluations, the
+    success flag and the message."""
     start = start.with_controls(p)
     counts = (p, p) if start.dim == 3 else (p,)
     prob = ExtendedProblem(x=x, eof=eof, counts=counts,
                            r0=start.rotation if start.dim == 3 else np.eye(3), sqrt_w=sqrt_w)
     th = prob.pack(start)
-    k, ok, msg = 0, True, ""
+    k, ok, msg, cost = 0, True, "", None
     if o["opt"] in ("ga", "hybrid"):
         th, k, ok, msg = _ga_level(prob, th, o["seed"] + p, o["ga_pop"], o["ga_gen"],
                                    EXT.ga_points)
     if o["opt"] in ("lm", "hybrid"):
-        th, k2, ok, msg = polish_ext(prob, th, o["max_nfev"], o["rtol"])
+        th, cost, k2, ok, msg = polish_ext_cost(prob, th, o["max_nfev"], o["rtol"])
         k += k2
-    return prob.unpack(th), k, ok, msg
+    return prob.unpack(th), cost, k, ok, msg
 
 
 def _orthogonal_distances(model: ExtendedParams, x: np.ndarray) -> np.ndarray:
