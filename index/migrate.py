@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 #: The newest revision in ``migrations/versions`` (a test checks it against Alembic's head;
 #: a new migration script must update it).
-HEAD_REVISION = "0001"
+HEAD_REVISION = "0002"
 
 #: Key of the PostgreSQL advisory lock held while the schema is migrated ("shapelib" in hex).
 SCHEMA_LOCK_KEY = 0x7368_6170_656C_6962

@@ -1,5 +1,6 @@
-"""The walkthrough in docs/walkthrough.md, run as a user would: every ``bash`` block, in order,
-in a fresh directory, through the ``shapelib`` entry point; each command must succeed."""
+"""The README's walkthrough, run as a user would: every ``bash`` block of its walkthrough
+section, in order, in a fresh directory, through the ``shapelib`` entry point; each command
+must succeed."""
 
 from __future__ import annotations
 
@@ -11,8 +12,16 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "walkthrough.md"
+README = REPO / "README.md"
 BLOCK = re.compile(r"^```bash\n(.*?)^```", re.S | re.M)
+
+
+def walkthrough() -> str:
+    """The README's walkthrough section (from its heading to the next ``## `` heading)."""
+    text = README.read_text()
+    start = text.index("## Five-minute walkthrough")
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
 
 
 def blocks(text: str) -> list[str]:
@@ -21,11 +30,11 @@ def blocks(text: str) -> list[str]:
 
 
 def test_walkthrough_has_the_steps_the_issue_asks_for() -> None:
-    script = "\n".join(blocks(DOC.read_text()))
+    script = "\n".join(blocks(walkthrough()))
     for step in ("shapelib ingest", "--labels", "shapelib query", "shapelib show",
                  "shapelib rerun", "shapelib label", "shapelib check"):
         assert step in script, step
-    assert "shapelib serve" in DOC.read_text()
+    assert "shapelib serve" in walkthrough()
 
 
 @pytest.mark.shared_data
@@ -34,7 +43,7 @@ def test_walkthrough_runs(shared_data: Path, tmp_path: Path) -> None:
     if not (shared_data / "specimens" / "primate-molars" / "labels.csv").is_file():
         pytest.skip("primate molars absent")
     entry = f"{sys.executable} -c 'import sys; from api.cli import main; main(sys.argv[1:])'"
-    script = "\n".join(blocks(DOC.read_text())).replace(
+    script = "\n".join(blocks(walkthrough())).replace(
         "M=../shared/data/", f"M={shared_data}/")
     lines = [ln for ln in script.splitlines() if ln.strip()]
     prelude = f"set -euo pipefail\nshapelib() {{ {entry} \"$@\"; }}\n"
