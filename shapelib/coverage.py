@@ -42,8 +42,8 @@ def visible_fraction(params: SuperquadricParams, points: Any, tol: float | None 
         A surface element counts as seen when a data point lies within ``tol`` of it (world
         units).  Default: three times the data's nearest-neighbour spacing (90th percentile:
         uneven sampling leaves gaps of a few median spacings) plus twice
-        their RMS radial residual, so that sampling gaps and the fit's own misfit do not count
-        as unseen surface.
+        their RMS radial residual (both over a seeded subsample of at most 500 points), so
+        that sampling gaps and the fit's own misfit do not count as unseen surface.
     resolution : int
         Grid cells per quarter turn of the parametric angles.
 
@@ -58,9 +58,11 @@ def visible_fraction(params: SuperquadricParams, points: Any, tol: float | None 
         raise InvalidParameterError(
             f"points must be (N, {params.dim}) with N >= 2, got shape {x.shape}")
     tree = cKDTree(x)
-    if tol is None:
-        spacing = float(np.percentile(tree.query(x, k=2)[0][:, 1], 90))
-        rms = float(np.sqrt(np.mean(radial_distance(params, x) ** 2)))
+    if tol is None:  # both from at most 500 points (seeded): percentiles, not every point
+        q = x if len(x) <= 500 else x[np.random.default_rng(0).choice(len(x), 500,
+                                                                       replace=False)]
+        spacing = float(np.percentile(tree.query(q, k=2)[0][:, 1], 90))
+        rms = float(np.sqrt(np.mean(radial_distance(params, q) ** 2)))
         tol = 3.0 * spacing + 2.0 * rms
     elif not tol > 0:
         raise InvalidParameterError(f"tol must be > 0, got {tol}")

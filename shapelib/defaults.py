@@ -124,6 +124,22 @@ class Tolerances:
         there the orthogonal finish made fits less stable).  Area-weighted samples of a
         whole surface have their centroid at the centre (measured on the benchmark's full
         clouds, clean, noisy or with strays: at most 0.04); half-cut views measured 0.26-0.58.
+    rim_neighbours, rim_gap : int, float
+        Rim points (:mod:`shapelib.rim`): a point whose ``rim_neighbours`` nearest neighbours,
+        projected onto its tangent plane, leave an empty sector wider than ``rim_gap``
+        (radians, 135 degrees) lies on the boundary of the sampled surface.  Measured on
+        whole benchmark shapes at 1% noise: 16 neighbours and 108 degrees flag 8% of the
+        points (random sampling gaps), 32 and 135 degrees none in 20,000.
+    rim_min_points : int
+        A sample with fewer rim points has no rim (is taken to be of a closed surface).
+    rim_points : int
+        The rim test runs on at most this many points (seeded subsample): its k-NN query is
+        most of its cost (7 ms for 1,000 points, 15 ms for 2,000).
+    rim_se_floor : float
+        Floor of the rim centroid's standard error along the rim normal (normalised units,
+        unit RMS radius), so that the rim prior is never surer than the rim estimate's own
+        bias: on the benchmark's half views (1,000-point subsamples, 1% noise) the corrected
+        centroid lies within 1.2% of the largest semi-axis of the centre in 9 of 10 views.
     """
 
     eps_min: float = 0.1
@@ -164,6 +180,11 @@ class Tolerances:
     turn_ratio: float = 1.5
     centre_margin: float = 0.1
     partial_offset: float = 0.15
+    rim_neighbours: int = 32
+    rim_gap: float = 0.75 * 3.141592653589793
+    rim_min_points: int = 12
+    rim_points: int = 1000
+    rim_se_floor: float = 5e-3
     tie_z: float = 3.0
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))

@@ -48,7 +48,8 @@ def _resolve_model(model: str, dim: int) -> str:
 
 def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | None = None,
         optimizer: str = "lm", robust: str | bool = "auto", multistart: bool = True,
-        max_nfev: int | None = None, **options: Any) -> FitResult:
+        max_nfev: int | None = None, partial: str | bool = "auto", **options: Any
+        ) -> FitResult:
     """Fit a superquadric (3D) or superellipse (2D) to surface points.
 
     Parameters
@@ -68,8 +69,9 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         explains down to the measured surface noise is finished in the orthogonal
         point-to-surface distance, the maximum-likelihood objective under Gaussian
         noise, whose optimum EOF3's is biased away from on partial views
-        (:mod:`shapelib.orthogonal`); ``res.message`` says so.  Name an EOF to minimise it
-        alone.
+        (:mod:`shapelib.orthogonal`), with the rim prior on its centre (:mod:`shapelib.rim`:
+        the view's rim is centred on the shape, so the unseen part mirrors the seen one);
+        ``res.message`` says so.  Name an EOF to minimise it alone.
     optimizer : {"lm", "ga", "hybrid"}
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
@@ -79,6 +81,12 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         Try every discrete ambiguity of the moment estimate.
     max_nfev : int, optional
         Budget of each LM polish (default ``TOL.lm_max_nfev``).
+    partial : {"auto", True, False}
+        3D plain fits: the partial-view finish above.  ``"auto"`` runs it on a fit detected
+        as a partial view that the model explains down to its noise (with the default EOF);
+        ``True`` declares the points an open surface or partial view (a scan of a tooth
+        crown, a single view) and always runs it, so that a rim bounds the unseen extent
+        even where the model is no superquadric; ``False`` never runs it.
     **options
         Model-specific options (extended models: ``control_points``...; GA: ``population``,
         ``generations``, ``crossover``).
@@ -96,12 +104,20 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     if name == "extended":
         from .fit_extended import fit_extended
 
+        if partial != "auto":
+            raise InvalidParameterError("partial applies to plain 3D fits only; extended "
+                                        f"fits take no partial option, got {partial!r}")
         return fit_extended(arr, seed=seed, eof=eof, optimizer=optimizer, robust=robust,
                             multistart=multistart, max_nfev=max_nfev, **options)
     opt = check_optimizer(optimizer, OPTIMIZERS)
     if robust not in ("auto", True, False):
         raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
     eof_name = check_eof(eof if eof is not None else ("eof3" if dim == 3 else "eof2"))
+    if partial not in ("auto", True, False):
+        raise InvalidParameterError(f"partial must be 'auto', True or False; got {partial!r}")
+    if partial is True and (dim != 3 or opt != "lm"):
+        raise InvalidParameterError("partial=True needs 3D points and optimizer 'lm' (the "
+                                    f"partial-view finish is 3D only); got {dim}D, {opt!r}")
     check_options(options, {"population", "generations", "crossover", "mutation_rate", "bits"},
                   name)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
@@ -122,14 +138,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
     xn = np.round(xn @ frame, 9)
     config: dict[str, Any] = {
         "model": name, "eof": eof_name, "optimizer": opt, "seed": int(seed), "robust": robust,
-        "multistart": bool(multistart), "max_nfev": nfev_budget, **options,
+        "multistart": bool(multistart), "max_nfev": nfev_budget, "partial": partial,
+        **options,
         "versions": versions(),
     }
     with single_threaded_blas():
         if opt == "lm":
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
                                        multistart=multistart, max_nfev=nfev_budget,
-                                       partial_polish=eof is None and dim == 3)
+                                       partial=_partial_mode(partial, eof, dim))
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)
@@ -154,6 +171,10 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "normalisation": {"centre": centre.tolist(), "scale": scale},
         "residual_profile_version": 1,
     }
+    if out.stages.get("orthogonal_finish"):  # a partial view: how much of it is seen
+        from .coverage import visible_fraction
+
+        metrics["visible_fraction"] = visible_fraction(world, x)
     res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,
@@ -161,6 +182,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         n_points=len(x), config=config, metrics=metrics, points=_ro(x),
     )
     return res
+
+
+def _partial_mode(partial: str | bool, eof: str | None, dim: int) -> str | bool:
+    """What the LM stages do about partial views: ``"auto"`` (default EOF, 3D), True, False."""
+    if dim != 3 or partial is False:
+        return False
+    if partial is True:
+        return True
+    return "auto" if eof is None else False
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

@@ -18,7 +18,8 @@ On points already normalised to zero mean and unit RMS radius (see :func:`shapel
 5. Robust mode: EM inlier weights (:mod:`shapelib.fit_em`), re-ranked and escalated on the
    inliers.
 6. A partial view that the model explains down to its noise is finished in the orthogonal
-   distance (:mod:`shapelib.orthogonal`).
+   distance (:mod:`shapelib.orthogonal`), its centre on the plane of the view's rim
+   (:mod:`shapelib.rim`): the unseen part mirrors the seen one.
 
 Every stage records what it decided in :class:`LsqOutcome`.
 """
@@ -358,7 +359,7 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
 def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bool,
                          multistart: bool, max_nfev: int,
                          start: SuperquadricParams | None = None,
-                         partial_polish: bool = False) -> LsqOutcome:
+                         partial: str | bool = False) -> LsqOutcome:
     """Fit a plain superquadric to normalised points ``x`` (N, d).
 
     Parameters
@@ -379,11 +380,14 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         Budget of each polish.
     start : SuperquadricParams, optional
         Use this single start instead of the moment starts.
-    partial_polish : bool
-        In 3D, finish a partial view (:func:`~shapelib.fit_select.partial_view`) that the
-        model explains down to its noise (:func:`~shapelib.fit_select.adequate`) in the
-        orthogonal distance (:mod:`shapelib.orthogonal`): the EOF's own optimum is biased on
-        partial views.  The result then no longer minimises ``eof`` exactly.
+    partial : {"auto", True, False}
+        3D: finish a partial view in the orthogonal distance (:mod:`shapelib.orthogonal`),
+        with the rim prior on its centre when the points have a rim (:mod:`shapelib.rim`):
+        the EOF's own optimum is biased on partial views, and nothing in the data bounds
+        the unseen extent.  ``"auto"``: only a detected partial view
+        (:func:`~shapelib.fit_select.partial_view`) that the model explains down to its noise
+        (:func:`~shapelib.fit_select.adequate`); True: always; False: never.  The result
+        then no longer minimises ``eof`` exactly.
     """
     rng = np.random.default_rng(seed)
     searching = multistart and start is None
@@ -410,7 +414,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                            searching and len(starts) > 1, max_nfev, rng)
     nfev += fit.nfev
     stages: dict[str, Any] = {"robust": strays.w0 is not None, "escalated": fit.n_wide > 0,
-                              "robust_fallback": False, "orthogonal_finish": False}
+                              "robust_fallback": False, "orthogonal_finish": False,
+                              "rim_prior": False}
     cur, weights, ok, msg = fit.params, fit.weights, fit.success, fit.message
     kept = float(np.mean(weights >= TOL.robust_min_weight))
     if stages["robust"] and (kept < TOL.robust_collapse
@@ -422,14 +427,19 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                "unweighted fit is reported")
         weights = np.ones(len(x))
         stages["robust_fallback"] = True
-    # only where the model explains the view down to its noise: a real whole shape's
-    # centroid is off its fit's centre too, and there the finish made fits less stable
-    if (partial_polish and x.shape[1] == 3 and partial_view(cur, x, weights)
-            and adequate(cur, x, weights, rng, noise=fit.noise)):
-        cur, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
+    # "auto" only where the model explains the view down to its noise: a real whole
+    # shape's centroid is off its fit's centre too, and there the finish made fits less
+    # stable (and most real shapes' samples have a rim of sampling gaps or open parts)
+    if x.shape[1] == 3 and (partial is True or (
+            partial == "auto" and partial_view(cur, x, weights)
+            and adequate(cur, x, weights, rng, noise=fit.noise))):
+        cur, k, on_rim = _orthogonal_polish(x, cur, weights if stages["robust"] else None,
+                                            weights >= TOL.robust_min_weight, rng)
         nfev += k
-        msg = f"{msg}; partial view: refined in the orthogonal distance"
+        msg = f"{msg}; partial view: refined in the orthogonal distance" + (
+            ", its centre on the rim's plane (rim prior)" if on_rim else "")
         stages["orthogonal_finish"] = True
+        stages["rim_prior"] = on_rim
     n_starts = len(starts) + fit.n_wide
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=n_starts, robust_iters=fit.robust_iters,
@@ -437,13 +447,27 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                       stages=stages)
 
 
-def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None
-                       ) -> tuple[SuperquadricParams, int]:
-    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian noise)."""
+def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None,
+                       inliers: np.ndarray, rng: np.random.Generator
+                       ) -> tuple[SuperquadricParams, int, bool]:
+    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian
+    noise); ``(fit, nfev, rim prior used)``.
+
+    When the inliers have a rim (:func:`~shapelib.rim.find_rim`), the centre gets its
+    Gaussian prior: the rim's centroid along the rim's normal, with the centroid's standard
+    error, the data's noise being the start's RMS orthogonal distance (the MAP fit).
+    """
     from .orthogonal import orthogonal_polish
+    from .rim import find_rim
 
     lo, hi = probe_bounds(3, x)
-    return orthogonal_polish(x, cur, lo, hi, weights=weights)
+    rim = find_rim(x[inliers], rng)
+    prior = None
+    if rim is not None:
+        prior = (rim.normal, float(rim.normal @ rim.centroid),
+                 max(rim.offset_se, TOL.rim_se_floor))
+    new, k = orthogonal_polish(x, cur, lo, hi, weights=weights, centre_prior=prior)
+    return new, k, prior is not None
 
 
 __all__ = ["LsqOutcome", "bounds", "detect_strays", "fit_superquadric_lsq", "partial_view",

@@ -103,15 +103,20 @@ def orthogonal_distance(params: SuperquadricParams, x: np.ndarray) -> np.ndarray
 
 def orthogonal_polish(x: np.ndarray, params: SuperquadricParams, lower: np.ndarray,
                       upper: np.ndarray, weights: np.ndarray | None = None, iters: int = 30,
-                      rtol: float = 1e-7) -> tuple[SuperquadricParams, int]:
+                      rtol: float = 1e-7,
+                      centre_prior: tuple[np.ndarray, float, float] | None = None
+                      ) -> tuple[SuperquadricParams, int]:
     """Marquardt steps on the (weighted) squared orthogonal distances from ``params``.
 
     Stops when a step, accepted or not, changes the cost by less than ``rtol`` of it: the
     start (an EOF optimum) is already close, and near the optimum the one-round foot points
     leave the cost rounding-level rough, so a loop that only stops on accepted steps spent
     a dozen rejected ones raising the damping (measured: 26 evaluations instead of 6).
-    Steps are clipped into ``[lower, upper]``.  Returns the refined model and the number of
-    evaluations.
+    Steps are clipped into ``[lower, upper]``.  ``centre_prior`` ``(u, h, s)``: a unit vector
+    (3,), a value and a standard error, a Gaussian prior ``u . t ~ N(h, s^2)`` on the centre
+    ``t`` (see :mod:`shapelib.rim`).  With the start's RMS distance ``sigma`` as the noise it
+    adds the residual ``(sigma / s) (u . t - h)``: the MAP fit.  Returns the refined model
+    and the number of evaluations.
     """
     from .eof import pack_theta, unpack_theta
 
@@ -120,7 +125,21 @@ def orthogonal_polish(x: np.ndarray, params: SuperquadricParams, lower: np.ndarr
     xt = np.ascontiguousarray(x.T)
     sw = None if weights is None else np.sqrt(weights)
     theta = np.clip(pack_theta(params, r0), lower + 1e-9, upper - 1e-9)
+
     r, j = evaluate(x, theta, r0, sw, xt=xt)
+    if centre_prior is not None:  # noise: the start's RMS distance (an EOF optimum's misfit)
+        u, h, se = np.asarray(centre_prior[0], float), centre_prior[1], centre_prior[2]
+        w = float(np.sqrt(np.mean(r * r))) / se
+        row = np.zeros((1, 11))
+        row[0, -3:] = w * u
+
+    def full(th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r, j = evaluate(x, th, r0, sw, xt=xt)
+        if centre_prior is None:
+            return r, j
+        return np.append(r, w * (float(u @ th[-3:]) - h)), np.vstack([j, row])
+
+    r, j = full(theta)
     cost = float(r @ r)
     nfev = 1
     lam = 1e-3
@@ -133,7 +152,7 @@ def orthogonal_polish(x: np.ndarray, params: SuperquadricParams, lower: np.ndarr
             lam *= 10.0
             continue
         cand = np.clip(theta + step, lower, upper)
-        r_c, j_c = evaluate(x, cand, r0, sw, xt=xt)
+        r_c, j_c = full(cand)
         nfev += 1
         c_c = float(r_c @ r_c)
         settled = abs(cost - c_c) < rtol * cost

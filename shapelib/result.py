@@ -46,9 +46,11 @@ class FitResult:
     metrics : dict
         Further measures: ``rms_radial`` (world units), ``eof_unweighted``, ``inlier_fraction``,
         ``n_starts``, ``robust_iters``, ``stages`` (what each stage of the plain fit decided:
-        ``robust``, ``escalated``, ``robust_fallback``, ``orthogonal_finish``),
+        ``robust``, ``escalated``, ``robust_fallback``, ``orthogonal_finish``, ``rim_prior``),
         ``residual_profile`` when stored (else :meth:`residual_profile` computes it from
-        ``points``; ``to_dict()`` always includes it).
+        ``points``; ``to_dict()`` always includes it), ``visible_fraction`` (3D plain fits:
+        the share of the fitted surface near the points, :meth:`visible_fraction`; stored
+        when the fit was finished as a partial view, and always in ``to_dict()``).
     history : tuple of dict
         Per-stage records (used by progressive extended fits).
     points : (N, d) float, optional
@@ -181,9 +183,14 @@ class FitResult:
         return visible_fraction(self.params, self.points, tol=tol)
 
     def _full_metrics(self) -> dict[str, Any]:
-        if self.points is None or "residual_profile" in self.metrics:
+        if self.points is None:
             return self.metrics
-        return {**self.metrics, "residual_profile": self.residual_profile().tolist()}
+        out = dict(self.metrics)
+        if "residual_profile" not in out:
+            out["residual_profile"] = self.residual_profile().tolist()
+        if "visible_fraction" not in out and self.dim == 3 and self.model == "superquadric":
+            out["visible_fraction"] = self.visible_fraction()
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary: model, dim, params, eof, volume, n_points, runtime_s, config..."""

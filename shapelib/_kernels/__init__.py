@@ -11,7 +11,8 @@ Modules: :mod:`._jit` (decorators, the switch), :mod:`.vecmath` (vectorisable ex
 :mod:`.pose` (rotations), :mod:`.eof_columns` (plain EOFs), :mod:`.spline_eof` and
 :mod:`.contour` (extended EOFs, 2D orthogonal distance; entry points in :mod:`.extended`),
 :mod:`.marquardt` (normal equations, the LM loop), :mod:`.orthogonal` (3D foot points),
-:mod:`.descriptors` (harmonic power, plane variance), :mod:`.warmup`.
+:mod:`.descriptors` (harmonic power, plane variance), :mod:`.rim` (the rim's angular-gap
+test), :mod:`.warmup`.
 """
 
 from __future__ import annotations
@@ -22,10 +23,11 @@ from .eof_columns import EOF_CODES, costs, radial_distance, residuals_jacobian
 from .extended import ORTHOGONAL, ext_residuals_jacobian
 from .marquardt import ext_normal_equations, lm, lm_ext, lm_many, marquardt, normal_equations
 from .orthogonal import orthogonal3
+from .rim import rim_gaps
 from .vecmath import vexp_array, vlog_array
 from .warmup import warmup
 
 __all__ = ["EOF_CODES", "HAVE_NUMBA", "ORTHOGONAL", "costs", "enabled", "ext_normal_equations",
            "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext", "lm_many", "marquardt",
            "normal_equations", "orthogonal3", "plane_variance", "radial_distance",
-           "residuals_jacobian", "vexp_array", "vlog_array", "warmup"]
+           "residuals_jacobian", "rim_gaps", "vexp_array", "vlog_array", "warmup"]

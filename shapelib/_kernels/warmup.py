@@ -12,6 +12,7 @@ from .eof_columns import residuals_jacobian
 from .extended import ORTHOGONAL, ext_residuals_jacobian
 from .marquardt import lm, lm_ext
 from .orthogonal import orthogonal3
+from .rim import rim_gaps
 
 
 def warmup() -> float:
@@ -62,4 +63,5 @@ def warmup() -> float:
     nb = np.arange(24).reshape(2, 12) % 16
     for d in (3, 2):  # a KD-tree's neighbour indices are intp (int64 here)
         plane_variance(np.ascontiguousarray(u[:, :d]), nb.astype(np.intp), np.empty(2))
+    rim_gaps(np.ascontiguousarray(u), nb.astype(np.intp), np.empty(2), np.empty((2, 3)))
     return time.perf_counter() - t0
