@@ -47,7 +47,8 @@ def test_a_result_without_points_or_profile_says_so():
 def test_metrics_record_the_stages_the_fit_took():
     res, _ = _fit()
     stages = res.metrics["stages"]
-    assert set(stages) == {"robust", "escalated", "robust_fallback", "orthogonal_finish"}
+    assert set(stages) == {"robust", "escalated", "robust_fallback", "orthogonal_finish",
+                           "rim_prior"}
     assert all(isinstance(v, bool) for v in stages.values())
     assert stages["robust"] is False  # clean samples: the density test finds no strays
 
