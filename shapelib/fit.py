@@ -171,10 +171,6 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         "normalisation": {"centre": centre.tolist(), "scale": scale},
         "residual_profile_version": 1,
     }
-    if out.stages.get("orthogonal_finish"):  # a partial view: how much of it is seen
-        from .coverage import visible_fraction
-
-        metrics["visible_fraction"] = visible_fraction(world, x)
     res = FitResult(
         model=name, params=world, eof=float((w * r_all) @ r_all),
         eof_name=eof_name, success=out.success, message=out.message, nfev=out.nfev,

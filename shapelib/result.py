@@ -49,8 +49,9 @@ class FitResult:
         ``robust``, ``escalated``, ``robust_fallback``, ``orthogonal_finish``, ``rim_prior``),
         ``residual_profile`` when stored (else :meth:`residual_profile` computes it from
         ``points``; ``to_dict()`` always includes it), ``visible_fraction`` (3D plain fits:
-        the share of the fitted surface near the points, :meth:`visible_fraction`; stored
-        when the fit was finished as a partial view, and always in ``to_dict()``).
+        the share of the fitted surface near the points, :meth:`visible_fraction`; like the
+        profile, ``to_dict()`` always includes it and a fit asked only for its parameters
+        does not pay it: 3-5 ms for 2,000 points, a fifth of a partial view's fit).
     history : tuple of dict
         Per-stage records (used by progressive extended fits).
     points : (N, d) float, optional

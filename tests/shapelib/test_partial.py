@@ -77,7 +77,7 @@ def test_noisy_half_views_of_cylinders_and_near_cubes_are_recovered(eps, index) 
     assert res.metrics["stages"]["rim_prior"], res.message
     assert "rim prior" in res.message
     assert surface_distance(res.params, truth, n=3000) < 0.01 * float(np.max(size))
-    assert 0.35 < res.metrics["visible_fraction"] < 0.75
+    assert 0.35 < res.to_dict()["metrics"]["visible_fraction"] < 0.75
 
 
 def test_whole_shapes_do_not_take_the_partial_view_finish() -> None:
@@ -89,8 +89,7 @@ def test_whole_shapes_do_not_take_the_partial_view_finish() -> None:
         for field in ("size", "eps", "rotation", "translation"):
             np.testing.assert_array_equal(getattr(auto.params, field),
                                           getattr(off.params, field))
-        assert "visible_fraction" not in auto.metrics  # not paid for by whole shapes...
-        assert auto.to_dict()["metrics"]["visible_fraction"] > 0.95  # ...but always reported
+        assert auto.to_dict()["metrics"]["visible_fraction"] > 0.95
 
 
 def test_partial_is_checked() -> None:
@@ -123,7 +122,7 @@ def test_an_open_crown_scans_unseen_extent_is_bounded_by_its_rim(shared_data) ->
     assert abs(rim.offset(res.params.translation)) < 0.05 * span
     assert _extent_beyond(res.params, rim.normal) + rim.offset(res.params.translation) \
         < 1.1 * seen
-    assert 0.4 < res.metrics["visible_fraction"] < 0.9
+    assert 0.4 < res.to_dict()["metrics"]["visible_fraction"] < 0.9
     # the default fit leaves it open (a whole real shape looks alike) but reports how little
     # of its model the data see
     default = shapelib.fit(pts, seed=0)
