@@ -38,7 +38,14 @@ from .defaults import TOL
 from .eof import Problem
 from .fit_em import EMOutcome, em, em_finish
 from .fit_noise import local_noise, sparse_points
-from .fit_select import adequate, choose, consensus, eof_cost, partial_view
+from .fit_select import (
+    adequate,
+    choose,
+    consensus,
+    eof_cost,
+    partial_view,
+    significantly_worse,
+)
 from .fit_starts import bounds, finite, probe, probe_bounds, subsample, wide_starts
 from .lm import lm_problem
 from .moments import moment_starts
@@ -455,19 +462,29 @@ def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarr
 
     When the inliers have a rim (:func:`~shapelib.rim.find_rim`), the centre gets its
     Gaussian prior: the rim's centroid along the rim's normal, with the centroid's standard
-    error, the data's noise being the start's RMS orthogonal distance (the MAP fit).
+    error, the data's noise being the start's RMS orthogonal distance (the MAP fit).  A
+    MAP fit significantly worse on the inliers than the start (an open shape whose rim is
+    no view's) gives way to the plain orthogonal polish.
     """
-    from .orthogonal import orthogonal_polish
+    from .orthogonal import orthogonal_distance, orthogonal_polish
     from .rim import find_rim
 
     lo, hi = probe_bounds(3, x)
     rim = find_rim(x[inliers], rng)
-    prior = None
     if rim is not None:
         prior = (rim.normal, float(rim.normal @ rim.centroid),
                  max(rim.offset_se, TOL.rim_se_floor))
-    new, k = orthogonal_polish(x, cur, lo, hi, weights=weights, centre_prior=prior)
-    return new, k, prior is not None
+        held, k = orthogonal_polish(x, cur, lo, hi, weights=weights, centre_prior=prior)
+        # the prior settles what the data leave open, never what they decide: kept unless
+        # it fits the inliers significantly worse than the start (choose's paired test)
+        xi = x[inliers]
+        if not significantly_worse(orthogonal_distance(held, xi) ** 2,
+                                   orthogonal_distance(cur, xi) ** 2):
+            return held, k, True
+    else:
+        k = 0
+    new, k2 = orthogonal_polish(x, cur, lo, hi, weights=weights)
+    return new, k + k2, False
 
 
 __all__ = ["LsqOutcome", "bounds", "detect_strays", "fit_superquadric_lsq", "partial_view",

@@ -50,6 +50,15 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     return min(np.flatnonzero(tie).tolist(), key=lambda i: (volume(cands[i]), i))
 
 
+def significantly_worse(r2: np.ndarray, r2_ref: np.ndarray) -> bool:
+    """True when squared residuals ``r2`` (N,) of one fit exceed ``r2_ref`` (N,) of another
+    fit of the same points by more than ``TOL.tie_z`` standard errors (the paired test of
+    :func:`choose`)."""
+    excess = np.asarray(r2, float) - np.asarray(r2_ref, float)
+    se = float(excess.std()) / np.sqrt(len(excess))
+    return bool(excess.mean() > TOL.tie_z * se + 1e-300)
+
+
 def adequate(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray,
              rng: np.random.Generator, noise: float | None = None) -> bool:
     """True when the model explains the inliers down to their measured surface noise.
@@ -84,4 +93,5 @@ def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray)
 
 
 
-__all__ = ["adequate", "choose", "consensus", "eof_cost", "partial_view"]
+__all__ = ["adequate", "choose", "consensus", "eof_cost", "partial_view",
+           "significantly_worse"]
