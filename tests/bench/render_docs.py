@@ -77,10 +77,11 @@ def fit_section(d: dict[str, Any] | None) -> list[str]:
     base = _load("fit_baseline")
     if base is not None:
         old = {r["case"]: r for r in base["rows"] if r.get("method", "").startswith("shapelib")}
-        out += ["Same-run baseline (the fit of `4561584`, run right after on the same machine, "
-                "`fit_baseline.json`), median ms / CPU ms: "
-                + "; ".join(f"{c} {_fmt(r['median_ms'])} / {_fmt(r['cpu_median_ms'])}"
-                            for c, r in old.items()) + ".", ""]
+        out += [f"Same-run baseline (the fit of `{base.get('baseline_of', '4561584')}`, run "
+                "in the same minutes on the same machine, `fit_baseline.json`), median ms / "
+                "CPU ms, recovered: "
+                + "; ".join(f"{c} {_fmt(r['median_ms'])} / {_fmt(r['cpu_median_ms'])}, "
+                            f"{_fmt(r.get('recovered'))}" for c, r in old.items()) + ".", ""]
     out += [f"{_machine(d)}; pinned to one core: {d.get('pinned_one_core')}; load average "
             f"{_fmt(d.get('load_average'))}.", "", "| " + " | ".join(cols) + " |",
             "| " + " | ".join("---" for _ in cols) + " |"]
