@@ -75,7 +75,7 @@ class _Package(ModuleType):
 sys.modules[__name__].__class__ = _Package
 
 if TYPE_CHECKING:  # the real names, for type checkers
-    from ._kernels import warmup
+    from ._kernels.warmup import warmup
     from .errors import (
         FileTooLargeError,
         InvalidParameterError,

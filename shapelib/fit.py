@@ -64,8 +64,10 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         explains down to the measured surface noise is finished in the orthogonal
         point-to-surface distance, the maximum-likelihood objective under Gaussian
         noise, whose optimum EOF3's is biased away from on partial views
-        (:mod:`shapelib.orthogonal`); ``res.message`` says so.  Name an EOF to minimise it
-        alone (unless ``finish="orthogonal"``).
+        (:mod:`shapelib.orthogonal`), with the rim prior on its centre (:mod:`shapelib.rim`:
+        the view's rim is centred on the shape, so the unseen part mirrors the seen one);
+        ``res.message`` says so.  Name an EOF to minimise it alone (unless
+        ``finish="orthogonal"``).
     optimizer : {"lm", "ga", "hybrid"}
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
@@ -80,7 +82,9 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         (``"auto"``), always or never (multistart LM only).
     finish : {"auto", "orthogonal", "eof"}
         The last stage: ``"auto"`` as described under ``eof``; ``"orthogonal"`` (3D)
-        always finishes in the orthogonal distance, ``"eof"`` never.
+        always finishes in the orthogonal distance, e.g. for an open surface or single view
+        (a scan of a tooth crown) that no superquadric explains down to its noise, so that
+        the rim bounds the unseen extent; ``"eof"`` never.
     kernels : {"numba", "numpy"}, optional
         Run with the compiled kernels or the numpy reference (default: the current setting,
         ``SHAPELIB_KERNELS``); they agree to rounding, not bit for bit.

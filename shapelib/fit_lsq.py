@@ -18,7 +18,8 @@ On points already normalised to zero mean and unit RMS radius (see :func:`shapel
 5. Robust mode: EM inlier weights (:mod:`shapelib.fit_em`), re-ranked and escalated on the
    inliers.
 6. A partial view that the model explains down to its noise is finished in the orthogonal
-   distance (:mod:`shapelib.orthogonal`).
+   distance (:mod:`shapelib.orthogonal`), its centre on the plane of the view's rim
+   (:mod:`shapelib.rim`): the unseen part mirrors the seen one.
 
 Every stage records what it decided in :class:`LsqOutcome`.
 """
@@ -37,7 +38,14 @@ from .defaults import TOL
 from .eof import Problem
 from .fit_em import EMOutcome, em, em_finish
 from .fit_noise import local_noise, sparse_points
-from .fit_select import adequate, choose, consensus, eof_cost, partial_view
+from .fit_select import (
+    adequate,
+    choose,
+    consensus,
+    eof_cost,
+    partial_view,
+    significantly_worse,
+)
 from .fit_starts import bounds, finite, probe, probe_bounds, subsample, wide_starts
 from .lm import lm_problem
 from .moments import moment_starts
@@ -395,7 +403,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
         partial view (:func:`~shapelib.fit_select.partial_view`) that the model explains down
         to its noise (:func:`~shapelib.fit_select.adequate`) in the orthogonal distance
         (:mod:`shapelib.orthogonal`), since the EOF's own optimum is biased on partial views
-        (the result then no longer minimises ``eof`` exactly); ``"orthogonal"`` (3D) always
+        with the rim prior on its centre when the points have a rim (:mod:`shapelib.rim`;
+        the result then no longer minimises ``eof`` exactly); ``"orthogonal"`` (3D) always
         finishes so.
     escalate : {"auto", True, False}
         The wide-start escalation (see :func:`plain_stage`); only when searching.
@@ -425,7 +434,8 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                            searching and len(starts) > 1, max_nfev, rng, escalate)
     nfev += fit.nfev
     stages: dict[str, Any] = {"robust": strays.w0 is not None, "escalated": fit.n_wide > 0,
-                              "robust_fallback": False, "orthogonal_finish": False}
+                              "robust_fallback": False, "orthogonal_finish": False,
+                              "rim_prior": False}
     cur, weights, ok, msg = fit.params, fit.weights, fit.success, fit.message
     kept = float(np.mean(weights >= TOL.robust_min_weight))
     if stages["robust"] and (kept < TOL.robust_collapse
@@ -442,10 +452,13 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     if x.shape[1] == 3 and (finish == "orthogonal" or (
             finish == "auto" and partial_view(cur, x, weights)
             and adequate(cur, x, weights, rng, noise=fit.noise))):
-        cur, k = _orthogonal_polish(x, cur, weights if stages["robust"] else None)
+        cur, k, on_rim = _orthogonal_polish(x, cur, weights if stages["robust"] else None,
+                                            weights >= TOL.robust_min_weight, rng)
         nfev += k
-        msg = f"{msg}; partial view: refined in the orthogonal distance"
+        msg = f"{msg}; partial view: refined in the orthogonal distance" + (
+            ", its centre on the rim's plane (rim prior)" if on_rim else "")
         stages["orthogonal_finish"] = True
+        stages["rim_prior"] = on_rim
     n_starts = len(starts) + fit.n_wide
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=n_starts, robust_iters=fit.robust_iters,
@@ -453,13 +466,37 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                       stages=stages)
 
 
-def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None
-                       ) -> tuple[SuperquadricParams, int]:
-    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian noise)."""
-    from .orthogonal import orthogonal_polish
+def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None,
+                       inliers: np.ndarray, rng: np.random.Generator
+                       ) -> tuple[SuperquadricParams, int, bool]:
+    """Final polish of a partial view's fit in the orthogonal distance (ML under Gaussian
+    noise); ``(fit, nfev, rim prior used)``.
+
+    When the inliers have a rim (:func:`~shapelib.rim.find_rim`), the centre gets its
+    Gaussian prior: the rim's centroid along the rim's normal, with the centroid's standard
+    error, the data's noise being the start's RMS orthogonal distance (the MAP fit).  A
+    MAP fit significantly worse on the inliers than the start (an open shape whose rim is
+    no view's) gives way to the plain orthogonal polish.
+    """
+    from .orthogonal import orthogonal_distance, orthogonal_polish
+    from .rim import find_rim
 
     lo, hi = probe_bounds(3, x)
-    return orthogonal_polish(x, cur, lo, hi, weights=weights)
+    rim = find_rim(x[inliers], rng)
+    if rim is not None:
+        prior = (rim.normal, float(rim.normal @ rim.centroid),
+                 max(rim.offset_se, TOL.rim_se_floor))
+        held, k = orthogonal_polish(x, cur, lo, hi, weights=weights, centre_prior=prior)
+        # the prior settles what the data leave open, never what they decide: kept unless
+        # it fits the inliers significantly worse than the start (choose's paired test)
+        xi = x[inliers]
+        if not significantly_worse(orthogonal_distance(held, xi) ** 2,
+                                   orthogonal_distance(cur, xi) ** 2):
+            return held, k, True
+    else:
+        k = 0
+    new, k2 = orthogonal_polish(x, cur, lo, hi, weights=weights)
+    return new, k + k2, False
 
 
 __all__ = ["LsqOutcome", "bounds", "detect_strays", "fit_superquadric_lsq", "partial_view",

@@ -9,7 +9,6 @@ from typing import Any
 
 import pytest
 from click.testing import CliRunner
-from conftest import cloud, upload, xyz_bytes
 
 import api.cli  # noqa: F401  (registers every command)
 import shapelib
@@ -23,11 +22,11 @@ def _cli(*args: str) -> Any:
 
 
 @pytest.fixture
-def scans(tmp_path: Path) -> Path:
+def scans(tmp_path: Path, h: Any) -> Path:
     d = tmp_path / "scans"
     d.mkdir()
     for i in range(3):
-        shapelib.save_points(d / f"s{i}.xyz", cloud(i, n=500))
+        shapelib.save_points(d / f"s{i}.xyz", h.cloud(i, n=500))
     return d
 
 
@@ -65,16 +64,16 @@ def test_cli_unknown_space_is_one_error_line(scans: Path, tmp_path: Path) -> Non
     assert V2 in lines[0] and not (tmp_path / "x.db").exists()
 
 
-def test_http_upload_and_search_take_a_space(client: Any) -> None:
-    ids = [upload(client, f"s{i}", cloud(i, n=500), space=V2)["fit_id"] for i in range(3)]
+def test_http_upload_and_search_take_a_space(client: Any, h: Any) -> None:
+    ids = [h.upload(client, f"s{i}", h.cloud(i, n=500), space=V2)["fit_id"] for i in range(3)]
     assert {client.get(f"/fits/{i}").json()["signature_space"] for i in ids} == {V2}
-    r = client.post("/search", files={"file": ("q.xyz", xyz_bytes(cloud(0, n=500)))},
+    r = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(h.cloud(0, n=500)))},
                     data={"k": "2", "space": V2})
     assert r.status_code == 200, r.text
     assert r.json()["space"] == V2 and r.json()["results"][0]["name"] == "s0"
 
 
-def test_http_upload_rejects_an_unknown_space(client: Any) -> None:
-    body = upload(client, "s0", cloud(0, n=500), status=422, space="nope")
+def test_http_upload_rejects_an_unknown_space(client: Any, h: Any) -> None:
+    body = h.upload(client, "s0", h.cloud(0, n=500), status=422, space="nope")
     assert "space" in json.dumps(body)
     assert client.get("/fits").json()["fits"] == []
