@@ -5,8 +5,10 @@ area-weighted surface sampling; point files (XYZ, PTS, CSV, TSV, TXT, NPY) and f
 are returned point for point.  Every loaded array goes through
 :func:`~shapelib.validate.check_points`.
 
-Safety: the byte size is checked before parsing; PLY and NPY headers are read here first so that
-a header claiming billions of elements is refused without allocating; parser failures become
+Safety: the byte size is checked before parsing; every mesh format's decoded size (vertices and
+faces, after GLB scene instancing) is counted from its header or bytes first
+(:mod:`shapelib.mesh_limits`), and the NPY header read, so that a file claiming billions of
+elements is refused without allocating; GLB textures are never decoded; parser failures become
 :class:`~shapelib.errors.UnsupportedFormatError` naming the file.  NPY files are read with
 ``allow_pickle=False``.
 
@@ -37,12 +39,25 @@ from .errors import (
     ShapelibError,
     UnsupportedFormatError,
 )
+from .mesh_limits import (
+    MAX_ELEMENTS,
+    MAX_MESH_FACES,
+    MAX_MESH_VERTICES,
+    check_glb,
+    check_obj,
+    check_off,
+    check_ply_header,
+    check_stl,
+)
+from .mesh_limits import garbled as _garbled
 from .validate import check_points
 
 __all__ = [
     "MAX_BYTES",
     "MAX_CLOUD_POINTS",
     "MAX_ELEMENTS",
+    "MAX_MESH_FACES",
+    "MAX_MESH_VERTICES",
     "MAX_SAMPLES",
     "MESH_FORMATS",
     "POINT_FORMATS",
@@ -55,8 +70,6 @@ __all__ = [
 
 #: Default largest file accepted, in bytes (512 MiB).
 MAX_BYTES = 512 * 2**20
-#: Largest element count (vertices or faces) a PLY header may claim.
-MAX_ELEMENTS = 50_000_000
 #: Largest point cloud returned as is (face-less meshes and point files).
 MAX_CLOUD_POINTS = 1_000_000
 #: Largest ``n_samples`` accepted for surface sampling.
@@ -85,13 +98,6 @@ _PARSE_ERRORS: tuple[type[BaseException], ...] = (
     zlib.error,
 )
 
-_PLY_HEADER_MAX = 64 * 1024
-_PLY_TYPE_SIZES = {
-    "char": 1, "int8": 1, "uchar": 1, "uint8": 1,
-    "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
-    "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4,
-    "double": 8, "float64": 8,
-}  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------
@@ -350,15 +356,6 @@ def _checked(points: np.ndarray, name: str) -> np.ndarray:
         raise InvalidPointsError(f"{name}: {exc}") from None
 
 
-def _garbled(name: str, exc: BaseException | str) -> UnsupportedFormatError:
-    reason = exc if isinstance(exc, str) else (str(exc).splitlines() or [""])[0].strip()
-    if not isinstance(exc, str):
-        reason = f"{type(exc).__name__}: {reason}" if reason else type(exc).__name__
-    if len(reason) > 160:
-        reason = reason[:157] + "..."
-    return UnsupportedFormatError(f"cannot parse {name}: {reason}")
-
-
 def _too_many_cloud_points(name: str, n: int) -> FileTooLargeError:
     return FileTooLargeError(
         f"{name} holds {n:,} points, more than the limit of {MAX_CLOUD_POINTS:,}"
@@ -368,20 +365,22 @@ def _too_many_cloud_points(name: str, n: int) -> FileTooLargeError:
 # --------------------------------------------------------------------------------------------
 # meshes
 
+_HEADER_CHECKS = {"glb": check_glb, "obj": check_obj, "off": check_off,
+                  "ply": check_ply_header, "stl": check_stl}
+
 
 def _load_mesh(
     data: bytes, name: str, ext: str, n_samples: int, seed: int
 ) -> tuple[np.ndarray, int, int]:
     """Parse a mesh; return (points, n_vertices, n_faces) with points sampled or all vertices."""
-    if ext == "ply":
-        _check_ply_header(data, name)
-    elif ext == "stl":
-        _check_stl_size(data, name)
+    _HEADER_CHECKS[ext](data, name)  # decoded size bounded before trimesh allocates
 
     import trimesh  # heavy import, only when a mesh is read
 
+    # materials are skipped: shapes need no textures, and decoding them is unbounded work
+    kwargs: dict[str, Any] = {"skip_materials": True} if ext == "glb" else {}
     try:
-        geom = trimesh.load(io.BytesIO(data), file_type=ext, process=False)
+        geom = trimesh.load(io.BytesIO(data), file_type=ext, process=False, **kwargs)
         meshes, clouds = _split_geometry(geom, trimesh)
     except ShapelibError:
         raise
@@ -437,101 +436,6 @@ def _split_geometry(geom: Any, trimesh: Any) -> tuple[list[Any], list[np.ndarray
         elif isinstance(part, trimesh.PointCloud) and len(part.vertices):
             clouds.append(np.asarray(part.vertices))
     return meshes, clouds
-
-
-def _check_ply_header(data: bytes, name: str) -> None:
-    """Refuse a PLY whose header claims more elements than allowed or than the file can hold.
-
-    Only the header is read; nothing is allocated from the claimed counts.
-    """
-    if not data.startswith(b"ply"):
-        raise _garbled(name, "not a PLY file (no 'ply' magic)")
-    end = data.find(b"end_header", 0, _PLY_HEADER_MAX)
-    if end < 0:
-        raise _garbled(name, "no end_header in the first 64 KiB")
-    body_start = data.find(b"\n", end)
-    body = len(data) - (body_start + 1 if body_start >= 0 else len(data))
-    try:
-        lines = data[:end].decode("ascii").splitlines()
-    except UnicodeDecodeError:
-        raise _garbled(name, "non-ASCII bytes in the header") from None
-
-    fmt = None
-    elements: list[tuple[str, int, int]] = []  # name, count, minimum bytes per element
-    for line in lines[1:]:
-        tok = line.split()
-        if not tok or tok[0] in ("comment", "obj_info"):
-            continue
-        if tok[0] == "format" and len(tok) >= 2:
-            fmt = tok[1]
-        elif tok[0] == "element" and len(tok) == 3:
-            try:
-                count = int(tok[2])
-            except ValueError:
-                raise _garbled(name, f"bad element count {tok[2][:20]!r}") from None
-            if count < 0:
-                raise _garbled(name, f"negative element count {count}")
-            elements.append((tok[1], count, 0))
-        elif tok[0] == "property" and elements:
-            # binary: the scalar's size, or the list-length field's (a list may be empty);
-            # ascii: at least one digit and one separator
-            if len(tok) >= 5 and tok[1] == "list":
-                size = _PLY_TYPE_SIZES.get(tok[2])
-            elif len(tok) >= 3:
-                size = _PLY_TYPE_SIZES.get(tok[1])
-            else:
-                size = None
-            if size is None:
-                raise _garbled(name, f"bad property line {line[:40]!r}")
-            el, count, per = elements[-1]
-            elements[-1] = (el, count, per + (size if fmt != "ascii" else 2))
-        else:
-            raise _garbled(name, f"unexpected header line {line[:40]!r}")
-    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise _garbled(name, f"unknown PLY format {fmt!r}")
-
-    for el, count, _ in elements:
-        if count > MAX_ELEMENTS:
-            raise FileTooLargeError(
-                f"{name}: header claims {count:,} {el} elements, more than the limit "
-                f"of {MAX_ELEMENTS:,}"
-            )
-    needed = sum(count * per for _, count, per in elements)
-    if needed > body:
-        what = ", ".join(f"{count:,} {el}" for el, count, _ in elements)
-        raise FileTooLargeError(
-            f"{name}: header claims {what} elements, which need at least {needed:,} bytes, "
-            f"but the file holds only {body:,} bytes of data"
-        )
-    counts = {el: count for el, count, _ in elements}
-    if counts.get("face", 0) == 0 and counts.get("vertex", 0) > MAX_CLOUD_POINTS:
-        raise _too_many_cloud_points(name, counts["vertex"])
-
-
-def _check_stl_size(data: bytes, name: str) -> None:
-    """Refuse a binary STL whose triangle count disagrees with its size (truncated or garbled).
-
-    ASCII STL starts with ``solid``; some binary files do too, so those are left to the parser
-    when their size is consistent with the count.
-    """
-    if len(data) >= 84:
-        (count,) = struct.unpack_from("<I", data, 80)
-        if len(data) == 84 + 50 * count:
-            if count > MAX_ELEMENTS:
-                raise FileTooLargeError(
-                    f"{name}: header claims {count:,} triangles, more than the limit "
-                    f"of {MAX_ELEMENTS:,}"
-                )
-            return
-    if data.lstrip()[:5].lower() == b"solid":
-        return
-    if len(data) < 84:
-        raise _garbled(name, f"binary STL needs at least 84 bytes, got {len(data)}")
-    raise _garbled(
-        name,
-        f"binary STL header claims {count:,} triangles ({84 + 50 * count:,} bytes) "
-        f"but the file has {len(data):,} bytes",
-    )
 
 
 # --------------------------------------------------------------------------------------------
