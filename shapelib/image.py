@@ -16,9 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InvalidParameterError, UnsupportedFormatError
+from .errors import FileTooLargeError, InvalidParameterError, UnsupportedFormatError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+#: Largest image decoded (width x height): a grey float copy of 25 megapixels is 200 MB, and
+#: a few hundred kB of PNG can claim far more (a decompression bomb).
+MAX_IMAGE_PIXELS = 25_000_000
 
 
 def _calibration(cal: Any) -> tuple[np.ndarray, np.ndarray, float]:
@@ -112,6 +115,7 @@ def outline_from_image(path: str | os.PathLike[str], *, roi: Any = None,
         raise InvalidParameterError(f"foreground must be 'auto', 'dark' or 'bright', got "
                                     f"{foreground!r}")
     _calibration(calibration)  # check before any work
+    _check_pixels(p)
     try:
         img = io.imread(p)
     except (OSError, ValueError) as exc:
@@ -154,4 +158,19 @@ def _border_fraction(mask: np.ndarray) -> float:
     return float(border.mean())
 
 
-__all__ = ["IMAGE_EXTENSIONS", "outline_from_image", "pixels_to_world"]
+def _check_pixels(path: str) -> None:
+    """Refuse an image over :data:`MAX_IMAGE_PIXELS` from its header, before decoding it."""
+    import PIL.Image
+
+    name = os.path.basename(path)
+    try:
+        with PIL.Image.open(path) as im:  # lazy: reads the header only
+            width, height = im.size
+    except (OSError, ValueError, PIL.Image.DecompressionBombError) as exc:
+        raise UnsupportedFormatError(f"{name}: cannot read image ({exc})") from None
+    if width * height > MAX_IMAGE_PIXELS:
+        raise FileTooLargeError(f"{name} is {width:,} x {height:,} pixels, more than the limit "
+                                f"of {MAX_IMAGE_PIXELS:,} pixels")
+
+
+__all__ = ["IMAGE_EXTENSIONS", "MAX_IMAGE_PIXELS", "outline_from_image", "pixels_to_world"]

@@ -60,3 +60,30 @@ def test_errors(tmp_path):
         shapelib.outline_from_image(p, calibration={"scale": -1})
     with pytest.raises(InvalidParameterError, match="roi"):
         shapelib.outline_from_image(p, roi=(0, 0, 1, 1))
+
+
+def test_image_bomb_is_refused_from_its_header(tmp_path):
+    """A small PNG claiming 144 megapixels is refused before it is decoded (issue 17)."""
+    import struct
+    import time
+    import zlib
+
+    from shapelib.errors import FileTooLargeError
+    from shapelib.image import MAX_IMAGE_PIXELS
+
+    def chunk(kind, body):
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF))
+
+    w = h = 12000
+    comp = zlib.compressobj(9)
+    idat = b"".join(comp.compress(b"\0" * (w + 1) * 500) for _ in range(h // 500)) + comp.flush()
+    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+           + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
+    p = tmp_path / "bomb.png"
+    p.write_bytes(png)
+    assert w * h > MAX_IMAGE_PIXELS and len(png) < 600_000
+    t0 = time.process_time()
+    with pytest.raises(FileTooLargeError, match="12,000 x 12,000 pixels"):
+        shapelib.outline_from_image(p)
+    assert time.process_time() - t0 < 0.5
