@@ -119,6 +119,24 @@ WriteAuth = [Depends(require_write)]
 ReadAuth = [Depends(require_read)]
 
 
+async def one_value_per_field(request: Request) -> None:
+    """A multipart form that repeats a field (two files under ``file``) is a 422, not "the
+    last one wins".  Reads the form FastAPI has already parsed (Starlette caches it)."""
+    if not request.headers.get("content-type", "").startswith("multipart/"):
+        return
+    form = await request.form()
+    seen: set[str] = set()
+    for key, _ in form.multi_items():
+        if key in seen:
+            raise Invalid(f"{key}: the form gives this field more than once; send one")
+        seen.add(key)
+
+
+#: Dependencies of the upload routes: the key check, then one value per form field.
+UploadWriteAuth = [*WriteAuth, Depends(one_value_per_field)]
+UploadReadAuth = [*ReadAuth, Depends(one_value_per_field)]
+
+
 async def read_upload(file: UploadFile, limit: int) -> bytes:
     """The content of an uploaded file, refused (413) past ``limit`` bytes."""
     chunks = []
@@ -189,8 +207,9 @@ async def _send_json(send: Send, status: int, body: dict[str, Any]) -> None:
     await send({"type": "http.response.body", "body": data})
 
 
-__all__ = ["LRU", "BodyLimitMiddleware", "ReadAuth", "Services", "ServicesDep", "WriteAuth",
-           "get_services", "read_upload", "require_read", "require_write"]
+__all__ = ["LRU", "BodyLimitMiddleware", "ReadAuth", "Services", "ServicesDep",
+           "UploadReadAuth", "UploadWriteAuth", "WriteAuth", "get_services",
+           "one_value_per_field", "read_upload", "require_read", "require_write"]
 
 
 async def read_points(svc: Services, file: UploadFile, seed: int

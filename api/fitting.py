@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -22,17 +23,55 @@ MODELS = ("superquadric", "superellipse", "extended")
 Report = Callable[[dict[str, Any]], None]
 
 
+#: Deepest nesting of a JSON form field (``meta``, ``options``): real metadata is a few
+#: levels deep, and every level costs stack in the parser and in each later encode.
+MAX_JSON_DEPTH = 32
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def _finite(text: str) -> float:
+    val = float(text)
+    if not math.isfinite(val):
+        raise ValueError(f"{text[:20]} overflows a float")
+    return val
+
+
 def parse_json_object(text: str | None, what: str) -> dict[str, Any]:
-    """A JSON object from a form field (``None``/empty -> ``{}``)."""
+    """A JSON object from a form field (``None``/empty -> ``{}``).
+
+    Refused (422): not an object, ``NaN``/``Infinity`` (standard JSON has no such numbers,
+    and a store would silently keep them as null), nesting deeper than
+    :data:`MAX_JSON_DEPTH`.
+    """
     if text is None or not text.strip():
         return {}
     try:
-        obj = json.loads(text)
+        obj = json.loads(text, parse_constant=_no_constant, parse_float=_finite)
+    except RecursionError:
+        raise Invalid(f"{what} is nested more than {MAX_JSON_DEPTH} levels deep") from None
     except ValueError as exc:
         raise Invalid(f"{what} must be a JSON object: {exc}") from None
     if not isinstance(obj, dict):
         raise Invalid(f"{what} must be a JSON object, got {type(obj).__name__}")
+    if _depth(obj) > MAX_JSON_DEPTH:
+        raise Invalid(f"{what} is nested more than {MAX_JSON_DEPTH} levels deep")
     return obj
+
+
+def _depth(obj: Any) -> int:
+    """Nesting depth of a parsed JSON value (iterative: no recursion limit)."""
+    deepest, stack = 0, [(obj, 1)]
+    while stack:
+        o, d = stack.pop()
+        deepest = max(deepest, d)
+        if d > MAX_JSON_DEPTH:
+            break
+        kids = o.values() if isinstance(o, dict) else o if isinstance(o, list) else ()
+        stack.extend((k, d + 1) for k in kids if isinstance(k, dict | list))
+    return deepest
 
 
 def parse_control_points(text: str | None) -> list[int] | None:
@@ -46,18 +85,62 @@ def parse_control_points(text: str | None) -> list[int] | None:
         raise Invalid(f"control_points must be an integer or 'min,max', got {text!r}") from None
     if len(vals) == 1:
         vals = [1, vals[0]]
-    if len(vals) != 2 or not 1 <= vals[0] <= vals[1] <= 64:
-        raise Invalid(f"control_points needs 1 <= min <= max <= 64, got {text!r}")
+    if len(vals) != 2 or not 1 <= vals[0] <= vals[1] <= MAX_CONTROL_POINTS:
+        raise Invalid(f"control_points needs 1 <= min <= max <= {MAX_CONTROL_POINTS}, "
+                      f"got {text!r}")
     return vals
+
+
+#: Budgets a request's ``options`` may ask for (a request is one fit; these keep it to well
+#: under the default ``SHAPELIB_FIT_TIMEOUT_S`` on one core): LM evaluations per polish
+#: (default 200), GA population and population x generations (default 96 x 150 = 14,400;
+#: 200,000 evaluations of the GA's 500-point subsample take ~5 s of one core), extended
+#: ``patience`` levels.
+MAX_OPTION_NFEV = 5_000
+MAX_OPTION_POPULATION = 2_000
+MAX_OPTION_GA_EVALUATIONS = 200_000
+MAX_OPTION_PATIENCE = 20
+MAX_CONTROL_POINTS = 64
+
+
+def check_option_budgets(opts: dict[str, Any]) -> None:
+    """Refuse (422) ``options`` that ask for more work than one request may do."""
+    def count(key: str, hi: int, lo: int = 1) -> int | None:
+        v = opts.get(key)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise Invalid(f"options.{key} must be an integer between {lo} and {hi:,}, "
+                          f"got {v!r}")
+        return v
+
+    count("max_nfev", MAX_OPTION_NFEV)
+    count("patience", MAX_OPTION_PATIENCE, 0)
+    pop = count("population", MAX_OPTION_POPULATION, 2)
+    gens = count("generations", MAX_OPTION_GA_EVALUATIONS)
+    evals = (pop or 96) * (gens or 150)
+    if evals > MAX_OPTION_GA_EVALUATIONS:
+        raise Invalid(f"options.population x options.generations is {evals:,}, more than the "
+                      f"limit of {MAX_OPTION_GA_EVALUATIONS:,} evaluations per request")
+    cp = opts.get("control_points")
+    if cp is not None:
+        vals = cp if isinstance(cp, list) else [cp]
+        if not vals or len(vals) > 2 or any(
+                isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_CONTROL_POINTS
+                for v in vals):
+            raise Invalid(f"options.control_points must be one or two integers between 1 and "
+                          f"{MAX_CONTROL_POINTS}, got {cp!r}")
 
 
 def fit_request(*, model: str | None, control_points: str | None, seed: int,
                 options: str | None) -> dict[str, Any]:
     """The fit part of a job request: ``model`` (or ``None`` = plain by dimension),
-    ``options`` (extra keyword arguments of :func:`shapelib.fit`) and ``seed``."""
+    ``options`` (extra keyword arguments of :func:`shapelib.fit`, within the budgets of
+    :func:`check_option_budgets`) and ``seed``."""
     if model is not None and model not in MODELS:
         raise Invalid(f"model must be one of {', '.join(MODELS)}, got {model!r}")
     opts = parse_json_object(options, "options")
+    check_option_budgets(opts)
     for reserved in ("model", "seed"):
         if reserved in opts:
             raise Invalid(f"options must not contain {reserved!r}; use the {reserved} field")
@@ -175,5 +258,6 @@ def check_points_for_fit(points: np.ndarray, req: dict[str, Any]) -> None:
     check_points(points)
 
 
-__all__ = ["MODELS", "check_points_for_fit", "fit_request", "history_levels", "ingest",
-           "load_upload", "parse_control_points", "parse_json_object", "preview", "run_fit"]
+__all__ = ["MAX_JSON_DEPTH", "MODELS", "check_option_budgets", "check_points_for_fit",
+           "fit_request", "history_levels", "ingest", "load_upload", "parse_control_points",
+           "parse_json_object", "preview", "run_fit"]

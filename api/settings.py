@@ -20,6 +20,10 @@ Environment
     Background fit threads (default 1).
 ``SHAPELIB_WORKERS``
     Processes ``shapelib serve`` starts (default 1).
+``SHAPELIB_FIT_PROCESSES``, ``SHAPELIB_FIT_TIMEOUT_S``
+    Uploads are fitted in at most this many child processes at once (default 2; 0: in the
+    server's threads, with no time limit), each stopped after this many seconds (default
+    120; the request is then answered 422 and nothing is stored).
 ``SHAPELIB_JOBS_PATH``
     SQLite file of the job table (default ``<index dir>/jobs.sqlite``; in memory when the store
     is in memory).
@@ -61,6 +65,10 @@ class ApiSettings(BaseSettings):
         Rendered plots kept in memory (LRU).
     preview_points : int
         Data points sent back with a fit preview (a seeded subsample), for drawing.
+    fit_processes : int
+        Child processes fitting uploads at once (0: fit in the server's threads).
+    fit_timeout_s : float
+        Longest fit of an upload, seconds (with ``fit_processes`` > 0).
     host, port : str, int
         Where ``shapelib serve`` listens (loopback by default).
     workers : int
@@ -82,6 +90,8 @@ class ApiSettings(BaseSettings):
     mesh_samples: int = Field(4096, ge=1)
     plot_cache: int = Field(64, ge=0)
     preview_points: int = Field(2000, ge=10)
+    fit_processes: int = Field(2, ge=0, le=64)
+    fit_timeout_s: float = Field(120.0, gt=0)
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     workers: int = Field(1, ge=1, le=64)

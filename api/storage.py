@@ -7,7 +7,11 @@ memory.  So the server keeps two :class:`~index.ShapeDB` instances on the same d
 * the *reader* answers searches; its indexes are synced under an exclusive lock and searched
   under a shared one (many searches at once, never during a sync);
 * the *writer* ingests, deletes and reruns, one at a time (SQLite has one writer anyway); its
-  own index copies are never searched, so a slow fit never blocks a search.
+  own index copies are never searched, so a slow write never blocks a search.
+
+An upload is fitted *before* the write lock is taken (in a child process with a time limit,
+:class:`index.isolated.IsolatedFits`, unless ``fit_processes`` is 0), and only the short
+write transaction holds it: fits run in parallel, and a long fit delays no other write.
 
 An in-memory database (``sqlite://``) cannot be opened twice, so there one instance serves
 both and writes take the exclusive lock.
@@ -26,7 +30,9 @@ import numpy as np
 
 from index import BadRequest, Conflict, ShapeDB, load_settings
 from index.defaults import DEFAULTS
+from index.isolated import IsolatedFits
 from index.vectors import id_selector
+from index.worker import prepare
 
 from .settings import ApiSettings
 
@@ -118,9 +124,13 @@ class Library:
         self._subsets: dict[tuple[Any, ...], tuple[np.ndarray, Any]] = {}
         self._subset_lock = threading.Lock()
         self._subset_fill = threading.Lock()
+        self.fits = (IsolatedFits(slots=settings.fit_processes, timeout_s=settings.fit_timeout_s)
+                     if settings.fit_processes > 0 else None)
 
     def close(self) -> None:
-        """Save the indexes and release both connections."""
+        """Stop running fits, save the indexes and release both connections."""
+        if self.fits is not None:
+            self.fits.close()
         with self._write, self._rw.exclusive():
             try:
                 if self.writer is not self.reader:
@@ -144,20 +154,29 @@ class Library:
             else:
                 yield self.writer
 
-    def ingest_points(self, points: np.ndarray, **kwargs: Any) -> dict[str, Any]:
-        """:meth:`index.ShapeDB.ingest_points` (nothing is stored when it raises).
+    def ingest_points(self, points: np.ndarray, *, name: str, label: str | None = None,
+                      meta: dict[str, Any] | None = None, **kwargs: Any) -> dict[str, Any]:
+        """:meth:`index.ShapeDB.ingest_points` (nothing is stored when it raises), with the
+        fit outside the write lock: fit first, then one short write transaction.
 
-        A name stored with another label is refused as :class:`index.Conflict` (409) here:
-        ``ingest_points`` reports every failure as ``BadRequest``.
+        A name stored with another label is refused as :class:`index.Conflict` (409) here,
+        before the fit and again under the lock: ``ingest_points`` reports every failure
+        as ``BadRequest``.  A fit over the time limit raises :class:`index.errors.FitTimeLimit`.
         """
+        if not name:
+            raise BadRequest("name must be a non-empty string")
+        self._check_label(name, label)
+        task = self.writer.points_task(points, **kwargs)
+        prep = self.fits.prepare(task) if self.fits is not None else prepare(task)
         with self.writing() as db:
-            self._check_label(kwargs.get("name"), kwargs.get("label"))
-            return db.ingest_points(points, **kwargs)
+            self._check_label(name, label, db=db)
+            return db.store_prepared(prep, name=name, label=label, meta=meta)
 
-    def _check_label(self, name: str | None, label: str | None) -> None:
+    def _check_label(self, name: str | None, label: str | None, *,
+                     db: ShapeDB | None = None) -> None:
         if name is None or label is None:
             return
-        exists, stored = self.writer.specimen_label(name)
+        exists, stored = (db or self.reader).specimen_label(name)
         if exists and stored != label:
             raise Conflict(f"specimen {name!r} exists with label {stored!r}, not {label!r}")
 

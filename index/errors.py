@@ -42,3 +42,27 @@ class IndexCorrupt(StoreError):
     """A vector index file does not match its sidecar or cannot be read (it is rebuilt)."""
 
     status = 500
+
+
+class FitTimeLimit(StoreError):
+    """A fit ran past its time limit and was stopped; nothing was stored."""
+
+    status = 422
+
+
+class StorageFull(StoreError):
+    """The database's disk is full (or over quota); nothing more can be written."""
+
+    status = 507
+
+
+class ReadOnlyStorage(StoreError):
+    """The database cannot be written (a read-only file or folder); reads still work."""
+
+    status = 503
+
+
+class ShuttingDown(StoreError):
+    """The store is closing: work still running was stopped, and no new work is taken."""
+
+    status = 503

@@ -66,7 +66,7 @@ SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "12
 WORKER_PRELOAD = ("index.worker",)
 #: Modules a core imports on first use, preloaded too when it is the core.
 CORE_PRELOAD = {"shapelib": ("shapelib.fit", "shapelib.io", "shapelib.signature",
-                             "shapelib.canonical", "trimesh")}
+                             "shapelib.canonical", "trimesh", "index.forkserver_warmup")}
 #: Prepared inputs this process may hold while it waits for an earlier one from a worker.
 LOCAL_AHEAD = 16
 
@@ -103,6 +103,11 @@ def _context(core: str) -> BaseContext:
     ctx = get_context("forkserver")
     ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
     return ctx
+
+
+def worker_context(core: str) -> BaseContext:
+    """The multiprocessing context worker processes start from (see :func:`_context`)."""
+    return _context(core)
 
 
 def check_main_process(jobs: int) -> None:

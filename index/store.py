@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import glob
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ from .records import load_core
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_states
 from .vectors import IndexFiles
-from .worker import FileTask, Prepared
+from .worker import FileTask, Prepared, prepare
 
 #: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
 SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
@@ -212,25 +212,55 @@ class ShapeDB:
     ) -> dict[str, Any]:
         """Fit and store one in-memory point array ``(n, 2|3)``; returns the ingest item.
 
-        ``space`` as in :meth:`ingest`.
+        ``space`` as in :meth:`ingest`.  The same as :meth:`store_prepared` of
+        :meth:`prepare_points`; a caller that must not hold a write lock while fitting calls
+        the two itself.
 
         Raises
         ------
         BadRequest
             The points cannot be fitted (nothing is stored).
         """
-        self._check_fit_args(models=models, seed=seed, n_samples=1, jobs=1)
         if not name:
             raise BadRequest("name must be a non-empty string")
+        prep = self.prepare_points(points, models=models, seed=seed, options=options,
+                                   source=source, info=info, space=space)
+        return self.store_prepared(prep, name=name, label=label, meta=meta)
+
+    def points_task(
+        self, points: Any, *, models: Sequence[str] | None = None, seed: int = 0,
+        options: dict[str, Any] | None = None, source: str | None = None,
+        info: dict[str, Any] | None = None, space: str | None = None,
+    ) -> FileTask:
+        """The fit task of an in-memory point array (checked; nothing is fitted or read)."""
+        self._check_fit_args(models=models, seed=seed, n_samples=1, jobs=1)
         arr = np.asarray(points, dtype=np.float64)
         inf = {"source": source, "format": "array", "kind": "points",
                "n_samples": int(arr.shape[0]) if arr.ndim else 0, "seed": seed, **(info or {})}
         self._check_space(space)
-        task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
-                        options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
-                        points=arr, info=inf, space=space)
-        rep = self._run([task], [name], label=label, meta=meta, jobs=1, save_every=1,
-                        progress=None)
+        return FileTask(path=source, models=tuple(models) if models else None, seed=seed,
+                        options=dict(options or {}), n_samples=inf["n_samples"],
+                        core=self.core, points=arr, info=inf, space=space)
+
+    def prepare_points(self, points: Any, **kwargs: Any) -> Prepared:
+        """Fit an in-memory array without writing (stage 1 of :meth:`ingest_points`);
+        keywords as :meth:`points_task`.  Failures are in ``Prepared.error``."""
+        return prepare(self.points_task(points, **kwargs), self.engine)
+
+    def store_prepared(self, prep: Prepared, *, name: str, label: str | None = None,
+                       meta: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Store a prepared fit in one short write transaction (stage 2 of
+        :meth:`ingest_points`) and save the index files; returns the ingest item.
+
+        Raises
+        ------
+        BadRequest
+            ``prep`` failed, or ``name`` is empty (nothing is stored).
+        """
+        if not name:
+            raise BadRequest("name must be a non-empty string")
+        rep = self._run_prepared(iter([(prep, name)]), label=label, meta=meta, save_every=1,
+                                 progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
             raise BadRequest(item["error"])
@@ -260,11 +290,18 @@ class ShapeDB:
              meta: dict[str, Any] | None, jobs: int, save_every: int,
              progress: ProgressFn | None, executor: str = "local",
              scheduler: str | None = None) -> dict[str, Any]:
+        stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
+                                    executor=executor, scheduler=scheduler)
+        return self._run_prepared(stream, label=label, meta=meta, save_every=save_every,
+                                  progress=progress)
+
+    def _run_prepared(self, stream: Iterator[tuple[Prepared, str]], *, label: str | None,
+                      meta: dict[str, Any] | None, save_every: int,
+                      progress: ProgressFn | None) -> dict[str, Any]:
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
-        for prep, name in executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
-                                             executor=executor, scheduler=scheduler):
+        for prep, name in stream:
             item = self._store(prep, name=name, label=label, meta=meta)
             items.append(item)
             if item["status"] == "stored":

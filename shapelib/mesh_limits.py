@@ -24,6 +24,7 @@ from .errors import FileTooLargeError, UnsupportedFormatError
 
 __all__ = [
     "MAX_ELEMENTS",
+    "MAX_GLB_JSON_BYTES",
     "MAX_GLB_NODES",
     "MAX_GLB_PARTS",
     "MAX_MESH_FACES",
@@ -45,6 +46,9 @@ MAX_ELEMENTS = 50_000_000
 MAX_MESH_VERTICES = 2_000_000
 #: Largest number of faces (triangles after triangulation) a mesh may decode to.
 MAX_MESH_FACES = 4_000_000
+#: Largest JSON chunk of a GLB, bytes: parsing costs ~35 ms of CPU per MB, and a real scene
+#: description (the geometry is in the binary chunk) is a few kB to 1 MB.
+MAX_GLB_JSON_BYTES = 4 * 2**20
 #: Largest number of nodes of a GLB scene graph (trimesh adds each to a graph).
 MAX_GLB_NODES = 10_000
 #: Largest number of mesh instances (primitive x scene path) of a GLB: trimesh builds one
@@ -294,6 +298,9 @@ def _glb_json(data: bytes, name: str) -> dict[str, Any]:
         raise garbled(name, f"GLB version {version} is not supported (need 2)")
     if kind != b"JSON" or 20 + length > len(data):
         raise garbled(name, "the first chunk is not a JSON chunk inside the file")
+    if length > MAX_GLB_JSON_BYTES:
+        raise FileTooLargeError(f"{name}: the JSON chunk is {length:,} bytes, more than the "
+                                f"limit of {MAX_GLB_JSON_BYTES:,}")
     try:
         header = json.loads(data[20:20 + length])
     except RecursionError:

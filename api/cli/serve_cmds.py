@@ -9,6 +9,9 @@ import click
 
 from .common import cli
 
+#: Seconds running requests get to finish when the server is asked to stop (SIGTERM).
+SHUTDOWN_GRACE_S = 3
+
 
 @cli.command()
 @click.option("--host", default=None,
@@ -58,7 +61,10 @@ def serve(host: str | None, port: int | None, db_path: str | None, index_dir: st
     click.echo(f"shapelib serving http://{settings.host}:{settings.port}/ui "
                f"(API docs at /docs, {settings.workers} worker process"
                f"{'es' if settings.workers > 1 else ''})", err=True)
+    # timeout_graceful_shutdown: on SIGTERM, requests still running after it are cancelled
+    # (their fits are killed with the app), so the server stops within a few seconds
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=log_level,
+                timeout_graceful_shutdown=SHUTDOWN_GRACE_S,
                 access_log=log_level == "debug", workers=settings.workers,
                 factory=settings.workers > 1)
 

@@ -23,7 +23,7 @@ async def list_fits(
     after: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     label: Annotated[str | None, Query(max_length=255)] = None,
-    specimen_id: Annotated[int | None, Query(ge=1)] = None,
+    specimen_id: Annotated[int | None, Query(ge=1, le=MAX_INT)] = None,
 ) -> dict[str, Any]:
     """``{"fits": [...], "next_after": id or null}``."""
     rows = await run_in_threadpool(svc.library.list_fits, label=label, after=after,

@@ -13,14 +13,21 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points, read_upload
+from ..deps import (
+    MAX_INT,
+    ServicesDep,
+    UploadReadAuth,
+    UploadWriteAuth,
+    read_points,
+    read_upload,
+)
 from ..errors import Invalid, NotAvailable
 from .specimens import job_accepted
 
 router = APIRouter(tags=["recovery"])
 
 
-@router.post("/fit", dependencies=WriteAuth, status_code=202,
+@router.post("/fit", dependencies=UploadWriteAuth, status_code=202,
              summary="Fit an uploaded file in a background job (nothing is stored)")
 async def fit_preview(
     svc: ServicesDep,
@@ -43,7 +50,7 @@ async def fit_preview(
     return job_accepted(svc.jobs.submit("fit", points, req))
 
 
-@router.post("/outline", dependencies=ReadAuth,
+@router.post("/outline", dependencies=UploadReadAuth,
              summary="Extract the outline of the main object in an image")
 async def outline(
     svc: ServicesDep,

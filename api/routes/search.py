@@ -12,7 +12,14 @@ from index.errors import BadRequest
 from index.records import signature_in
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
+from ..deps import (
+    MAX_INT,
+    ReadAuth,
+    Services,
+    ServicesDep,
+    UploadReadAuth,
+    read_upload,
+)
 from ..responses import FastJSONResponse
 
 router = APIRouter(prefix="/search", tags=["search"])
@@ -79,7 +86,7 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             "results": _decorate(results)}
 
 
-@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file")
+@router.post("", dependencies=UploadReadAuth, summary="Specimens most similar to an uploaded file")
 async def search_by_file(
     svc: ServicesDep,
     file: Annotated[UploadFile, File(description="Mesh or point file")],

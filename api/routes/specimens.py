@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points
+from ..deps import MAX_INT, ReadAuth, ServicesDep, UploadWriteAuth, WriteAuth, read_points
 from ..errors import Invalid
 
 router = APIRouter(prefix="/specimens", tags=["specimens"])
@@ -25,7 +25,7 @@ def job_accepted(job_id: str) -> JSONResponse:
                         headers={"Location": url})
 
 
-@router.post("", dependencies=WriteAuth, status_code=201,
+@router.post("", dependencies=UploadWriteAuth, status_code=201,
              summary="Upload a scan: fit it and store the specimen",
              responses={200: {"description": "The same scan and fit were already stored"},
                         202: {"description": "Queued as a background job (large or extended "

@@ -124,6 +124,12 @@ def test_glb_too_many_nodes(sphere_glb: Any) -> None:
     refused_fast(glb(g, binary), "n.glb", FileTooLargeError, "nodes, more than the limit")
 
 
+def test_glb_json_chunk_over_the_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(ml, "MAX_GLB_JSON_BYTES", 1000)
+    data = glb({"asset": {"version": "2.0"}, "pad": "x" * 1000})
+    refused_fast(data, "j.glb", FileTooLargeError, "JSON chunk is 1,0.. bytes")
+
+
 def test_glb_compressed_geometry_is_refused(sphere_glb: Any) -> None:
     header, binary = sphere_glb
     g = {**header, "extensionsUsed": ["KHR_draco_mesh_compression"]}
