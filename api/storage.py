@@ -31,6 +31,7 @@ import numpy as np
 from index import BadRequest, Conflict, ShapeDB, load_settings
 from index.defaults import DEFAULTS
 from index.isolated import IsolatedFits
+from index.names import check_label, check_name
 from index.vectors import id_selector
 from index.worker import prepare
 
@@ -163,8 +164,7 @@ class Library:
         before the fit and again under the lock: ``ingest_points`` reports every failure
         as ``BadRequest``.  A fit over the time limit raises :class:`index.errors.FitTimeLimit`.
         """
-        if not name:
-            raise BadRequest("name must be a non-empty string")
+        name, label = check_name(name), check_label(label)  # before the fit
         self._check_label(name, label)
         task = self.writer.points_task(points, **kwargs)
         prep = self.fits.prepare(task) if self.fits is not None else prepare(task)

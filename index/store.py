@@ -26,6 +26,7 @@ from .errors import BadRequest, Conflict, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
+from .names import check_label, check_meta, check_name
 from .records import load_core
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_states
@@ -196,6 +197,7 @@ class ShapeDB:
         if names is not None and len(names) != len(files):
             raise BadRequest(f"names has {len(names)} entries for {len(files)} files")
         self._check_space(space)
+        label, meta = check_label(label), check_meta(meta)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
                           url=self.settings.url, space=space) for p in files]
@@ -221,8 +223,7 @@ class ShapeDB:
         BadRequest
             The points cannot be fitted (nothing is stored).
         """
-        if not name:
-            raise BadRequest("name must be a non-empty string")
+        name, label = check_name(name), check_label(label)
         prep = self.prepare_points(points, models=models, seed=seed, options=options,
                                    source=source, info=info, space=space)
         return self.store_prepared(prep, name=name, label=label, meta=meta)
@@ -257,8 +258,7 @@ class ShapeDB:
         BadRequest
             ``prep`` failed, or ``name`` is empty (nothing is stored).
         """
-        if not name:
-            raise BadRequest("name must be a non-empty string")
+        name, label, meta = check_name(name), check_label(label), check_meta(meta)
         rep = self._run_prepared(iter([(prep, name)]), label=label, meta=meta, save_every=1,
                                  progress=None)
         item = rep["items"][0]
@@ -323,6 +323,11 @@ class ShapeDB:
                                 "fit_ids": [], "specimen_id": None, "scan_id": None,
                                 "error": prep.error}
         if prep.error is not None or prep.points is None:
+            return item
+        try:  # names from file stems meet the rule here, one failed item each
+            name = item["name"] = check_name(name)
+        except BadRequest as exc:
+            item["error"] = str(exc)
             return item
         for attempt in range(3):
             try:
