@@ -55,7 +55,8 @@ def build_services(settings: ApiSettings) -> Services:
         return fitting.ingest(library, points, req, report)
 
     runner = JobRunner(store, {"fit": fit_job, "ingest": ingest_job},
-                       workers=settings.job_workers)
+                       workers=settings.job_workers,
+                       retention_s=settings.job_retention_h * 3600.0)
     resumed = runner.start()
     if resumed:
         log.info("resumed %d unfinished job(s)", resumed)

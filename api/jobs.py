@@ -8,6 +8,12 @@ are seeded, so a restarted job gives the result the interrupted one would have.
 
 Statuses: ``queued`` -> ``running`` -> ``done`` | ``failed``.
 
+Retention: a job's points are dropped when it ends, except those of a finished fit preview
+(``fit`` done), which ``POST /jobs/{id}/save`` still needs; finished jobs are deleted
+``SHAPELIB_JOB_RETENTION_H`` hours (default 24) after they ended, checked whenever a job is
+created and at start.  So the file holds the unfinished jobs, plus a day of finished ones
+(small rows) and of unsaved previews.
+
 Several server processes (``shapelib serve --workers N``) share one jobs file.  Each
 :class:`JobRunner` has a random id and, for as long as it lives, holds an exclusive ``flock`` on
 its own lock file ``<jobs file>.runners/<id>.lock``; every job row names the runner that owns
@@ -144,6 +150,8 @@ class JobStore:
                                      (job_id,)).fetchone()
         if row is None:
             raise NotFound(f"no job with id {job_id}")
+        if not row["points"]:
+            raise NotFound(f"the points of job {job_id} are no longer kept (the job ended)")
         return (np.frombuffer(zlib.decompress(row["points"]), "<f8")
                 .reshape(row["n_points"], row["dim"]).copy())
 
@@ -160,6 +168,19 @@ class JobStore:
         with self._lock:
             self._conn.execute(f"UPDATE jobs SET {', '.join(cols)} WHERE id = ?",
                                (*vals, job_id))
+
+    def drop_points(self, job_id: str) -> None:
+        """Forget a job's input points (the row and its result stay)."""
+        with self._lock:
+            self._conn.execute("UPDATE jobs SET points = x'' WHERE id = ?", (job_id,))
+
+    def prune(self, older_than_s: float) -> int:
+        """Delete the jobs that ended more than ``older_than_s`` seconds ago; returns how
+        many."""
+        with self._lock:
+            cur = self._conn.execute("DELETE FROM jobs WHERE status IN ('done', 'failed') "
+                                     "AND updated_at < ?", (time.time() - older_than_s,))
+        return cur.rowcount
 
     def unfinished(self) -> list[tuple[str, str | None]]:
         """``(id, owning runner)`` of the jobs queued or running, oldest first."""
@@ -194,8 +215,10 @@ class JobRunner:
         Threads (fits are single-threaded BLAS, so one per spare core).
     """
 
-    def __init__(self, store: JobStore, handlers: dict[str, Handler], workers: int = 1) -> None:
+    def __init__(self, store: JobStore, handlers: dict[str, Handler], workers: int = 1,
+                 retention_s: float = 24 * 3600.0) -> None:
         self.store = store
+        self.retention_s = retention_s
         self.handlers = handlers
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shapelib-job")
         self._futures: dict[str, Future[None]] = {}
@@ -211,6 +234,7 @@ class JobRunner:
     def start(self) -> int:
         """Queue again the jobs whose runner is gone (a process that stopped or died);
         returns how many."""
+        self.store.prune(self.retention_s)
         n = 0
         for job_id, owner in self.store.unfinished():
             if owner == self.id or not self._gone(owner):
@@ -246,6 +270,7 @@ class JobRunner:
         """Create and queue a job; returns its id."""
         if kind not in self.handlers:
             raise ValueError(f"unknown job kind {kind!r}")
+        self.store.prune(self.retention_s)
         job_id = self.store.create(kind, points, request, runner=self.id)
         self._queue(job_id)
         return job_id
@@ -291,6 +316,7 @@ class JobRunner:
             points = self.store.points(job_id)
             result = self.handlers[job["kind"]](points, job["request"], report)
         except (ShapelibError, StoreError) as exc:
+            self.store.drop_points(job_id)
             status = int(getattr(exc, "status", 400))
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             self.store.update(job_id, status="failed",
@@ -301,6 +327,7 @@ class JobRunner:
             return
         except Exception as exc:  # a job must end in a state, never vanish
             log.exception("job %s failed", job_id)
+            self.store.drop_points(job_id)
             self.store.update(job_id, status="failed",
                               error={"code": "internal_error", "status": 500,
                                      "message": f"internal error ({type(exc).__name__})"},
@@ -310,6 +337,8 @@ class JobRunner:
         self.store.update(job_id, status="done", result=result,
                           progress={**self.store.get(job_id)["progress"], "stage": "done",
                                     "elapsed_s": time.perf_counter() - t0})
+        if job["kind"] != "fit":  # only a fit preview's points are needed later (save)
+            self.store.drop_points(job_id)
 
 
 __all__ = ["STATUSES", "Handler", "JobRunner", "JobStore"]

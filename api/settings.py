@@ -24,6 +24,8 @@ Environment
     Uploads are fitted in at most this many child processes at once (default 2; 0: in the
     server's threads, with no time limit), each stopped after this many seconds (default
     120; the request is then answered 422 and nothing is stored).
+``SHAPELIB_JOB_RETENTION_H``
+    Hours a finished job is kept (default 24; see :mod:`api.jobs`).
 ``SHAPELIB_JOBS_PATH``
     SQLite file of the job table (default ``<index dir>/jobs.sqlite``; in memory when the store
     is in memory).
@@ -57,6 +59,8 @@ class ApiSettings(BaseSettings):
         Uploads with more points are fitted in a background job.
     job_workers : int
         Threads running background fits.
+    job_retention_h : float
+        Hours a finished job (and an unsaved preview's points) is kept.
     jobs_path : str or None
         SQLite file of the jobs table.
     mesh_samples : int
@@ -86,6 +90,7 @@ class ApiSettings(BaseSettings):
     max_upload_mb: float = Field(100.0, gt=0)
     sync_max_points: int = Field(20_000, ge=1)
     job_workers: int = Field(1, ge=1, le=32)
+    job_retention_h: float = Field(24.0, gt=0)
     jobs_path: str | None = None
     mesh_samples: int = Field(4096, ge=1)
     plot_cache: int = Field(64, ge=0)

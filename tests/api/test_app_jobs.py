@@ -146,3 +146,37 @@ def test_runners_sharing_a_jobs_file_never_run_a_job_twice(tmp_path):
         r.shutdown(wait=True)
     for s in stores:
         s.close()
+
+
+def test_points_are_dropped_when_a_job_ends_and_jobs_are_pruned(tmp_path):
+    """Issue 17: a finished job keeps no points (a preview keeps them for save), and finished
+    jobs go after the retention."""
+    import pytest
+
+    from api.errors import NotFound
+
+    store = JobStore(tmp_path / "j.sqlite")
+
+    def ok(points, req, report):
+        return {"n": len(points)}
+
+    def bad(points, req, report):
+        raise ValueError("boom")
+
+    runner = JobRunner(store, {"ingest": ok, "fit": ok, "bad": bad}, retention_s=3600)
+    ing = runner.submit("ingest", np.ones((5, 3)), {})
+    fit = runner.submit("fit", np.ones((6, 3)), {})
+    failed = runner.submit("bad", np.ones((7, 3)), {})
+    for j in (ing, fit, failed):
+        runner.wait(j, 10)
+    assert store.get(ing)["status"] == "done" and store.get(failed)["status"] == "failed"
+    for j in (ing, failed):
+        with pytest.raises(NotFound, match="no longer kept"):
+            store.points(j)
+    assert store.points(fit).shape == (6, 3)  # a preview can still be saved
+    assert store.prune(3600) == 0  # nothing old enough yet
+    running = store.create("ingest", np.ones((2, 3)), {})  # never run: unfinished
+    assert store.prune(-1) == 3  # every finished job, however recent; the queued one stays
+    assert [j for j, _ in store.unfinished()] == [running]
+    runner.shutdown(wait=True)
+    store.close()
