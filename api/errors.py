@@ -24,9 +24,11 @@ from shapelib.errors import ShapelibError
 log = logging.getLogger("shapelib.api")
 
 _CODES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
-          405: "method_not_allowed", 409: "conflict", 413: "payload_too_large",
+          405: "method_not_allowed", 408: "request_timeout", 409: "conflict",
+          413: "payload_too_large",
           415: "unsupported_media_type", 422: "validation_error", 429: "too_many_requests",
-          500: "internal_error", 501: "not_implemented", 503: "unavailable"}
+          500: "internal_error", 501: "not_implemented", 503: "unavailable",
+          507: "insufficient_storage"}
 
 
 class ApiError(Exception):

@@ -22,7 +22,7 @@ from . import catalog, exchange, executors, maintenance, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
-from .errors import BadRequest, Conflict, StoreError
+from .errors import BadRequest, Conflict, ReadOnlyStorage, StorageFull, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
@@ -302,7 +302,13 @@ class ShapeDB:
         n_errors = len(self.index.errors)
         since_save = 0
         for prep, name in stream:
-            item = self._store(prep, name=name, label=label, meta=meta)
+            try:
+                item = self._store(prep, name=name, label=label, meta=meta)
+            except (StorageFull, ReadOnlyStorage) as exc:
+                self.index.save()
+                stored = sum(i["status"] == "stored" for i in items)
+                raise type(exc)(f"{exc} ({stored} specimen(s) of this batch were stored "
+                                "before it, each reported as it was committed)") from None
             items.append(item)
             if item["status"] == "stored":
                 since_save += 1
@@ -334,6 +340,8 @@ class ShapeDB:
                 with write_session(self.engine) as s:
                     self._write(s, prep, item, name=name, label=label, meta=meta)
                 break
+            except OperationalError as exc:
+                raise storage_error(exc) from None
             except IntegrityError:
                 # Another process stored the same specimen/scan/fit meanwhile: look again.
                 if attempt == 2:
@@ -489,6 +497,18 @@ class ShapeDB:
     def import_(self, path: str | os.PathLike[str]) -> dict[str, Any]:
         """Read an export; all lines are validated before anything is written."""
         return exchange.import_(self, path=path)
+
+
+def storage_error(exc: OperationalError) -> StoreError:
+    """The store's error for a failed write: a full disk or a read-only database get their
+    own class (507 / 503); anything else is re-raised as it is."""
+    msg = str(exc.orig).splitlines()[0] if exc.orig is not None else str(exc)
+    low = msg.lower()
+    if "disk is full" in low or "database or disk is full" in low or "no space" in low:
+        return StorageFull(f"the database's disk is full: {msg}; nothing more was written")
+    if "readonly" in low or "read-only" in low:
+        return ReadOnlyStorage(f"the database cannot be written: {msg}")
+    raise exc
 
 
 def _hidden(rel: Path) -> bool:

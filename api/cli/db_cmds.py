@@ -99,7 +99,6 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
     opts = _pairs(options, "--option", parse_json=True)
     with _open(db_path, index_dir) as db:
         files = None
-        progress = None
         bar = None
         if not as_json and sys.stderr.isatty():
             from rich.progress import Progress
@@ -111,7 +110,17 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
             task = bar.add_task("ingest", total=len(files))
             bar.start()
 
-            def progress(item: dict[str, Any]) -> None:
+        def progress(item: dict[str, Any]) -> None:
+            # each item as it is committed, so a killed or failing batch shows what was
+            # stored: a line on stdout, or with --json a JSON line on stderr (stdout keeps
+            # the one report document)
+            if as_json:
+                click.echo(json.dumps({k: item.get(k) for k in (
+                    "status", "name", "path", "fit_ids", "specimen_id", "error")},
+                    default=str), err=True)
+            else:
+                click.echo(_item_line(item))
+            if bar is not None:
                 bar.update(task, advance=1, description=str(item["name"]))
         try:
             rep = db.ingest(list(paths), label=label, meta=meta_d, models=models or None,
@@ -123,17 +132,19 @@ def ingest(paths: tuple[str, ...], label: str | None, meta: tuple[str, ...],
     if as_json:
         emit_json(rep)
     else:
-        for it in rep["items"]:
-            ids = ",".join(map(str, it["fit_ids"])) or "-"
-            line = f"{it['status']:7} {it['name']}  fits {ids}"
-            click.echo(line if it["status"] != "failed" else f"failed  {it['path']}: "
-                       f"{it['error']}")
         click.echo(f"{rep['stored']} stored, {rep['exists']} already stored, "
                    f"{rep['failed']} failed")
     if rep["failed"]:
         bad = [str(it["path"]) for it in rep["items"] if it["status"] == "failed"]
         _fail(f"{len(bad)} of {len(rep['items'])} inputs failed: {', '.join(bad[:5])}"
               + (" ..." if len(bad) > 5 else ""))
+
+
+def _item_line(it: dict[str, Any]) -> str:
+    if it["status"] == "failed":
+        return f"failed  {it['path']}: {it['error']}"
+    ids = ",".join(map(str, it["fit_ids"])) or "-"
+    return f"{it['status']:7} {it['name']}  fits {ids}"
 
 
 # -- query --------------------------------------------------------------------------------------

@@ -183,3 +183,19 @@ def test_cli_fit_of_a_junk_ply_is_one_error_line(tmp_path: Any) -> None:
     assert "Traceback" not in res.output
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("Error: ") and "no properties" in lines[0]
+
+
+def test_disk_full_is_507_and_stores_nothing(h: Any, make_client: Any) -> None:
+    from sqlalchemy import event, text
+
+    client = make_client()
+    h.upload(client, "first", h.cloud(10, n=300))
+    engine = client.app.state.services.library.writer.engine
+    with engine.connect() as c:
+        pages = int(c.execute(text("PRAGMA page_count")).scalar_one())
+    event.listen(engine, "connect",
+                 lambda conn, _r: conn.execute(f"PRAGMA max_page_count = {pages}"))
+    engine.dispose()
+    r = client.post("/specimens", files={"file": ("big.xyz", h.xyz_bytes(h.cloud(11, n=5000)))})
+    h.assert_error(r, 507, "disk is full")
+    assert n_specimens(client) == 1
