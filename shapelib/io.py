@@ -24,6 +24,7 @@ import io
 import math
 import os
 import re
+import stat
 import struct
 import tokenize
 import zlib
@@ -181,6 +182,9 @@ def load_points_info(
         raise InvalidParameterError(f"cannot access {os.fspath(path)}: {exc.strerror}") from None
     if p.is_dir():
         raise InvalidParameterError(f"{os.fspath(path)} is a directory, not a file")
+    if not stat.S_ISREG(st.st_mode):  # /dev/zero reads forever, a FIFO blocks the reader
+        raise InvalidParameterError(f"{os.fspath(path)} is not a regular file (a device, "
+                                    "FIFO or socket); give a file")
     ext = _extension(name)
     if st.st_size > max_bytes:
         raise FileTooLargeError(

@@ -276,3 +276,19 @@ def test_every_seed_loads() -> None:
     for kind, data in SEEDS.items():
         pts, _ = load_points_bytes(data, "f." + kind.split("-")[0], n_samples=32)
         assert pts.shape[0] >= 20, kind
+
+
+def test_devices_and_fifos_are_refused_without_reading(tmp_path: Any) -> None:
+    """Issue 17: ``/dev/zero`` (read until MemoryError) and a FIFO (blocks forever)."""
+    import os
+
+    from shapelib.errors import InvalidParameterError
+    from shapelib.io import load_points
+
+    (tmp_path / "zero.ply").symlink_to("/dev/zero")
+    os.mkfifo(tmp_path / "scan.ply")
+    for name in ("zero.ply", "scan.ply"):
+        t0 = time.perf_counter()
+        with pytest.raises(InvalidParameterError, match="not a regular file"):
+            load_points(tmp_path / name)
+        assert time.perf_counter() - t0 < 1.0
