@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 import shapelib
 
 from . import fitting
-from .deps import LRU, BodyLimitMiddleware, Services
+from .deps import LRU, BodyLimitMiddleware, KeyFirstMiddleware, Services
 from .errors import install_handlers
 from .jobs import JobRunner, JobStore
 from .routes import ROUTERS
@@ -102,7 +102,10 @@ def create_app(settings: ApiSettings | None = None) -> FastAPI:
                   docs_url=None, redoc_url=None, lifespan=lifespan)
     app.state.services = services
     install_handlers(app)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,
+                       idle_s=settings.body_timeout_s)
+    app.add_middleware(KeyFirstMiddleware, fastapi_app=app,  # outermost: before the body
+                       routes=[r for router in ROUTERS for r in router.routes])
     for router in ROUTERS:
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

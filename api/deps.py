@@ -3,6 +3,7 @@ ASGI middleware that enforces the upload size limit while the body streams in.""
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import threading
 from collections import OrderedDict
@@ -14,7 +15,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Request, Security, UploadFile
 from fastapi.security import APIKeyHeader
 
-from .errors import Invalid, Unauthorized, UploadTooLarge, error_body
+from .errors import BodyTimeout, Invalid, Unauthorized, UploadTooLarge, error_body
 from .jobs import JobRunner, JobStore
 from .settings import ApiSettings
 from .storage import Library
@@ -156,16 +157,18 @@ async def read_upload(file: UploadFile, limit: int) -> bytes:
 
 
 class BodyLimitMiddleware:
-    """Refuse request bodies over ``max_bytes`` with 413, counting bytes as they arrive.
+    """Refuse request bodies over ``max_bytes`` with 413, counting bytes as they arrive, and
+    bodies that stall for ``idle_s`` seconds between two chunks with 408.
 
     A ``Content-Length`` over the limit is refused before any byte is read; otherwise (chunked
     uploads, or a lying header) the wrapped ``receive`` raises :class:`UploadTooLarge` as soon
     as the running total passes the limit, which FastAPI's body parser re-raises unchanged.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, idle_s: float = 30.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.idle_s = idle_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope.get("method") in ("GET", "HEAD", "OPTIONS"):
@@ -183,32 +186,79 @@ class BodyLimitMiddleware:
                                                                      .detail)))
                     return
         seen = 0
+        complete = False
 
         async def limited() -> Message:
-            nonlocal seen
-            message = await receive()
+            nonlocal seen, complete
+            if complete:  # after the body: waits for a disconnect, however long the work
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), self.idle_s)
+            except TimeoutError:
+                raise BodyTimeout(self.idle_s) from None
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > limit:
                     raise UploadTooLarge(limit)
+                complete = not message.get("more_body", False)
             return message
 
         await self.app(scope, limited, send)
 
 
-async def _send_json(send: Send, status: int, body: dict[str, Any]) -> None:
+class KeyFirstMiddleware:
+    """Check the API key of a write route before its body is read (401 and the connection
+    closed), so that a client without the key cannot make the server receive and parse an
+    upload.  ``routes`` are the app's API routes (of its routers); a route needs the key when
+    it depends on :func:`require_write` (or :func:`require_read` with ``api_key_reads``).
+    The dependency check on the route stays: this only answers earlier."""
+
+    def __init__(self, app: ASGIApp, fastapi_app: Any, routes: list[Any]) -> None:
+        self.app = app
+        self.fastapi_app = fastapi_app
+        self.routes = routes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope.get("method") not in ("GET", "HEAD", "OPTIONS"):
+            settings: ApiSettings = self.fastapi_app.state.services.settings
+            if settings.key() is not None and self._needs_key(scope, settings):
+                given = next((v.decode("latin-1") for k, v in scope.get("headers", ())
+                              if k == b"x-api-key"), None)
+                try:
+                    _check(settings, given)
+                except Unauthorized as exc:
+                    await _send_json(send, 401, error_body(401, str(exc)),
+                                     {"www-authenticate": "X-API-Key"})
+                    return
+        await self.app(scope, receive, send)
+
+    def _needs_key(self, scope: Scope, settings: ApiSettings) -> bool:
+        from starlette.routing import Match
+
+        guards = (require_write, require_read) if settings.api_key_reads else (require_write,)
+        for route in self.routes:
+            match, _ = route.matches(scope)
+            if match == Match.FULL:
+                deps = getattr(route, "dependencies", ()) or ()
+                return any(getattr(d, "dependency", None) in guards for d in deps)
+        return False
+
+
+async def _send_json(send: Send, status: int, body: dict[str, Any],
+                     headers: dict[str, str] | None = None) -> None:
     import json
 
     data = json.dumps(body).encode()
+    extra = [(k.encode(), v.encode()) for k, v in (headers or {}).items()]
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"),
                             (b"content-length", str(len(data)).encode()),
-                            (b"connection", b"close")]})
+                            (b"connection", b"close"), *extra]})
     await send({"type": "http.response.body", "body": data})
 
 
-__all__ = ["LRU", "BodyLimitMiddleware", "ReadAuth", "Services", "ServicesDep",
-           "UploadReadAuth", "UploadWriteAuth", "WriteAuth", "get_services",
+__all__ = ["LRU", "BodyLimitMiddleware", "KeyFirstMiddleware", "ReadAuth", "Services",
+           "ServicesDep", "UploadReadAuth", "UploadWriteAuth", "WriteAuth", "get_services",
            "one_value_per_field", "read_upload", "require_read", "require_write"]
 
 

@@ -73,6 +73,15 @@ class UploadTooLarge(StarletteHTTPException):
                               f"({limit / 1e6:g} MB; set SHAPELIB_MAX_UPLOAD_MB)")
 
 
+class BodyTimeout(StarletteHTTPException):
+    """The client sent no part of the request body for too long (408; slow-body clients
+    would otherwise hold connections open indefinitely)."""
+
+    def __init__(self, idle_s: float) -> None:
+        super().__init__(408, f"the request body stalled for {idle_s:g} s; send it faster",
+                         headers={"Connection": "close"})
+
+
 class NotAvailable(ApiError):
     """A feature whose optional module or dependency is not installed."""
 
@@ -144,5 +153,5 @@ def install_handlers(app: FastAPI) -> None:
         return error_response(500, f"internal error ({type(exc).__name__}); see the server log")
 
 
-__all__ = ["ApiError", "Invalid", "NotAvailable", "NotFound", "Unauthorized", "UploadTooLarge",
-           "error_body", "error_response", "install_handlers"]
+__all__ = ["ApiError", "BodyTimeout", "Invalid", "NotAvailable", "NotFound", "Unauthorized",
+           "UploadTooLarge", "error_body", "error_response", "install_handlers"]

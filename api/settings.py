@@ -13,6 +13,8 @@ Environment
     stay open).
 ``SHAPELIB_MAX_UPLOAD_MB``
     Largest request body accepted, in MB (default 100); enforced while the body streams in.
+``SHAPELIB_BODY_TIMEOUT_S``
+    A request body that sends nothing for this many seconds is answered 408 (default 30).
 ``SHAPELIB_SYNC_MAX_POINTS``
     Uploads with more points than this are fitted in a background job (202) instead of in the
     request (201).
@@ -55,6 +57,8 @@ class ApiSettings(BaseSettings):
         Require the key for reads of stored data too.
     max_upload_mb : float
         Largest request body, MB (10^6 bytes).
+    body_timeout_s : float
+        Longest pause between two chunks of a request body, seconds.
     sync_max_points : int
         Uploads with more points are fitted in a background job.
     job_workers : int
@@ -88,6 +92,7 @@ class ApiSettings(BaseSettings):
     api_key: SecretStr | None = None
     api_key_reads: bool = False
     max_upload_mb: float = Field(100.0, gt=0)
+    body_timeout_s: float = Field(30.0, gt=0)
     sync_max_points: int = Field(20_000, ge=1)
     job_workers: int = Field(1, ge=1, le=32)
     job_retention_h: float = Field(24.0, gt=0)

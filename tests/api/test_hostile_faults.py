@@ -199,3 +199,66 @@ def test_disk_full_is_507_and_stores_nothing(h: Any, make_client: Any) -> None:
     r = client.post("/specimens", files={"file": ("big.xyz", h.xyz_bytes(h.cloud(11, n=5000)))})
     h.assert_error(r, 507, "disk is full")
     assert n_specimens(client) == 1
+
+
+def test_key_is_checked_before_the_body_is_read(h: Any, make_client: Any) -> None:
+    """No key: 401 without the server reading the (never-ending) upload.  Driven at the ASGI
+    level: the test client would read the whole body before the app sees it."""
+    import asyncio
+
+    client = make_client(api_key="k")
+    pulled = {"n": 0}
+    sent: list[dict[str, Any]] = []
+
+    async def receive() -> dict[str, Any]:
+        pulled["n"] += 1
+        return {"type": "http.request", "body": b"\0" * 65536, "more_body": True}
+
+    async def send(message: dict[str, Any]) -> None:
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": "/specimens", "raw_path": b"/specimens",
+             "root_path": "", "query_string": b"", "server": ("test", 80),
+             "client": ("c", 1), "headers": [(b"content-type", b"multipart/form-data; boundary=x"),
+                                             (b"transfer-encoding", b"chunked")]}
+    asyncio.run(asyncio.wait_for(client.app(scope, receive, send), 5))
+    assert sent[0]["status"] == 401 and pulled["n"] == 0
+    assert json.loads(sent[1]["body"])["error"]["status"] == 401
+    # a read route with a body still works without the key
+    h.upload(client, "ok", h.cloud(12, n=300), headers={"X-API-Key": "k"})
+    r = client.post("/search", files={"file": ("q.xyz", h.xyz_bytes(h.cloud(13, n=300)))})
+    assert r.status_code == 200, r.text
+    h.assert_error(client.post("/specimens", files={"file": ("q.xyz", b"1 2 3\n")}), 401)
+
+
+def test_a_stalled_body_is_408(h: Any, make_client: Any) -> None:
+    """A body that stops arriving is answered 408 after the body timeout (ASGI level: the
+    test client sends whole bodies)."""
+    import asyncio
+
+    client = make_client(body_timeout_s=0.3)
+    calls = {"n": 0}
+    sent: list[dict[str, Any]] = []
+
+    async def receive() -> dict[str, Any]:
+        calls["n"] += 1
+        if calls["n"] == 1:
+            return {"type": "http.request", "body": b"--x\r\n", "more_body": True}
+        await asyncio.sleep(30)  # the client stalls
+        return {"type": "http.disconnect"}
+
+    async def send(message: dict[str, Any]) -> None:
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": "/specimens", "raw_path": b"/specimens",
+             "root_path": "", "query_string": b"", "server": ("test", 80),
+             "client": ("c", 1), "headers": [(b"content-type", b"multipart/form-data; boundary=x"),
+                                             (b"transfer-encoding", b"chunked")]}
+    t0 = time.perf_counter()
+    asyncio.run(asyncio.wait_for(client.app(scope, receive, send), 10))
+    assert time.perf_counter() - t0 < 3.0
+    assert sent[0]["status"] == 408, sent
+    assert "stalled" in json.loads(sent[1]["body"])["error"]["message"]
+    assert n_specimens(client) == 0
