@@ -3,6 +3,7 @@
 Run from the repository root::
 
     python tests/bench/bench_faults.py [--trials 50] [--backend sqlite|postgresql|both]
+                                       [--only store|hostile|all]
 
 Faults (tests/index/fault_trials.py; the CI tests tests/index/test_faults_*.py run the same
 trials a few times): kill -9 during ingest, during reindex and during export + import;
@@ -11,11 +12,17 @@ runs as root); corrupted or truncated index files.  After each fault the store i
 and checked: no committed fit lost, no index drift, no torn index file, ``check`` clean.
 Prints a markdown table and writes ``tests/bench/results/faults.json``.  PostgreSQL runs need
 ``SHAPELIB_TEST_PG_URL`` (``eval "$(.ci/postgres.sh)"``).
+
+``--only hostile`` (issue 17) runs instead the rows of the hostile-input table against a live
+``shapelib serve`` and the CLI (tests/bench/hostile_rows.py; ``--hostile-trials`` kill and
+SIGTERM trials of each process row, default 3) and writes ``tests/bench/results/hostile.json``,
+whose table docs/reliability.md shows.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import tempfile
@@ -119,13 +126,38 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def run_hostile(trials: int) -> None:
+    """Issue 17's rows: print the table and write results/hostile.json."""
+    import hostile_rows
+
+    t0 = time.perf_counter()
+    rows = hostile_rows.run(trials)
+    cols = ["what", "answer", "seconds", "peak_rss_mb", "stored"]
+    print(table(rows, cols))
+    path = write_json("hostile", {
+        "command": "python tests/bench/bench_faults.py --only hostile --hostile-trials "
+                   f"{trials}",
+        "seconds": time.perf_counter() - t0, "rows": rows})
+    print(f"wrote {path}")
+    hostile_rows.update_doc(json.loads(path.read_text()))
+    print(f"updated {hostile_rows.DOC}")
+
+
 def main() -> None:
     logging.getLogger("index").setLevel(logging.ERROR)  # the ENOSPC trials warn by design
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--backend", choices=["sqlite", "postgresql", "both"], default="both",
                     help="both = sqlite, plus postgresql when SHAPELIB_TEST_PG_URL is set")
+    ap.add_argument("--only", choices=["store", "hostile", "all"], default="store",
+                    help="store: the storage fault trials; hostile: issue 17's table")
+    ap.add_argument("--hostile-trials", type=int, default=3,
+                    help="kill -9 / SIGTERM trials of each process row (--only hostile)")
     args = ap.parse_args()
+    if args.only in ("hostile", "all"):
+        run_hostile(args.hostile_trials)
+        if args.only == "hostile":
+            return
     kinds = ["sqlite", "postgresql"] if args.backend == "both" else [args.backend]
     if "postgresql" in kinds and not PG_URL:
         if args.backend == "postgresql":
