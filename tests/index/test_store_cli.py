@@ -26,7 +26,10 @@ def test_workflow_json(cli_runner: Any, env: Path, backend: Any) -> None:
     assert res.exit_code == 1
     rep = json.loads(res.stdout)
     assert rep["stored"] == 6 and rep["failed"] == 1
-    assert "broken.txt" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    # stderr: one JSON line per file as it was committed (issue 17), then the one error line
+    *items, last = res.stderr.strip().splitlines()
+    assert "broken.txt" in last and last.startswith("Error: ")
+    assert sorted(json.loads(ln)["status"] for ln in items) == ["failed"] + ["stored"] * 6
     again = json.loads(cli_runner("ingest", str(env / "in" / "s00*.npy"), "--json").stdout)
     assert again["exists"] == 6
     q = json.loads(cli_runner("query", "--fit", "1", "-k", "3", "--json").stdout)
