@@ -12,6 +12,7 @@ parent dies (``kill -9``), through the pool workers' parent watcher.
 
 from __future__ import annotations
 
+import os
 import threading
 from multiprocessing.connection import Connection
 from typing import Any
@@ -22,10 +23,14 @@ from .worker import FileTask, Prepared, init_pool_worker, prepare
 
 #: Seconds a killed child gets to exit before it is reaped regardless.
 _REAP_S = 5.0
+#: Niceness added to a fit child: fits are throughput work, and on a machine with as many
+#: fits as cores the server's own requests (searches) must not wait for a time slice.
+FIT_NICE = 10
 
 
 def _child(conn: Connection, task: FileTask) -> None:
     """Entry point of a child: fit, send the result, exit."""
+    os.nice(FIT_NICE)
     init_pool_worker()
     try:
         conn.send(prepare(task))
