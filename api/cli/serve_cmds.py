@@ -24,7 +24,8 @@ SHUTDOWN_GRACE_S = 3
 @click.option("--index-dir", type=click.Path(file_okay=False), default=None,
               help="Directory of the index files (default SHAPELIB_INDEX_DIR or <db>.faiss/).")
 @click.option("--api-key", default=None, envvar="SHAPELIB_API_KEY", show_envvar=True,
-              help="Key required in X-API-Key for writes.")
+              help="Key required in X-API-Key for writes (prefer the environment variable: "
+                   "an argument is visible in the process list).")
 @click.option("--max-upload-mb", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Largest request body in MB (default 100, SHAPELIB_MAX_UPLOAD_MB).")
 @click.option("--workers", type=click.IntRange(1, 64), default=None,
@@ -37,6 +38,10 @@ def serve(host: str | None, port: int | None, db_path: str | None, index_dir: st
           api_key: str | None, max_upload_mb: float | None, workers: int | None,
           log_level: str) -> None:
     """Serve the HTTP API (/docs) and the web interface (/ui)."""
+    src = click.get_current_context().get_parameter_source("api_key")
+    if api_key and src == click.core.ParameterSource.COMMANDLINE:
+        click.echo("Warning: --api-key on the command line is visible to every user in the "
+                   "process list; set SHAPELIB_API_KEY in the environment instead.", err=True)
     try:
         import uvicorn
 

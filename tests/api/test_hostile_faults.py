@@ -262,3 +262,13 @@ def test_a_stalled_body_is_408(h: Any, make_client: Any) -> None:
     assert sent[0]["status"] == 408, sent
     assert "stalled" in json.loads(sent[1]["body"])["error"]["message"]
     assert n_specimens(client) == 0
+
+
+def test_api_key_argument_warns(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--api-key`` is visible in ``ps``: the server says so (the environment is quiet)."""
+    bad_db = str(tmp_path / "missing" / "x.db")  # fails before serving
+    res = CliRunner().invoke(cli, ["serve", "--api-key", "k", "--db", bad_db])
+    assert "process list" in res.stderr and res.exit_code == 1
+    monkeypatch.setenv("SHAPELIB_API_KEY", "k")
+    res = CliRunner().invoke(cli, ["serve", "--db", bad_db])
+    assert "process list" not in res.stderr and res.exit_code == 1
