@@ -334,6 +334,10 @@ def atomic_write(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
+_SIDECAR_KEYS = ("file", "sha256", "dim", "index_type", "index_options", "state_uid", "seq",
+                 "delete_seq", "count")
+
+
 class IndexFiles:
     """The index directory: one ``<space>.json`` sidecar and one index file per space."""
 
@@ -342,6 +346,9 @@ class IndexFiles:
 
     @contextlib.contextmanager
     def _lock(self, exclusive: bool) -> Iterator[None]:
+        if self.dir.exists() and not self.dir.is_dir():
+            raise BadRequest(f"index directory {self.dir} is a file, not a directory; move it "
+                             "away (the indexes are rebuilt from the database)")
         self.dir.mkdir(parents=True, exist_ok=True)
         if fcntl is None:  # pragma: no cover
             yield
@@ -363,8 +370,8 @@ class IndexFiles:
             return []
         out = []
         for p in sorted(self.dir.glob("*.json")):
-            with contextlib.suppress(OSError, ValueError):
-                out.append(str(json.loads(p.read_text())["space"]))
+            with contextlib.suppress(OSError, ValueError, TypeError, KeyError):
+                out.append(str(json.loads(p.read_text())["space"]))  # damaged: skipped
         return out
 
     def save(self, vi: VectorIndex) -> dict[str, Any]:
@@ -405,8 +412,12 @@ class IndexFiles:
             side = json.loads(p.read_text())
         except (OSError, ValueError) as exc:
             raise IndexCorrupt(f"sidecar {p.name} unreadable: {exc}") from None
-        if side.get("format") != SIDECAR_FORMAT or side.get("space") != space:
+        if not isinstance(side, dict) or side.get("format") != SIDECAR_FORMAT or side.get(
+                "space") != space:
             raise IndexCorrupt(f"sidecar {p.name} has an unknown format")
+        missing = [k for k in _SIDECAR_KEYS if k not in side]
+        if missing:
+            raise IndexCorrupt(f"sidecar {p.name} lacks {', '.join(missing)}")
         return dict(side)
 
     def load(self, space: str) -> VectorIndex | None:

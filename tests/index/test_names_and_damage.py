@@ -61,3 +61,42 @@ def test_store_applies_the_rule_to_every_source(tmp_path: Path) -> None:
         with pytest.raises(BadRequest, match="label"):
             db.ingest([tmp_path / "fine.xyz"], label="bad\u202e")
         assert db.count_fits() == 1
+
+
+@pytest.mark.parametrize("damage", ["sidecar-list", "sidecar-no-sha256", "dir-is-file"])
+def test_damaged_index_gives_no_traceback(tmp_path: Path, damage: str,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 17: query / check / ingest on a damaged index folder: a clean line or a repair,
+    never a traceback (AttributeError, KeyError, FileExistsError before)."""
+    import json
+    import shutil
+
+    from click.testing import CliRunner
+
+    from api.cli import cli
+
+    monkeypatch.setenv("SHAPELIB_CORE", "store_fakecore")
+    db_file = tmp_path / "lib.db"
+    with ShapeDB(db_file) as db:
+        for i in range(4):
+            db.ingest_points(_cloud(10 + i), name=f"s{i}")
+    idx = tmp_path / "lib.db.faiss"
+    sidecar = next(idx.glob("*.json"))
+    if damage == "sidecar-list":
+        sidecar.write_text("[]")
+    elif damage == "sidecar-no-sha256":
+        side = json.loads(sidecar.read_text())
+        del side["sha256"]
+        sidecar.write_text(json.dumps(side))
+    else:
+        shutil.rmtree(idx)
+        idx.write_text("not a folder")
+    np.save(tmp_path / "new.npy", _cloud(20))
+    for args in (["query", "--fit", "1", "-k", "2"], ["check"],
+                 ["ingest", str(tmp_path / "new.npy")], ["reindex"], ["check"]):
+        res = CliRunner().invoke(cli, [*args, "--db", str(db_file)])
+        assert res.exception is None or isinstance(res.exception, SystemExit), (
+            args, repr(res.exception))
+        assert "Traceback" not in res.output, (args, res.output)
+        if res.exit_code:
+            assert res.stderr.strip().splitlines()[-1].startswith("Error: "), (args, res.stderr)
