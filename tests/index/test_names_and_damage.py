@@ -1,4 +1,4 @@
-"""The one rule for names, labels and metadata (issue 17), through every way in."""
+"""The one rule for names, labels and metadata, and damaged index folders (issue 17)."""
 
 from __future__ import annotations
 
