@@ -24,9 +24,11 @@ from shapelib.errors import ShapelibError
 log = logging.getLogger("shapelib.api")
 
 _CODES = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
-          405: "method_not_allowed", 409: "conflict", 413: "payload_too_large",
+          405: "method_not_allowed", 408: "request_timeout", 409: "conflict",
+          413: "payload_too_large",
           415: "unsupported_media_type", 422: "validation_error", 429: "too_many_requests",
-          500: "internal_error", 501: "not_implemented", 503: "unavailable"}
+          500: "internal_error", 501: "not_implemented", 503: "unavailable",
+          507: "insufficient_storage"}
 
 
 class ApiError(Exception):
@@ -69,6 +71,15 @@ class UploadTooLarge(StarletteHTTPException):
     def __init__(self, limit: int) -> None:
         super().__init__(413, f"request body exceeds the upload limit of {limit:,} bytes "
                               f"({limit / 1e6:g} MB; set SHAPELIB_MAX_UPLOAD_MB)")
+
+
+class BodyTimeout(StarletteHTTPException):
+    """The client sent no part of the request body for too long (408; slow-body clients
+    would otherwise hold connections open indefinitely)."""
+
+    def __init__(self, idle_s: float) -> None:
+        super().__init__(408, f"the request body stalled for {idle_s:g} s; send it faster",
+                         headers={"Connection": "close"})
 
 
 class NotAvailable(ApiError):
@@ -142,5 +153,5 @@ def install_handlers(app: FastAPI) -> None:
         return error_response(500, f"internal error ({type(exc).__name__}); see the server log")
 
 
-__all__ = ["ApiError", "Invalid", "NotAvailable", "NotFound", "Unauthorized", "UploadTooLarge",
-           "error_body", "error_response", "install_handlers"]
+__all__ = ["ApiError", "BodyTimeout", "Invalid", "NotAvailable", "NotFound", "Unauthorized",
+           "UploadTooLarge", "error_body", "error_response", "install_handlers"]

@@ -13,6 +13,8 @@ Environment
     stay open).
 ``SHAPELIB_MAX_UPLOAD_MB``
     Largest request body accepted, in MB (default 100); enforced while the body streams in.
+``SHAPELIB_BODY_TIMEOUT_S``
+    A request body that sends nothing for this many seconds is answered 408 (default 30).
 ``SHAPELIB_SYNC_MAX_POINTS``
     Uploads with more points than this are fitted in a background job (202) instead of in the
     request (201).
@@ -20,6 +22,12 @@ Environment
     Background fit threads (default 1).
 ``SHAPELIB_WORKERS``
     Processes ``shapelib serve`` starts (default 1).
+``SHAPELIB_FIT_PROCESSES``, ``SHAPELIB_FIT_TIMEOUT_S``
+    Uploads are fitted in at most this many child processes at once (default 2; 0: in the
+    server's threads, with no time limit), each stopped after this many seconds (default
+    120; the request is then answered 422 and nothing is stored).
+``SHAPELIB_JOB_RETENTION_H``
+    Hours a finished job is kept (default 24; see :mod:`api.jobs`).
 ``SHAPELIB_JOBS_PATH``
     SQLite file of the job table (default ``<index dir>/jobs.sqlite``; in memory when the store
     is in memory).
@@ -49,10 +57,14 @@ class ApiSettings(BaseSettings):
         Require the key for reads of stored data too.
     max_upload_mb : float
         Largest request body, MB (10^6 bytes).
+    body_timeout_s : float
+        Longest pause between two chunks of a request body, seconds.
     sync_max_points : int
         Uploads with more points are fitted in a background job.
     job_workers : int
         Threads running background fits.
+    job_retention_h : float
+        Hours a finished job (and an unsaved preview's points) is kept.
     jobs_path : str or None
         SQLite file of the jobs table.
     mesh_samples : int
@@ -61,6 +73,10 @@ class ApiSettings(BaseSettings):
         Rendered plots kept in memory (LRU).
     preview_points : int
         Data points sent back with a fit preview (a seeded subsample), for drawing.
+    fit_processes : int
+        Child processes fitting uploads at once (0: fit in the server's threads).
+    fit_timeout_s : float
+        Longest fit of an upload, seconds (with ``fit_processes`` > 0).
     host, port : str, int
         Where ``shapelib serve`` listens (loopback by default).
     workers : int
@@ -76,12 +92,16 @@ class ApiSettings(BaseSettings):
     api_key: SecretStr | None = None
     api_key_reads: bool = False
     max_upload_mb: float = Field(100.0, gt=0)
+    body_timeout_s: float = Field(30.0, gt=0)
     sync_max_points: int = Field(20_000, ge=1)
     job_workers: int = Field(1, ge=1, le=32)
+    job_retention_h: float = Field(24.0, gt=0)
     jobs_path: str | None = None
     mesh_samples: int = Field(4096, ge=1)
     plot_cache: int = Field(64, ge=0)
     preview_points: int = Field(2000, ge=10)
+    fit_processes: int = Field(2, ge=0, le=64)
+    fit_timeout_s: float = Field(120.0, gt=0)
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     workers: int = Field(1, ge=1, le=64)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import glob
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +22,16 @@ from . import catalog, query
 from .codec import POINTS_CODEC, compress_points
 from .db import make_engine, write_session
 from .defaults import DEFAULTS
-from .errors import BadRequest, Conflict, NotFound, StoreError
+from .errors import BadRequest, Conflict, NotFound, ReadOnlyStorage, StorageFull, StoreError
 from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
+from .names import check_label, check_meta, check_name
 from .records import load_core
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_states
 from .vectors import IndexFiles
-from .worker import FileTask, Prepared
+from .worker import FileTask, Prepared, prepare
 
 #: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
 SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
@@ -223,12 +224,14 @@ class ShapeDB:
             if seq is not None and len(seq) != len(files):
                 raise BadRequest(f"{what} has {len(seq)} entries for {len(files)} files")
         self._check_space(space)
+        label, meta = check_label(label), check_meta(meta)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
                           url=self.settings.url, space=space) for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
-        item_labels = [label if lb is None else lb for lb in labels or [None] * len(files)]
-        item_metas = [meta if m is None else {**(meta or {}), **m}
+        item_labels = [label if lb is None else check_label(lb)
+                       for lb in labels or [None] * len(files)]
+        item_metas = [meta if m is None else check_meta({**(meta or {}), **m})
                       for m in metas or [None] * len(files)]
         return self._run(tasks, item_names, labels=item_labels, metas=item_metas, jobs=jobs,
                          save_every=save_every, progress=progress, executor=executor,
@@ -242,25 +245,53 @@ class ShapeDB:
     ) -> dict[str, Any]:
         """Fit and store one in-memory point array ``(n, 2|3)``; returns the ingest item.
 
-        ``space`` as in :meth:`ingest`.
+        ``space`` as in :meth:`ingest`.  The same as :meth:`store_prepared` of
+        :meth:`prepare_points`; a caller that must not hold a write lock while fitting calls
+        the two itself.
 
         Raises
         ------
         BadRequest
             The points cannot be fitted (nothing is stored).
         """
+        name, label = check_name(name), check_label(label)
+        prep = self.prepare_points(points, models=models, seed=seed, options=options,
+                                   source=source, info=info, space=space)
+        return self.store_prepared(prep, name=name, label=label, meta=meta)
+
+    def points_task(
+        self, points: Any, *, models: Sequence[str] | None = None, seed: int = 0,
+        options: dict[str, Any] | None = None, source: str | None = None,
+        info: dict[str, Any] | None = None, space: str | None = None,
+    ) -> FileTask:
+        """The fit task of an in-memory point array (checked; nothing is fitted or read)."""
         self._check_fit_args(models=models, seed=seed, n_samples=1, jobs=1)
-        if not name:
-            raise BadRequest("name must be a non-empty string")
         arr = np.asarray(points, dtype=np.float64)
         inf = {"source": source, "format": "array", "kind": "points",
                "n_samples": int(arr.shape[0]) if arr.ndim else 0, "seed": seed, **(info or {})}
         self._check_space(space)
-        task = FileTask(path=source, models=tuple(models) if models else None, seed=seed,
-                        options=dict(options or {}), n_samples=inf["n_samples"], core=self.core,
-                        points=arr, info=inf, space=space)
-        rep = self._run([task], [name], labels=[label], metas=[meta], jobs=1, save_every=1,
-                        progress=None)
+        return FileTask(path=source, models=tuple(models) if models else None, seed=seed,
+                        options=dict(options or {}), n_samples=inf["n_samples"],
+                        core=self.core, points=arr, info=inf, space=space)
+
+    def prepare_points(self, points: Any, **kwargs: Any) -> Prepared:
+        """Fit an in-memory array without writing (stage 1 of :meth:`ingest_points`);
+        keywords as :meth:`points_task`.  Failures are in ``Prepared.error``."""
+        return prepare(self.points_task(points, **kwargs), self.engine)
+
+    def store_prepared(self, prep: Prepared, *, name: str, label: str | None = None,
+                       meta: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Store a prepared fit in one short write transaction (stage 2 of
+        :meth:`ingest_points`) and save the index files; returns the ingest item.
+
+        Raises
+        ------
+        BadRequest
+            ``prep`` failed, or ``name`` is empty (nothing is stored).
+        """
+        name, label, meta = check_name(name), check_label(label), check_meta(meta)
+        rep = self._run_prepared(iter([(prep, name)]), labels=[label], metas=[meta],
+                                 save_every=1, progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
             raise BadRequest(item["error"])
@@ -292,14 +323,26 @@ class ShapeDB:
              scheduler: str | None = None) -> dict[str, Any]:
         from . import executors
 
+        stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
+                                    executor=executor, scheduler=scheduler)
+        return self._run_prepared(stream, labels=labels, metas=metas, save_every=save_every,
+                                  progress=progress)
+
+    def _run_prepared(self, stream: Iterator[tuple[Prepared, str]], *,
+                      labels: Sequence[str | None], metas: Sequence[dict[str, Any] | None],
+                      save_every: int, progress: ProgressFn | None) -> dict[str, Any]:
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
-        stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
-                                    executor=executor, scheduler=scheduler)
         # ``prepared`` yields in input order, so labels and metadata pair up by position
         for (prep, name), label, meta in zip(stream, labels, metas, strict=True):
-            item = self._store(prep, name=name, label=label, meta=meta)
+            try:
+                item = self._store(prep, name=name, label=label, meta=meta)
+            except (StorageFull, ReadOnlyStorage) as exc:
+                self.index.save()
+                stored = sum(i["status"] == "stored" for i in items)
+                raise type(exc)(f"{exc} ({stored} specimen(s) of this batch were stored "
+                                "before it, each reported as it was committed)") from None
             items.append(item)
             if item["status"] == "stored":
                 since_save += 1
@@ -321,11 +364,18 @@ class ShapeDB:
                                 "error": prep.error}
         if prep.error is not None or prep.points is None:
             return item
+        try:  # names from file stems meet the rule here, one failed item each
+            name = item["name"] = check_name(name)
+        except BadRequest as exc:
+            item["error"] = str(exc)
+            return item
         for attempt in range(3):
             try:
                 with write_session(self.engine) as s:
                     self._write(s, prep, item, name=name, label=label, meta=meta)
                 break
+            except OperationalError as exc:
+                raise storage_error(exc) from None
             except IntegrityError:
                 # Another process stored the same specimen/scan/fit meanwhile: look again.
                 if attempt == 2:
@@ -516,6 +566,18 @@ class ShapeDB:
         from . import exchange
 
         return exchange.import_(self, path=path)
+
+
+def storage_error(exc: OperationalError) -> StoreError:
+    """The store's error for a failed write: a full disk or a read-only database get their
+    own class (507 / 503); anything else is re-raised as it is."""
+    msg = str(exc.orig).splitlines()[0] if exc.orig is not None else str(exc)
+    low = msg.lower()
+    if "disk is full" in low or "database or disk is full" in low or "no space" in low:
+        return StorageFull(f"the database's disk is full: {msg}; nothing more was written")
+    if "readonly" in low or "read-only" in low:
+        return ReadOnlyStorage(f"the database cannot be written: {msg}")
+    raise exc
 
 
 def _hidden(rel: Path) -> bool:

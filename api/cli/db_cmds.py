@@ -165,11 +165,6 @@ def ingest(paths: tuple[str, ...], label: str | None, labels_csv: str | None,
     if as_json:
         emit_json(rep)
     else:
-        for it in rep["items"]:
-            ids = ",".join(map(str, it["fit_ids"])) or "-"
-            line = f"{it['status']:7} {it['name']}  fits {ids}"
-            click.echo(line if it["status"] != "failed" else f"failed  {it['path']}: "
-                       f"{it['error']}")
         click.echo(f"{rep['stored']} stored, {rep['exists']} already stored, "
                    f"{rep['failed']} failed")
     if rep["failed"]:
@@ -181,8 +176,10 @@ def ingest(paths: tuple[str, ...], label: str | None, labels_csv: str | None,
 def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | None,
             as_json: bool, labels_csv: str | None, label_from: str | None,
             **kwargs: Any) -> dict[str, Any]:
-    """``ShapeDB.ingest`` with per-file labels and a progress bar on an interactive
-    terminal."""
+    """``ShapeDB.ingest`` with per-file labels, each item reported as it is committed (so a
+    killed or failing batch shows what was stored: a line on stdout, or with ``--json`` a
+    JSON line on stderr, stdout keeping the one report document), and a progress bar on an
+    interactive terminal."""
     from index import expand_paths
 
     inputs: list[Any] = list(paths)
@@ -194,7 +191,6 @@ def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | Non
                                                        label_from=label_from)
         inputs = [str(f) for f in files]
     with _open(db_path, index_dir, create=True) as db:
-        progress = None
         bar = None
         if not as_json and sys.stderr.isatty():
             from rich.progress import Progress
@@ -204,13 +200,27 @@ def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | Non
             task = bar.add_task("ingest", total=len(files))
             bar.start()
 
-            def progress(item: dict[str, Any]) -> None:
+        def progress(item: dict[str, Any]) -> None:
+            if as_json:
+                click.echo(json.dumps({k: item.get(k) for k in (
+                    "status", "name", "path", "fit_ids", "specimen_id", "error")},
+                    default=str), err=True)
+            else:
+                click.echo(_item_line(item))
+            if bar is not None:
                 bar.update(task, advance=1, description=str(item["name"]))
         try:
             return db.ingest(inputs, progress=progress, **kwargs)
         finally:
             if bar is not None:
                 bar.stop()
+
+
+def _item_line(it: dict[str, Any]) -> str:
+    if it["status"] == "failed":
+        return f"failed  {it['path']}: {it['error']}"
+    ids = ",".join(map(str, it["fit_ids"])) or "-"
+    return f"{it['status']:7} {it['name']}  fits {ids}"
 
 
 # -- query --------------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ async def list_fits(
     after: Annotated[int | None, Query(ge=0, le=MAX_INT)] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     label: Annotated[str | None, Query(max_length=255)] = None,
-    specimen_id: Annotated[int | None, Query(ge=1)] = None,
+    specimen_id: Annotated[int | None, Query(ge=1, le=MAX_INT)] = None,
     all_fits: Annotated[bool, Query(description="Every stored fit, reruns included "
                                     "(default: each specimen's current fit)")] = False,
 ) -> dict[str, Any]:

@@ -12,7 +12,14 @@ from index.errors import BadRequest
 from index.records import params_dict, signature_in
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, Services, ServicesDep, read_upload
+from ..deps import (
+    MAX_INT,
+    ReadAuth,
+    Services,
+    ServicesDep,
+    UploadReadAuth,
+    read_upload,
+)
 from ..responses import FastJSONResponse
 from ..schemas import ERRORS, SearchResults
 
@@ -87,7 +94,7 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             "results": _decorate(results)}
 
 
-@router.post("", dependencies=ReadAuth, summary="Specimens most similar to an uploaded file",
+@router.post("", dependencies=UploadReadAuth, summary="Specimens most similar to an uploaded file",
              response_model=SearchResults, response_model_exclude_unset=True, responses=ERRORS)
 async def search_by_file(
     svc: ServicesDep,

@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from .. import fitting
-from ..deps import MAX_INT, ReadAuth, ServicesDep, WriteAuth, read_points
+from ..deps import MAX_INT, ReadAuth, ServicesDep, UploadWriteAuth, WriteAuth, read_points
 from ..errors import Invalid
 from ..schemas import (
     ERRORS,
@@ -35,7 +35,7 @@ def job_accepted(job_id: str) -> JSONResponse:
                         headers={"Location": url})
 
 
-@router.post("", dependencies=WriteAuth, status_code=201,
+@router.post("", dependencies=UploadWriteAuth, status_code=201,
              summary="Upload a scan: fit it and store the specimen",
              response_model=Stored, response_model_exclude_unset=True,
              responses={200: {"description": "The same scan and fit were already stored",
