@@ -7,11 +7,13 @@ The algorithm (greedy splitting with reassignment, in the manner of k-means over
 1. Fit one model to every point (:func:`shapelib.fit`).
 2. Take the worst-explained part (largest sum of squared radial errors) that is big enough to
    split (``2 * min_points``) and not already known not to split.  Split its points at their
-   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule); fit
+   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule) and fit
    each half.
-3. Accept the split when it lowers the Bayesian information criterion (below); otherwise try
-   2-means in space (started along the part's principal axis) the same way, and when neither
-   pays mark the part as final and go back to 2.
+   Two more candidates: the largest connected group of its badly explained points (farther
+   than the criterion's ``tau``, linked within a few point spacings: a limb the part does not
+   cover) against the rest, and 2-means in space started along its principal axis.
+3. Keep the candidate with the lowest Bayesian information criterion (below) when it is lower
+   than the current one; otherwise mark the part as final and go back to 2.
 4. After an accepted split, one round of reassignment between the two halves: each of their
    points goes to the half whose surface is nearest (radial distance), and the halves are
    refitted.  The reassigned state is kept when its criterion is no worse.
@@ -19,11 +21,26 @@ The algorithm (greedy splitting with reassignment, in the manner of k-means over
    the part whose surface is nearest, parts left with fewer than ``min_points`` dropped
    (their points go to the next nearest), the parts whose points changed refitted; kept when
    the criterion is no worse.
-6. Stop at ``max_parts`` or when no part splits.  With ``model="extended"`` the final parts
-   are refitted as extended superquadrics (the structure is found with plain parts: the
-   criterion then compares like with like, and the search stays at the plain fit's speed).
+   After each accepted split and at the end, parts are merged while that lowers the
+   criterion: part ``j``'s points given to part ``i`` as fitted (judged without a refit, the
+   merged part then refitted).  This removes duplicates: each half of one superquadric
+   determines the whole of it, so both halves can fit the same model.
+6. Stop at ``max_parts`` or when no part splits.
 
-Criterion: with ``r_i`` the radial distance of point ``i`` to its own part's surface, ``R``
+The search fits parts without the fit's robust (EM) stage: a part's fit must explain all of
+its points, and the EM stage would discard the points of a neighbouring part as strays and
+hide the need for a split (measured: the first split of a 4-limbed shape fitted 27% of a half).
+Robustness to strays comes from two places instead: points in sparse neighbourhoods
+(:func:`shapelib.fit_noise.sparse_points`, the fit's own stray test, applied to the whole
+cloud when more than ``TOL.sparse_fraction`` of it is sparse and ``robust`` is not False) are
+left out of the search's part fits and of the criterion, which also truncates residuals
+(below).  The final parts are then refitted
+with ``robust`` (default ``"auto"``) and, with ``model="extended"``, as extended superquadrics
+(the structure is found with plain parts, so the criterion compares like with like and the
+search runs at the plain fit's speed).
+
+Criterion: over the ``N`` points not flagged as strays, with ``r_i`` the radial distance of
+point ``i`` to its own part's surface, ``R``
 the cloud's RMS radius, ``f`` (``DEC.noise_floor``) and ``penalty`` from
 :data:`shapelib.defaults.DEC`,
 
@@ -49,6 +66,7 @@ import numpy as np
 from ._threads import single_threaded_blas
 from .defaults import DEC, TOL
 from .errors import InvalidParameterError, InvalidPointsError
+from .fit_noise import sparse_points
 from .parts import Part, PartsResult
 from .result import FitResult
 
@@ -100,7 +118,7 @@ class _State:
 
 class _Decomposer:
     def __init__(self, x: np.ndarray, *, seed: int, min_points: int, penalty: float,
-                 reassign_rounds: int, fit_options: dict[str, Any]) -> None:
+                 reassign_rounds: int, robust: Any, fit_options: dict[str, Any]) -> None:
         self.x = x
         self.n, self.dim = x.shape
         self.seed = seed
@@ -112,16 +130,26 @@ class _Decomposer:
         self.floor2 = (DEC.noise_floor * rms) ** 2
         self.nfev = 0
         self.n_fits = 0
+        from scipy.spatial import cKDTree
+
+        dd, _ = cKDTree(x).query(x, k=max(DEC.spacing_neighbours, DEC.stray_neighbours) + 1)
+        self.link = DEC.link_spacings * float(np.median(dd[:, DEC.spacing_neighbours]))
+        strays = sparse_points(x, dk=dd[:, DEC.stray_neighbours])
+        use_all = robust is False or float(np.mean(strays)) <= TOL.sparse_fraction
+        self.keep = np.ones(self.n, bool) if use_all else ~strays
 
     # ---------------------------------------------------------------- fits
     def fit(self, idx: np.ndarray, model: str = "superquadric",
-            extra: dict[str, Any] | None = None) -> FitResult | None:
-        """The part fit of ``x[idx]``, or None when those points cannot be fitted (too few,
-        coplanar or collinear)."""
+            extra: dict[str, Any] | None = None, final: bool = False) -> FitResult | None:
+        """The part fit of ``x[idx]`` (in the search: of its points not flagged as strays),
+        or None when those points cannot be fitted (too few, coplanar or collinear)."""
         from .fit import fit
 
+        opts = {**self.opts, **(extra or {})}
+        if not final:
+            idx = idx[self.keep[idx]]
         try:
-            res = fit(self.x[idx], model=model, seed=self.seed, **self.opts, **(extra or {}))
+            res = fit(self.x[idx], model=model, seed=self.seed, **opts)
         except InvalidPointsError:
             return None
         self.nfev += int(res.nfev)
@@ -139,32 +167,58 @@ class _Decomposer:
 
     def stray2(self, st: _State) -> float:
         """Squared truncation distance of the criterion, from ``st``'s residuals."""
-        r = self.residuals(st)
+        r = self.residuals(st)[self.keep]
         tau = DEC.stray_sigmas * 1.4826 * float(np.median(np.abs(r)))
         return max(tau * tau, self.floor2)
 
     def bic(self, st: _State, tau2: float) -> float:
-        r = self.residuals(st)
+        r = self.residuals(st)[self.keep]
+        n = len(r)
         s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
         k = sum(_n_params(f) for f in st.fits)
-        return float(self.n * np.log(s2) + self.penalty * k * np.log(self.n))
+        return float(n * np.log(s2) + self.penalty * k * np.log(n))
 
     # ---------------------------------------------------------------- splitting
-    def splits(self, idx: np.ndarray, f: FitResult) -> list[tuple[np.ndarray, np.ndarray, str]]:
-        """Candidate halves of ``idx``: the concavity split (if any), then 2-means."""
+    def splits(self, idx: np.ndarray, f: FitResult, tau2: float
+               ) -> list[tuple[np.ndarray, np.ndarray, str]]:
+        """Candidate halves of ``idx``: the concavity split, the strays' largest connected
+        group, and 2-means (each when it leaves ``min_points`` on both sides)."""
         from .segment import find_split
 
         xs = self.x[idx]
-        out = []
-        plane = find_split(xs, f.radial_distance(xs), min_points=self.min_points)
+        err = f.radial_distance(xs)
+        sides = []
+        plane = find_split(xs, err, min_points=self.min_points)
         if plane is not None:
-            side = (xs - plane.point) @ plane.normal > 0
-            if min(side.sum(), (~side).sum()) >= self.min_points:
-                out.append((idx[side], idx[~side], "concavity"))
-        side = _two_means(xs)
-        if min(side.sum(), (~side).sum()) >= self.min_points:
-            out.append((idx[side], idx[~side], "2-means"))
-        return out
+            sides.append(((xs - plane.point) @ plane.normal > 0, "concavity"))
+        group = self.stray_group(xs, err, tau2)
+        if group is not None:
+            sides.append((group, "strays"))
+        sides.append((_two_means(xs, 0), "2-means"))
+        return [(idx[s], idx[~s], how) for s, how in sides
+                if min(s.sum(), (~s).sum()) >= self.min_points]
+
+    def stray_group(self, xs: np.ndarray, err: np.ndarray, tau2: float) -> np.ndarray | None:
+        """Mask (k,) of the largest connected group of points farther than ``tau`` from the
+        part (linked within ``DEC.link_spacings`` times the cloud's point spacing), or None."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        bad = np.flatnonzero(err * err > tau2)
+        if bad.size < self.min_points:
+            return None
+        pairs = cKDTree(xs[bad]).query_pairs(self.link, output_type="ndarray")
+        m = bad.size
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        _, comp = connected_components(graph, directed=False)
+        counts = np.bincount(comp)
+        best = int(np.argmax(counts))
+        if counts[best] < self.min_points:
+            return None
+        mask = np.zeros(len(xs), bool)
+        mask[bad[comp == best]] = True
+        return mask
 
     # ---------------------------------------------------------------- reassignment
     def reassign(self, st: _State, rounds: int, among: tuple[int, ...] | None = None
@@ -239,23 +293,65 @@ class _Decomposer:
             tau2 = self.stray2(st)
             cur = self.bic(st, tau2)
             nxt = self.try_split(st, k, tau2, cur, history)
-            if nxt is None:
-                final.add(idx.tobytes())
-            else:
+            if nxt is not None:
+                nxt = self.merge(nxt, tau2, history)
+            if nxt is None or len(nxt.fits) <= len(st.fits):
+                final.add(idx.tobytes())  # no split, or one merged straight back
+            if nxt is not None:
                 st = nxt
         if len(st.fits) > 1 and self.rounds > 0:
             moved = self.reassign(st, self.rounds)
             tau2 = self.stray2(st)
             if self.bic(moved, tau2) <= self.bic(st, tau2):
                 st = moved
+            st = self.merge(st, tau2, history)
         return st, history, reason, self.bic(st, self.stray2(st)), single_rms
+
+    def merge(self, st: _State, tau2: float, history: list[dict[str, Any]]) -> _State:
+        """Merge parts while it lowers the criterion: part ``j``'s points given to part ``i``
+        as it stands (no refit to judge; ``i`` is refitted on the union once merged).  Removes
+        duplicates (the two halves of one superquadric each fitting the whole of it)."""
+        while len(st.fits) > 1:
+            cur = self.bic(st, tau2)
+            dist = np.stack([f.radial_distance(self.x) for f in st.fits])
+            own = dist[st.labels, np.arange(self.n)]
+            k = sum(_n_params(f) for f in st.fits) - _n_params(st.fits[0])
+            best: tuple[float, int, int] | None = None
+            for j in range(len(st.fits)):
+                mj = st.labels == j
+                for i in range(len(st.fits)):
+                    if i == j:
+                        continue
+                    r = np.where(mj, dist[i], own)[self.keep]
+                    s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
+                    b = float(len(r) * np.log(s2) + self.penalty * k * np.log(len(r)))
+                    if best is None or b < best[0]:
+                        best = (b, i, j)
+            if best is None or best[0] >= cur:
+                break
+            _, i, j = best
+            labels = st.labels.copy()
+            labels[labels == j] = i
+            g = self.fit(np.flatnonzero(labels == i))
+            if g is None:  # pragma: no cover - a union of two fittable parts is fittable
+                break
+            fits = list(st.fits)
+            fits[i] = g
+            del fits[j]
+            labels[labels > j] -= 1
+            merged = _State(labels, fits)
+            history.append({"part": j, "n_parts": len(st.fits), "bic": self.bic(merged, tau2),
+                            "accepted": True, "how": f"merged into {i}"})
+            st = merged
+        return st
 
     def try_split(self, st: _State, k: int, tau2: float, cur: float,
                   history: list[dict[str, Any]]) -> _State | None:
         """The state with part ``k`` split (its first candidate that lowers the criterion,
         then reassigned between the halves), or None."""
         n_old = len(st.fits)
-        for a, b, how in self.splits(st.indices(k), st.fits[k]):
+        best: tuple[float, _State, str] | None = None
+        for a, b, how in self.splits(st.indices(k), st.fits[k], tau2):
             fa, fb = self.fit(a), self.fit(b)
             if fa is None or fb is None:
                 continue
@@ -263,13 +359,16 @@ class _Decomposer:
             labels[b] = n_old
             trial = _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
             bt = self.bic(trial, tau2)
-            history.append({"part": k, "n_parts": n_old, "bic": bt, "accepted": bt < cur,
-                            "how": how})
-            if bt >= cur:
-                continue
-            moved = self.reassign(trial, 1, among=(k, n_old))
-            return moved if self.bic(moved, tau2) <= bt else trial
-        return None
+            if best is None or bt < best[0]:
+                best = (bt, trial, how)
+        if best is None or best[0] >= cur:
+            history.append({"part": k, "n_parts": n_old, "bic": cur, "accepted": False,
+                            "how": "none" if best is None else best[2]})
+            return None
+        bt, trial, how = best
+        history.append({"part": k, "n_parts": n_old, "bic": bt, "accepted": True, "how": how})
+        moved = self.reassign(trial, 1, among=(k, n_old))
+        return moved if self.bic(moved, tau2) <= bt else trial
 
 
 def _n_params(f: FitResult) -> int:
@@ -279,13 +378,13 @@ def _n_params(f: FitResult) -> int:
     return 11 if f.params.dim == 3 else 6
 
 
-def _two_means(x: np.ndarray) -> np.ndarray:
-    """Boolean side (N,) of a 2-means clustering started by the sign along the first
-    principal axis (deterministic)."""
+def _two_means(x: np.ndarray, axis: int) -> np.ndarray:
+    """Boolean side (N,) of a 2-means clustering started by the sign along principal axis
+    ``axis`` (0: largest variance; deterministic)."""
     from .moments import canonical_axes
 
     c = x.mean(axis=0)
-    side = (x - c) @ canonical_axes(x - c)[:, 0] > 0
+    side = (x - c) @ canonical_axes(x - c)[:, axis] > 0
     for _ in range(DEC.split_fallback_iters):
         if side.all() or not side.any():
             break
@@ -320,8 +419,10 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         Factor on the criterion's ``k log N`` term (1: the plain BIC).
     reassign_rounds : int >= 0
         Rounds of the final reassignment over every part (step 5).
+    robust : {"auto", True, False}, optional keyword
+        The robust stage of the final part fits (see step 6); the search runs without it.
     **fit_options
-        Passed to every part's :func:`shapelib.fit` (``eof``, ``robust``, ``multistart``,
+        Passed to every part's :func:`shapelib.fit` (``eof``, ``multistart``,
         ``max_nfev``...; extended options such as ``control_points`` go to the extended refit).
 
     Returns
@@ -347,6 +448,9 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
     reassign_rounds = _check_int("reassign_rounds", reassign_rounds, 0)
     if "control_points" in fit_options and part_model != "extended":
         raise InvalidParameterError("control_points needs model='extended'")
+    robust = fit_options.pop("robust", "auto")
+    if robust not in ("auto", True, False):
+        raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
     plain = {k: v for k, v in fit_options.items() if k in _PLAIN_OPTIONS}
     ext_only = {k: v for k, v in fit_options.items() if k not in _PLAIN_OPTIONS}
     if ext_only and part_model != "extended":
@@ -354,13 +458,15 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
             f"unknown option(s) {', '.join(sorted(ext_only))} for model='superquadric'")
     with single_threaded_blas():
         dec = _Decomposer(x, seed=seed, min_points=min_points, penalty=float(penalty),
-                          reassign_rounds=reassign_rounds, fit_options=plain)
+                          reassign_rounds=reassign_rounds, robust=robust,
+                          fit_options={**plain, "robust": False})
         st, history, reason, bic, single_rms = dec.run(max_parts)
         r = dec.residuals(st)
         fits = list(st.fits)
-        if part_model == "extended":
+        if part_model == "extended" or robust is not False:
             for k in range(len(fits)):
-                g = dec.fit(st.indices(k), model="extended", extra=ext_only)
+                g = dec.fit(st.indices(k), model=part_model,
+                            extra={**ext_only, "robust": robust}, final=True)
                 if g is not None:
                     fits[k] = g
     vols = np.array([max(float(f.volume), 0.0) for f in fits])
@@ -375,7 +481,8 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         message += "; not converged: " + "; ".join(bad)
     config: dict[str, Any] = {"max_parts": max_parts, "seed": seed, "model": part_model,
                               "min_points": min_points, "penalty": float(penalty),
-                              "reassign_rounds": reassign_rounds, **fit_options}
+                              "reassign_rounds": reassign_rounds, "robust": robust,
+                              **fit_options}
     metrics: dict[str, Any] = {
         "criterion": "bic", "bic": bic, "history": history,
         "rms_radial": float(np.sqrt(np.mean(r ** 2))), "single_rms_radial": single_rms,

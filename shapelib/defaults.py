@@ -324,6 +324,12 @@ class DecomposeDefaults:
         The criterion truncates residuals at this many robust standard deviations (1.4826
         times the median absolute residual): farther points are strays, costing the same
         wherever they lie (3: the usual Gaussian outlier cut).
+    spacing_neighbours, link_spacings : int, float
+        The cloud's point spacing is the median distance to the ``spacing_neighbours``-th
+        nearest neighbour; badly explained points closer than ``link_spacings`` spacings are
+        one group (a limb) for the "strays" split candidate.
+    stray_neighbours : int
+        ``k`` of the k-NN sparse-point test that flags strays before the search.
     split_fallback_iters : int
         Lloyd iterations of the 2-means split used when a part has no concavity to split at.
     """
@@ -335,6 +341,9 @@ class DecomposeDefaults:
     penalty: float = 1.0
     noise_floor: float = 1e-3
     stray_sigmas: float = 3.0
+    spacing_neighbours: int = 4
+    link_spacings: float = 2.0
+    stray_neighbours: int = 8
     split_fallback_iters: int = 10
 
 
