@@ -137,6 +137,9 @@ class _Decomposer:
         strays = sparse_points(x, dk=dd[:, DEC.stray_neighbours])
         use_all = robust is False or float(np.mean(strays)) <= TOL.sparse_fraction
         self.keep = np.ones(self.n, bool) if use_all else ~strays
+        self.tree = cKDTree(x[self.keep])
+        self._samples: dict[int, tuple[FitResult, np.ndarray, np.ndarray]] = {}
+        self._outside: dict[tuple[int, int], tuple[FitResult, np.ndarray]] = {}
 
     # ---------------------------------------------------------------- fits
     def fit(self, idx: np.ndarray, model: str = "superquadric",
@@ -172,11 +175,57 @@ class _Decomposer:
         return max(tau * tau, self.floor2)
 
     def bic(self, st: _State, tau2: float) -> float:
-        r = self.residuals(st)[self.keep]
+        counts = [int(np.count_nonzero(self.keep & (st.labels == k)))
+                  for k in range(len(st.fits))]
+        return self.score(self.residuals(st)[self.keep], st.fits, counts, tau2)
+
+    def score(self, r: np.ndarray, fits: list[FitResult], counts: list[int],
+              tau2: float) -> float:
+        """The criterion from the points' residuals ``r`` (kept points), the parts and their
+        kept point counts (see the module docstring)."""
         n = len(r)
-        s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
-        k = sum(_n_params(f) for f in st.fits)
-        return float(n * np.log(s2) + self.penalty * k * np.log(n))
+        s2 = 0.5 * (float(np.mean(np.minimum(r * r, tau2)))
+                    + self.surface_cost(fits, counts, tau2))
+        k = sum(_n_params(f) for f in fits)
+        return float(n * np.log(max(s2, self.floor2)) + self.penalty * k * np.log(n))
+
+    def surface_cost(self, fits: list[FitResult], counts: list[int], tau2: float) -> float:
+        """Mean truncated squared distance from the union's boundary to the cloud: each
+        part's surface samples outside every other part, to the nearest kept point, the parts
+        weighted by their point counts."""
+        tot = 0.0
+        for f, c in zip(fits, counts, strict=True):
+            d2 = self.samples(f)
+            mask = np.ones(len(d2), bool)
+            for g in fits:
+                if g is not f:
+                    mask &= self.outside(f, g)
+            if mask.any():
+                tot += c * float(np.mean(np.minimum(d2[mask], tau2)))
+        return tot / max(sum(counts), 1)
+
+    def samples(self, f: FitResult) -> np.ndarray:
+        """Squared distances (m,) from ``f``'s surface samples to the nearest kept point."""
+        hit = self._samples.get(id(f))
+        if hit is None:
+            from .superquadric import sample_surface
+
+            pts = sample_surface(f.params, DEC.surface_samples, seed=self.seed,
+                                 resolution=DEC.surface_resolution)
+            d, _ = self.tree.query(pts)
+            hit = (f, pts, d * d)  # f kept alive so its id is not reused
+            self._samples[id(f)] = hit
+        return hit[2]
+
+    def outside(self, f: FitResult, g: FitResult) -> np.ndarray:
+        """(m,) bool: which of ``f``'s surface samples lie outside part ``g``."""
+        key = (id(f), id(g))
+        hit = self._outside.get(key)
+        if hit is None:
+            self.samples(f)
+            hit = (g, g.inside_outside(self._samples[id(f)][1]) >= 1.0)
+            self._outside[key] = hit
+        return hit[1]
 
     # ---------------------------------------------------------------- splitting
     def splits(self, idx: np.ndarray, f: FitResult, tau2: float
@@ -315,16 +364,19 @@ class _Decomposer:
             cur = self.bic(st, tau2)
             dist = np.stack([f.radial_distance(self.x) for f in st.fits])
             own = dist[st.labels, np.arange(self.n)]
-            k = sum(_n_params(f) for f in st.fits) - _n_params(st.fits[0])
+            counts = [int(np.count_nonzero(self.keep & (st.labels == k)))
+                      for k in range(len(st.fits))]
             best: tuple[float, int, int] | None = None
             for j in range(len(st.fits)):
                 mj = st.labels == j
+                rest = [f for m, f in enumerate(st.fits) if m != j]
                 for i in range(len(st.fits)):
                     if i == j:
                         continue
                     r = np.where(mj, dist[i], own)[self.keep]
-                    s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
-                    b = float(len(r) * np.log(s2) + self.penalty * k * np.log(len(r)))
+                    c = [counts[m] + (counts[j] if m == i else 0)
+                         for m in range(len(st.fits)) if m != j]
+                    b = self.score(r, rest, c, tau2)
                     if best is None or b < best[0]:
                         best = (b, i, j)
             if best is None or best[0] >= cur:

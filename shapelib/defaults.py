@@ -330,6 +330,9 @@ class DecomposeDefaults:
         one group (a limb) for the "strays" split candidate.
     stray_neighbours : int
         ``k`` of the k-NN sparse-point test that flags strays before the search.
+    surface_samples, surface_resolution : int
+        Samples of each part's surface (from a mesh of that resolution) for the criterion's
+        surface-to-cloud term.
     split_fallback_iters : int
         Lloyd iterations of the 2-means split used when a part has no concavity to split at.
     """
@@ -344,6 +347,8 @@ class DecomposeDefaults:
     spacing_neighbours: int = 4
     link_spacings: float = 2.0
     stray_neighbours: int = 8
+    surface_samples: int = 256
+    surface_resolution: int = 32
     split_fallback_iters: int = 10
 
 
