@@ -1,59 +1,57 @@
 """Multi-part decomposition (:func:`shapelib.decompose`): a shape as a set of superquadrics.
 
-The number of parts is chosen by the data.
-
-The algorithm (greedy splitting with reassignment, in the manner of k-means over surfaces):
+The number of parts is chosen by the data.  The algorithm (greedy splitting with
+reassignment and merging, in the manner of k-means over surfaces):
 
 1. Fit one model to every point (:func:`shapelib.fit`).
 2. Take the worst-explained part (largest sum of squared radial errors) that is big enough to
-   split (``2 * min_points``) and not already known not to split.  Split its points at their
-   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule) and fit
-   each half.
-   Two more candidates: the largest connected group of its badly explained points (farther
-   than the criterion's ``tau``, linked within a few point spacings: a limb the part does not
-   cover) against the rest, and 2-means in space started along its principal axis.
-3. Keep the candidate with the lowest Bayesian information criterion (below) when it is lower
-   than the current one; otherwise mark the part as final and go back to 2.
-4. After an accepted split, one round of reassignment between the two halves: each of their
-   points goes to the half whose surface is nearest (radial distance), and the halves are
-   refitted.  The reassigned state is kept when its criterion is no worse.
-5. At the end, up to ``reassign_rounds`` rounds of the same over every part: every point to
-   the part whose surface is nearest, parts left with fewer than ``min_points`` dropped
-   (their points go to the next nearest), the parts whose points changed refitted; kept when
-   the criterion is no worse.
-   After each accepted split and at the end, parts are merged while that lowers the
-   criterion: part ``j``'s points given to part ``i`` as fitted (judged without a refit, the
-   merged part then refitted).  This removes duplicates: each half of one superquadric
-   determines the whole of it, so both halves can fit the same model.
-6. Stop at ``max_parts`` or when no part splits.
+   split (``2 * min_points``) and not already known not to split.  Candidate splits: at its
+   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule); the
+   largest connected group of its badly explained points (farther than the criterion's
+   ``tau``, linked within a few point spacings: a limb the part does not cover) against the
+   rest; 2-means in space started along its principal axis.  Each half is fitted.
+3. Keep the candidate with the lowest criterion (below) when it is lower than the current
+   one, else mark the part final.  After an accepted split, one round of reassignment
+   between the two halves (each point to the half whose surface is nearest, radial
+   distance; both refitted), kept when the criterion is no worse.
+4. Merge parts while that lowers the criterion: part ``j``'s points given to part ``i`` as
+   fitted (judged without a refit, the merged part then refitted).  This removes duplicates:
+   each half of one superquadric determines the whole of it, so both halves can fit the
+   same model.  Back to 2 until ``max_parts`` or no part splits.
+5. At the end, up to ``reassign_rounds`` rounds over every part: every point to the part
+   whose surface is nearest, parts left with fewer than ``min_points`` dropped (their points
+   go to the next nearest), the parts whose points changed refitted; kept when the criterion
+   is no worse; then step 4 once more.
 
 The search fits parts without the fit's robust (EM) stage: a part's fit must explain all of
 its points, and the EM stage would discard the points of a neighbouring part as strays and
-hide the need for a split (measured: the first split of a 4-limbed shape fitted 27% of a half).
-Robustness to strays comes from two places instead: points in sparse neighbourhoods
+hide the need for a split (measured: the first split of a 4-limbed shape fitted 27% of a
+half).  Robustness to strays comes instead from points in sparse neighbourhoods
 (:func:`shapelib.fit_noise.sparse_points`, the fit's own stray test, applied to the whole
-cloud when more than ``TOL.sparse_fraction`` of it is sparse and ``robust`` is not False) are
-left out of the search's part fits and of the criterion, which also truncates residuals
-(below).  The final parts are then refitted
-with ``robust`` (default ``"auto"``) and, with ``model="extended"``, as extended superquadrics
-(the structure is found with plain parts, so the criterion compares like with like and the
-search runs at the plain fit's speed).
+cloud when more than ``TOL.sparse_fraction`` of it is sparse and ``robust`` is not False),
+left out of the search's fits and of the criterion, and from the criterion's truncation.  The
+final parts are refitted with ``robust`` (default ``"auto"``) and, with ``model="extended"``,
+as extended superquadrics (the structure is found with plain parts, so the criterion compares
+like with like and the search runs at the plain fit's speed).
 
-Criterion: over the ``N`` points not flagged as strays, with ``r_i`` the radial distance of
-point ``i`` to its own part's surface, ``R``
-the cloud's RMS radius, ``f`` (``DEC.noise_floor``) and ``penalty`` from
+Criterion (a Bayesian information criterion on noise-scaled, two-sided residuals): over the
+``N`` points not flagged as strays, with ``r_i`` the radial distance of point ``i`` to its
+own part's surface, ``s_j`` the distance from surface sample ``j`` of the union's boundary
+(``DEC.surface_samples`` per part, those inside another part left out) to the nearest point,
+averaged per part and weighted by the part's point count, ``k`` the total number of model
+parameters, ``R`` the cloud's RMS radius and ``DEC.noise_floor``, ``penalty`` from
 :data:`shapelib.defaults.DEC`,
 
-    BIC = N log(max(mean_i min(r_i^2, tau^2), (f R)^2)) + penalty * k log N
+    s2  = 0.5 * (mean_i min(r_i^2, tau^2) + mean_j min(s_j^2, tau^2))
+    BIC = N log(max(s2, (noise_floor * R)^2)) + penalty * k log N
 
-where ``k`` is the total number of model parameters.  Under Gaussian residuals it is the
-Bayesian information criterion of the parts model with the noise level estimated from the
-data, so a split is kept when it explains the points better than ``k log N`` allows.  The
-truncation makes it robust: a stray point farther than ``tau`` from its part costs the same
-wherever it lies, so outliers neither pay for splits nor make parts of their own.  ``tau`` is
-``DEC.stray_sigmas`` robust standard deviations (1.4826 times the median ``|r_i|``) of the
-state before the split, and both states of one decision are scored with the same ``tau``.  The floor
-keeps noise-free data from splitting exact parts on rounding.
+Under Gaussian residuals this is the BIC of the parts model with the noise level estimated
+from the data: a split is kept when it explains the points (and leaves less model surface
+away from them) better than ``k log N`` allows.  ``tau`` is ``DEC.stray_sigmas`` robust
+standard deviations (1.4826 times the median ``|r_i|``) of the state before the decision, the
+same for both states compared: a stray farther than it costs the same wherever it lies, so
+outliers neither pay for splits nor make parts of their own.  The floor keeps noise-free data
+from splitting exact parts on rounding.
 """
 
 from __future__ import annotations
@@ -472,7 +470,7 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
     reassign_rounds : int >= 0
         Rounds of the final reassignment over every part (step 5).
     robust : {"auto", True, False}, optional keyword
-        The robust stage of the final part fits (see step 6); the search runs without it.
+        The robust stage of the final part fits; the search runs without it (module docstring).
     **fit_options
         Passed to every part's :func:`shapelib.fit` (``eof``, ``multistart``,
         ``max_nfev``...; extended options such as ``control_points`` go to the extended refit).
