@@ -15,7 +15,8 @@ reassignment and merging, in the manner of k-means over surfaces):
    between the two halves (each point to the half whose surface is nearest, radial
    distance; both refitted), kept when the criterion is no worse.
 4. Merge parts while that lowers the criterion: part ``j``'s points given to part ``i`` as
-   fitted (judged without a refit, the merged part then refitted).  This removes duplicates:
+   fitted (chosen without a refit, then kept only if the refitted union still lowers it).
+   This removes duplicates:
    each half of one superquadric determines the whole of it, so both halves can fit the
    same model.  Back to 2 until ``max_parts`` or no part splits.
 5. At the end, up to ``reassign_rounds`` rounds over every part: every point to the part
@@ -390,8 +391,11 @@ class _Decomposer:
             del fits[j]
             labels[labels > j] -= 1
             merged = _State(labels, fits)
-            history.append({"part": j, "n_parts": len(st.fits), "bic": self.bic(merged, tau2),
-                            "accepted": True, "how": f"merged into {i}"})
+            bm = self.bic(merged, tau2)
+            if bm >= cur:  # the refitted union scores worse than the estimate: keep both
+                break
+            history.append({"part": j, "n_parts": len(st.fits), "bic": bm, "accepted": True,
+                            "how": f"merged into {i}"})
             st = merged
         return st
 
