@@ -100,7 +100,9 @@ def fit_result_from_dict(d: dict[str, Any], weights: Any = None) -> FitResult:
                runtime_s=float(d["runtime_s"]), inliers=_ro(w >= TOL.robust_min_weight),
                weights=_ro(w), n_points=n, config=dict(d.get("config", {})),
                metrics=dict(d.get("metrics", {})),
-               history=tuple(d.get("history", ())))
+               history=tuple(d.get("history", ())),
+               requested=dict(d.get("fit_kwargs") or {}),
+               provenance=dict(d.get("provenance") or {}))
 
 
 @dataclass(frozen=True)
