@@ -1,42 +1,58 @@
 """Multi-part decomposition (:func:`shapelib.decompose`): a shape as a set of superquadrics.
 
-The number of parts is chosen by the data.
-
-The algorithm (greedy splitting with reassignment, in the manner of k-means over surfaces):
+The number of parts is chosen by the data.  The algorithm (greedy splitting with
+reassignment and merging, in the manner of k-means over surfaces):
 
 1. Fit one model to every point (:func:`shapelib.fit`).
 2. Take the worst-explained part (largest sum of squared radial errors) that is big enough to
-   split (``2 * min_points``) and not already known not to split.  Split its points at their
-   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule); fit
-   each half.
-3. Accept the split when it lowers the Bayesian information criterion (below); otherwise try
-   2-means in space (started along the part's principal axis) the same way, and when neither
-   pays mark the part as final and go back to 2.
-4. After an accepted split, one round of reassignment between the two halves: each of their
-   points goes to the half whose surface is nearest (radial distance), and the halves are
-   refitted.  The reassigned state is kept when its criterion is no worse.
-5. At the end, up to ``reassign_rounds`` rounds of the same over every part: every point to
-   the part whose surface is nearest, parts left with fewer than ``min_points`` dropped
-   (their points go to the next nearest), the parts whose points changed refitted; kept when
-   the criterion is no worse.
-6. Stop at ``max_parts`` or when no part splits.  With ``model="extended"`` the final parts
-   are refitted as extended superquadrics (the structure is found with plain parts: the
-   criterion then compares like with like, and the search stays at the plain fit's speed).
+   split (``2 * min_points``) and not already known not to split.  Candidate splits: at its
+   worst concavity (:func:`shapelib.segment.find_split`, the method's own split rule); the
+   largest connected group of its badly explained points (farther than the criterion's
+   ``tau``, linked within a few point spacings: a limb the part does not cover) against the
+   rest; 2-means in space started along its principal axis.  Each half is fitted.
+3. Keep the candidate with the lowest criterion (below) when it is lower than the current
+   one, else mark the part final.  After an accepted split, one round of reassignment
+   between the two halves (each point to the half whose surface is nearest, radial
+   distance; both refitted), kept when the criterion is no worse.
+4. Merge parts while that lowers the criterion: part ``j``'s points given to part ``i`` as
+   fitted (chosen without a refit, then kept only if the refitted union still lowers it).
+   This removes duplicates:
+   each half of one superquadric determines the whole of it, so both halves can fit the
+   same model.  Back to 2 until ``max_parts`` or no part splits.
+5. At the end, up to ``reassign_rounds`` rounds over every part: every point to the part
+   whose surface is nearest, parts left with fewer than ``min_points`` dropped (their points
+   go to the next nearest), the parts whose points changed refitted; kept when the criterion
+   is no worse; then step 4 once more.
 
-Criterion: with ``r_i`` the radial distance of point ``i`` to its own part's surface, ``R``
-the cloud's RMS radius, ``f`` (``DEC.noise_floor``) and ``penalty`` from
+The search fits parts without the fit's robust (EM) stage: a part's fit must explain all of
+its points, and the EM stage would discard the points of a neighbouring part as strays and
+hide the need for a split (measured: the first split of a 4-limbed shape fitted 27% of a
+half).  Robustness to strays comes instead from points in sparse neighbourhoods
+(:func:`shapelib.fit_noise.sparse_points`, the fit's own stray test, applied to the whole
+cloud when more than ``TOL.sparse_fraction`` of it is sparse and ``robust`` is not False),
+left out of the search's fits and of the criterion, and from the criterion's truncation.  The
+final parts are refitted with ``robust`` (default ``"auto"``) and, with ``model="extended"``,
+as extended superquadrics (the structure is found with plain parts, so the criterion compares
+like with like and the search runs at the plain fit's speed).
+
+Criterion (a Bayesian information criterion on noise-scaled, two-sided residuals): over the
+``N`` points not flagged as strays, with ``r_i`` the radial distance of point ``i`` to its
+own part's surface, ``s_j`` the distance from surface sample ``j`` of the union's boundary
+(``DEC.surface_samples`` per part, those inside another part left out) to the nearest point,
+averaged per part and weighted by the part's point count, ``k`` the total number of model
+parameters, ``R`` the cloud's RMS radius and ``DEC.noise_floor``, ``penalty`` from
 :data:`shapelib.defaults.DEC`,
 
-    BIC = N log(max(mean_i min(r_i^2, tau^2), (f R)^2)) + penalty * k log N
+    s2  = 0.5 * (mean_i min(r_i^2, tau^2) + mean_j min(s_j^2, tau^2))
+    BIC = N log(max(s2, (noise_floor * R)^2)) + penalty * k log N
 
-where ``k`` is the total number of model parameters.  Under Gaussian residuals it is the
-Bayesian information criterion of the parts model with the noise level estimated from the
-data, so a split is kept when it explains the points better than ``k log N`` allows.  The
-truncation makes it robust: a stray point farther than ``tau`` from its part costs the same
-wherever it lies, so outliers neither pay for splits nor make parts of their own.  ``tau`` is
-``DEC.stray_sigmas`` robust standard deviations (1.4826 times the median ``|r_i|``) of the
-state before the split, and both states of one decision are scored with the same ``tau``.  The floor
-keeps noise-free data from splitting exact parts on rounding.
+Under Gaussian residuals this is the BIC of the parts model with the noise level estimated
+from the data: a split is kept when it explains the points (and leaves less model surface
+away from them) better than ``k log N`` allows.  ``tau`` is ``DEC.stray_sigmas`` robust
+standard deviations (1.4826 times the median ``|r_i|``) of the state before the decision, the
+same for both states compared: a stray farther than it costs the same wherever it lies, so
+outliers neither pay for splits nor make parts of their own.  The floor keeps noise-free data
+from splitting exact parts on rounding.
 """
 
 from __future__ import annotations
@@ -49,6 +65,7 @@ import numpy as np
 from ._threads import single_threaded_blas
 from .defaults import DEC, TOL
 from .errors import InvalidParameterError, InvalidPointsError
+from .fit_noise import sparse_points
 from .parts import Part, PartsResult
 from .result import FitResult
 
@@ -100,7 +117,7 @@ class _State:
 
 class _Decomposer:
     def __init__(self, x: np.ndarray, *, seed: int, min_points: int, penalty: float,
-                 reassign_rounds: int, fit_options: dict[str, Any]) -> None:
+                 reassign_rounds: int, robust: Any, fit_options: dict[str, Any]) -> None:
         self.x = x
         self.n, self.dim = x.shape
         self.seed = seed
@@ -112,16 +129,29 @@ class _Decomposer:
         self.floor2 = (DEC.noise_floor * rms) ** 2
         self.nfev = 0
         self.n_fits = 0
+        from scipy.spatial import cKDTree
+
+        dd, _ = cKDTree(x).query(x, k=max(DEC.spacing_neighbours, DEC.stray_neighbours) + 1)
+        self.link = DEC.link_spacings * float(np.median(dd[:, DEC.spacing_neighbours]))
+        strays = sparse_points(x, dk=dd[:, DEC.stray_neighbours])
+        use_all = robust is False or float(np.mean(strays)) <= TOL.sparse_fraction
+        self.keep = np.ones(self.n, bool) if use_all else ~strays
+        self.tree = cKDTree(x[self.keep])
+        self._samples: dict[int, tuple[FitResult, np.ndarray, np.ndarray]] = {}
+        self._outside: dict[tuple[int, int], tuple[FitResult, np.ndarray]] = {}
 
     # ---------------------------------------------------------------- fits
     def fit(self, idx: np.ndarray, model: str = "superquadric",
-            extra: dict[str, Any] | None = None) -> FitResult | None:
-        """The part fit of ``x[idx]``, or None when those points cannot be fitted (too few,
-        coplanar or collinear)."""
+            extra: dict[str, Any] | None = None, final: bool = False) -> FitResult | None:
+        """The part fit of ``x[idx]`` (in the search: of its points not flagged as strays),
+        or None when those points cannot be fitted (too few, coplanar or collinear)."""
         from .fit import fit
 
+        opts = {**self.opts, **(extra or {})}
+        if not final:
+            idx = idx[self.keep[idx]]
         try:
-            res = fit(self.x[idx], model=model, seed=self.seed, **self.opts, **(extra or {}))
+            res = fit(self.x[idx], model=model, seed=self.seed, **opts)
         except InvalidPointsError:
             return None
         self.nfev += int(res.nfev)
@@ -139,32 +169,104 @@ class _Decomposer:
 
     def stray2(self, st: _State) -> float:
         """Squared truncation distance of the criterion, from ``st``'s residuals."""
-        r = self.residuals(st)
+        r = self.residuals(st)[self.keep]
         tau = DEC.stray_sigmas * 1.4826 * float(np.median(np.abs(r)))
         return max(tau * tau, self.floor2)
 
     def bic(self, st: _State, tau2: float) -> float:
-        r = self.residuals(st)
-        s2 = max(float(np.mean(np.minimum(r * r, tau2))), self.floor2)
-        k = sum(_n_params(f) for f in st.fits)
-        return float(self.n * np.log(s2) + self.penalty * k * np.log(self.n))
+        counts = [int(np.count_nonzero(self.keep & (st.labels == k)))
+                  for k in range(len(st.fits))]
+        return self.score(self.residuals(st)[self.keep], st.fits, counts, tau2)
+
+    def score(self, r: np.ndarray, fits: list[FitResult], counts: list[int],
+              tau2: float) -> float:
+        """The criterion from the points' residuals ``r`` (kept points), the parts and their
+        kept point counts (see the module docstring)."""
+        n = len(r)
+        s2 = 0.5 * (float(np.mean(np.minimum(r * r, tau2)))
+                    + self.surface_cost(fits, counts, tau2))
+        k = sum(_n_params(f) for f in fits)
+        return float(n * np.log(max(s2, self.floor2)) + self.penalty * k * np.log(n))
+
+    def surface_cost(self, fits: list[FitResult], counts: list[int], tau2: float) -> float:
+        """Mean truncated squared distance from the union's boundary to the cloud: each
+        part's surface samples outside every other part, to the nearest kept point, the parts
+        weighted by their point counts."""
+        tot = 0.0
+        for f, c in zip(fits, counts, strict=True):
+            d2 = self.samples(f)
+            mask = np.ones(len(d2), bool)
+            for g in fits:
+                if g is not f:
+                    mask &= self.outside(f, g)
+            if mask.any():
+                tot += c * float(np.mean(np.minimum(d2[mask], tau2)))
+        return tot / max(sum(counts), 1)
+
+    def samples(self, f: FitResult) -> np.ndarray:
+        """Squared distances (m,) from ``f``'s surface samples to the nearest kept point."""
+        hit = self._samples.get(id(f))
+        if hit is None:
+            from .superquadric import sample_surface
+
+            pts = sample_surface(f.params, DEC.surface_samples, seed=self.seed,
+                                 resolution=DEC.surface_resolution)
+            d, _ = self.tree.query(pts)
+            hit = (f, pts, d * d)  # f kept alive so its id is not reused
+            self._samples[id(f)] = hit
+        return hit[2]
+
+    def outside(self, f: FitResult, g: FitResult) -> np.ndarray:
+        """(m,) bool: which of ``f``'s surface samples lie outside part ``g``."""
+        key = (id(f), id(g))
+        hit = self._outside.get(key)
+        if hit is None:
+            self.samples(f)
+            hit = (g, g.inside_outside(self._samples[id(f)][1]) >= 1.0)
+            self._outside[key] = hit
+        return hit[1]
 
     # ---------------------------------------------------------------- splitting
-    def splits(self, idx: np.ndarray, f: FitResult) -> list[tuple[np.ndarray, np.ndarray, str]]:
-        """Candidate halves of ``idx``: the concavity split (if any), then 2-means."""
+    def splits(self, idx: np.ndarray, f: FitResult, tau2: float
+               ) -> list[tuple[np.ndarray, np.ndarray, str]]:
+        """Candidate halves of ``idx``: the concavity split, the strays' largest connected
+        group, and 2-means (each when it leaves ``min_points`` on both sides)."""
         from .segment import find_split
 
         xs = self.x[idx]
-        out = []
-        plane = find_split(xs, f.radial_distance(xs), min_points=self.min_points)
+        err = f.radial_distance(xs)
+        sides = []
+        plane = find_split(xs, err, min_points=self.min_points)
         if plane is not None:
-            side = (xs - plane.point) @ plane.normal > 0
-            if min(side.sum(), (~side).sum()) >= self.min_points:
-                out.append((idx[side], idx[~side], "concavity"))
-        side = _two_means(xs)
-        if min(side.sum(), (~side).sum()) >= self.min_points:
-            out.append((idx[side], idx[~side], "2-means"))
-        return out
+            sides.append(((xs - plane.point) @ plane.normal > 0, "concavity"))
+        group = self.stray_group(xs, err, tau2)
+        if group is not None:
+            sides.append((group, "strays"))
+        sides.append((_two_means(xs, 0), "2-means"))
+        return [(idx[s], idx[~s], how) for s, how in sides
+                if min(s.sum(), (~s).sum()) >= self.min_points]
+
+    def stray_group(self, xs: np.ndarray, err: np.ndarray, tau2: float) -> np.ndarray | None:
+        """Mask (k,) of the largest connected group of points farther than ``tau`` from the
+        part (linked within ``DEC.link_spacings`` times the cloud's point spacing), or None."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        bad = np.flatnonzero(err * err > tau2)
+        if bad.size < self.min_points:
+            return None
+        pairs = cKDTree(xs[bad]).query_pairs(self.link, output_type="ndarray")
+        m = bad.size
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        _, comp = connected_components(graph, directed=False)
+        counts = np.bincount(comp)
+        best = int(np.argmax(counts))
+        if counts[best] < self.min_points:
+            return None
+        mask = np.zeros(len(xs), bool)
+        mask[bad[comp == best]] = True
+        return mask
 
     # ---------------------------------------------------------------- reassignment
     def reassign(self, st: _State, rounds: int, among: tuple[int, ...] | None = None
@@ -239,23 +341,71 @@ class _Decomposer:
             tau2 = self.stray2(st)
             cur = self.bic(st, tau2)
             nxt = self.try_split(st, k, tau2, cur, history)
-            if nxt is None:
-                final.add(idx.tobytes())
-            else:
+            if nxt is not None:
+                nxt = self.merge(nxt, tau2, history)
+            if nxt is None or len(nxt.fits) <= len(st.fits):
+                final.add(idx.tobytes())  # no split, or one merged straight back
+            if nxt is not None:
                 st = nxt
         if len(st.fits) > 1 and self.rounds > 0:
             moved = self.reassign(st, self.rounds)
             tau2 = self.stray2(st)
             if self.bic(moved, tau2) <= self.bic(st, tau2):
                 st = moved
+            st = self.merge(st, tau2, history)
         return st, history, reason, self.bic(st, self.stray2(st)), single_rms
+
+    def merge(self, st: _State, tau2: float, history: list[dict[str, Any]]) -> _State:
+        """Merge parts while it lowers the criterion: part ``j``'s points given to part ``i``
+        as it stands (no refit to judge; ``i`` is refitted on the union once merged).  Removes
+        duplicates (the two halves of one superquadric each fitting the whole of it)."""
+        while len(st.fits) > 1:
+            cur = self.bic(st, tau2)
+            dist = np.stack([f.radial_distance(self.x) for f in st.fits])
+            own = dist[st.labels, np.arange(self.n)]
+            counts = [int(np.count_nonzero(self.keep & (st.labels == k)))
+                      for k in range(len(st.fits))]
+            best: tuple[float, int, int] | None = None
+            for j in range(len(st.fits)):
+                mj = st.labels == j
+                rest = [f for m, f in enumerate(st.fits) if m != j]
+                for i in range(len(st.fits)):
+                    if i == j:
+                        continue
+                    r = np.where(mj, dist[i], own)[self.keep]
+                    c = [counts[m] + (counts[j] if m == i else 0)
+                         for m in range(len(st.fits)) if m != j]
+                    b = self.score(r, rest, c, tau2)
+                    if best is None or b < best[0]:
+                        best = (b, i, j)
+            if best is None or best[0] >= cur:
+                break
+            _, i, j = best
+            labels = st.labels.copy()
+            labels[labels == j] = i
+            g = self.fit(np.flatnonzero(labels == i))
+            if g is None:  # pragma: no cover - a union of two fittable parts is fittable
+                break
+            fits = list(st.fits)
+            fits[i] = g
+            del fits[j]
+            labels[labels > j] -= 1
+            merged = _State(labels, fits)
+            bm = self.bic(merged, tau2)
+            if bm >= cur:  # the refitted union scores worse than the estimate: keep both
+                break
+            history.append({"part": j, "n_parts": len(st.fits), "bic": bm, "accepted": True,
+                            "how": f"merged into {i}"})
+            st = merged
+        return st
 
     def try_split(self, st: _State, k: int, tau2: float, cur: float,
                   history: list[dict[str, Any]]) -> _State | None:
         """The state with part ``k`` split (its first candidate that lowers the criterion,
         then reassigned between the halves), or None."""
         n_old = len(st.fits)
-        for a, b, how in self.splits(st.indices(k), st.fits[k]):
+        best: tuple[float, _State, str] | None = None
+        for a, b, how in self.splits(st.indices(k), st.fits[k], tau2):
             fa, fb = self.fit(a), self.fit(b)
             if fa is None or fb is None:
                 continue
@@ -263,13 +413,16 @@ class _Decomposer:
             labels[b] = n_old
             trial = _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
             bt = self.bic(trial, tau2)
-            history.append({"part": k, "n_parts": n_old, "bic": bt, "accepted": bt < cur,
-                            "how": how})
-            if bt >= cur:
-                continue
-            moved = self.reassign(trial, 1, among=(k, n_old))
-            return moved if self.bic(moved, tau2) <= bt else trial
-        return None
+            if best is None or bt < best[0]:
+                best = (bt, trial, how)
+        if best is None or best[0] >= cur:
+            history.append({"part": k, "n_parts": n_old, "bic": cur, "accepted": False,
+                            "how": "none" if best is None else best[2]})
+            return None
+        bt, trial, how = best
+        history.append({"part": k, "n_parts": n_old, "bic": bt, "accepted": True, "how": how})
+        moved = self.reassign(trial, 1, among=(k, n_old))
+        return moved if self.bic(moved, tau2) <= bt else trial
 
 
 def _n_params(f: FitResult) -> int:
@@ -279,13 +432,13 @@ def _n_params(f: FitResult) -> int:
     return 11 if f.params.dim == 3 else 6
 
 
-def _two_means(x: np.ndarray) -> np.ndarray:
-    """Boolean side (N,) of a 2-means clustering started by the sign along the first
-    principal axis (deterministic)."""
+def _two_means(x: np.ndarray, axis: int) -> np.ndarray:
+    """Boolean side (N,) of a 2-means clustering started by the sign along principal axis
+    ``axis`` (0: largest variance; deterministic)."""
     from .moments import canonical_axes
 
     c = x.mean(axis=0)
-    side = (x - c) @ canonical_axes(x - c)[:, 0] > 0
+    side = (x - c) @ canonical_axes(x - c)[:, axis] > 0
     for _ in range(DEC.split_fallback_iters):
         if side.all() or not side.any():
             break
@@ -320,8 +473,10 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         Factor on the criterion's ``k log N`` term (1: the plain BIC).
     reassign_rounds : int >= 0
         Rounds of the final reassignment over every part (step 5).
+    robust : {"auto", True, False}, optional keyword
+        The robust stage of the final part fits; the search runs without it (module docstring).
     **fit_options
-        Passed to every part's :func:`shapelib.fit` (``eof``, ``robust``, ``multistart``,
+        Passed to every part's :func:`shapelib.fit` (``eof``, ``multistart``,
         ``max_nfev``...; extended options such as ``control_points`` go to the extended refit).
 
     Returns
@@ -347,6 +502,9 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
     reassign_rounds = _check_int("reassign_rounds", reassign_rounds, 0)
     if "control_points" in fit_options and part_model != "extended":
         raise InvalidParameterError("control_points needs model='extended'")
+    robust = fit_options.pop("robust", "auto")
+    if robust not in ("auto", True, False):
+        raise InvalidParameterError(f"robust must be 'auto', True or False; got {robust!r}")
     plain = {k: v for k, v in fit_options.items() if k in _PLAIN_OPTIONS}
     ext_only = {k: v for k, v in fit_options.items() if k not in _PLAIN_OPTIONS}
     if ext_only and part_model != "extended":
@@ -354,13 +512,15 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
             f"unknown option(s) {', '.join(sorted(ext_only))} for model='superquadric'")
     with single_threaded_blas():
         dec = _Decomposer(x, seed=seed, min_points=min_points, penalty=float(penalty),
-                          reassign_rounds=reassign_rounds, fit_options=plain)
+                          reassign_rounds=reassign_rounds, robust=robust,
+                          fit_options={**plain, "robust": False})
         st, history, reason, bic, single_rms = dec.run(max_parts)
         r = dec.residuals(st)
         fits = list(st.fits)
-        if part_model == "extended":
+        if part_model == "extended" or robust is not False:
             for k in range(len(fits)):
-                g = dec.fit(st.indices(k), model="extended", extra=ext_only)
+                g = dec.fit(st.indices(k), model=part_model,
+                            extra={**ext_only, "robust": robust}, final=True)
                 if g is not None:
                     fits[k] = g
     vols = np.array([max(float(f.volume), 0.0) for f in fits])
@@ -375,7 +535,8 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         message += "; not converged: " + "; ".join(bad)
     config: dict[str, Any] = {"max_parts": max_parts, "seed": seed, "model": part_model,
                               "min_points": min_points, "penalty": float(penalty),
-                              "reassign_rounds": reassign_rounds, **fit_options}
+                              "reassign_rounds": reassign_rounds, "robust": robust,
+                              **fit_options}
     metrics: dict[str, Any] = {
         "criterion": "bic", "bic": bic, "history": history,
         "rms_radial": float(np.sqrt(np.mean(r ** 2))), "single_rms_radial": single_rms,
