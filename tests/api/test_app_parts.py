@@ -16,7 +16,7 @@ from _unions import UNIONS_3D, union_cloud  # noqa: E402
 
 @pytest.fixture(scope="module")
 def snowman() -> np.ndarray:
-    return union_cloud(UNIONS_3D["snowman"], 700, seed=5)[0]
+    return union_cloud(UNIONS_3D["snowman"], 700, seed=5, noise=0.01)[0]
 
 
 @pytest.fixture
@@ -74,7 +74,7 @@ def test_controls_plot_of_parts_is_a_4xx(client, h, stored):
 
 
 def test_search_finds_the_same_shape_in_the_parts_space(client, h, stored, snowman):
-    other = union_cloud(UNIONS_3D["hammer"], 700, seed=5)[0]
+    other = union_cloud(UNIONS_3D["hammer"], 700, seed=5, noise=0.01)[0]
     h.upload(client, "hammer", other, model="parts", options=json.dumps({"max_parts": 3}))
     rng = np.random.default_rng(0)
     moved = 3.0 * snowman[rng.permutation(len(snowman))] + 1.0

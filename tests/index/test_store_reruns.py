@@ -157,7 +157,7 @@ def test_cli_rerun_exit_status_and_json(cli_runner: Any, env: Path, backend: Any
     assert len(json.loads(cli_runner("list", "--all-fits", "--json").stdout)["fits"]) == 8
     q = json.loads(cli_runner("query", "--fit", "1", "-k", "2", "--json").stdout)["results"]
     assert len({r["specimen_id"] for r in q}) == 2 and 1 not in {r["fit_id"] for r in q}
-    show = cli_runner("show", "2")
+    show = cli_runner("show", "--fit", "2")
     assert show.exit_code == 0 and "reruns (3):" in show.output and "MISMATCH" in show.output
     assert "identical" in show.output  # the first rerun, made before the tampering
 

@@ -14,7 +14,7 @@ from shapelib.signature import get_space, signature, signature_spaces
 
 @pytest.fixture(scope="module")
 def snowman():
-    pts, _ = union_cloud(UNIONS_3D["snowman"], 800, seed=3)
+    pts, _ = union_cloud(UNIONS_3D["snowman"], 800, seed=3, noise=0.01)
     return pts
 
 
@@ -61,7 +61,7 @@ def test_pose_scale_and_order_invariant(snowman, snowman_fit):
     rng = np.random.default_rng(11)
     moved = 7.5 * snowman[rng.permutation(len(snowman))] @ random_rotation(rng, 3).T + 3.0
     copy = shapelib.fit(moved, model="parts", max_parts=4).signature
-    other_pts, _ = union_cloud(UNIONS_3D["hammer"], 800, seed=3)
+    other_pts, _ = union_cloud(UNIONS_3D["hammer"], 800, seed=3, noise=0.01)
     other = shapelib.fit(other_pts, model="parts", max_parts=4).signature
     same = float(np.linalg.norm(copy - snowman_fit.signature))
     apart = float(np.linalg.norm(other - snowman_fit.signature))
@@ -69,13 +69,13 @@ def test_pose_scale_and_order_invariant(snowman, snowman_fit):
 
 
 def test_2d_parts_signature():
-    pts, _ = union_cloud(UNIONS_2D["ell2"], 500, seed=1)
+    pts, _ = union_cloud(UNIONS_2D["ell2"], 500, seed=1, noise=0.01)
     res = shapelib.fit(pts, model="parts", max_parts=3)
     assert res.signature_space == "superquadric-parts-2d-v1"
     rng = np.random.default_rng(2)
     moved = 0.2 * pts[rng.permutation(len(pts))] @ random_rotation(rng, 2).T - 1.0
     copy = shapelib.fit(moved, model="parts", max_parts=3).signature
-    other_pts, _ = union_cloud(UNIONS_2D["tee3"], 500, seed=1)
+    other_pts, _ = union_cloud(UNIONS_2D["tee3"], 500, seed=1, noise=0.01)
     other = shapelib.fit(other_pts, model="parts", max_parts=3).signature
     assert np.linalg.norm(copy - res.signature) < 0.2 * np.linalg.norm(other - res.signature)
 
