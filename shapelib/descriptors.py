@@ -35,6 +35,12 @@ Blocks of :func:`cloud_descriptors` (3D), in order
 ``radial_moments`` (5)
     ``log E[r^k] / k`` for ``k = -1, 0.5, 1, 3, 4`` with ``r = |x| / rms|x|``.
 
+Distance moments (3D, :func:`distance_moments`, the ``combined-3d-v1`` data level only)
+----------------------------------------------------------------------------------------
+Moments of the D2 shape distribution (Osada et al. 2002): the distances between points,
+divided by their mean.  They are the only pairwise quantity here, so they are kept out of
+:func:`cloud_descriptors` (whose 41 entries the ``superquadric-3d-v2`` constants pin).
+
 2D clouds get no descriptors here (the 2D spaces have no data level).
 """
 
@@ -50,6 +56,16 @@ SH_DEGREES = tuple(range(1, 9))
 SH_POWERS = (0, 1, 2)
 #: Powers of the ``radial_moments`` block.
 RADIAL_POWERS = (-1.0, 0.5, 1.0, 3.0, 4.0)
+
+#: Powers ``k`` of the mean ``E[d^k]`` of the normalised pairwise distances, then
+#: ``E[1 / (d + DISTANCE_SOFTENING)]`` (the short-distance end, softened so that near
+#: duplicates do not dominate).
+DISTANCE_POWERS = (2.0, 3.0, 4.0, 0.5)
+DISTANCE_SOFTENING = 0.05
+#: Largest number of points on each side of the pairwise distances: a radius-stratified
+#: subset (every k-th point in order of distance from the centroid, so pose and point order
+#: do not choose it) keeps the cost at about N x 512 distances.
+DISTANCE_ROWS, DISTANCE_COLS = 4096, 512
 
 #: (degree, power) pairs of the ``harmonics`` block, power-major.
 _SH_PAIRS = [(deg, k) for k in SH_POWERS for deg in SH_DEGREES if (deg, k) != (1, 1)]
@@ -208,4 +224,49 @@ def cloud_descriptors(points: np.ndarray, weights: np.ndarray | None = None) -> 
     return np.concatenate([moments, tensors, sh, rmom])
 
 
-__all__ = ["cloud_descriptors", "descriptor_names", "harmonic_energies", "n_descriptors"]
+def distance_names() -> list[str]:
+    """Names of the entries of :func:`distance_moments`, in order."""
+    return [f"d2_m{k:g}" for k in DISTANCE_POWERS] + ["d2_inv"]
+
+
+def distance_moments(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Moments of the pairwise distances of a 3D point set, divided by their mean.
+
+    Rows are every ``ceil(N / DISTANCE_ROWS)``-th point and columns every
+    ``max(1, N // DISTANCE_COLS)``-th point in order of distance from the (weighted)
+    centroid; pairs at distance 0 (a point with itself, duplicates) are left out and each
+    pair counts with the product of its points' weights.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Any pose and scale; at least two distinct points.
+    weights : (N,) float, optional
+        Non-negative weights (e.g. triangle areas of a mesh); default 1 each.
+
+    Returns
+    -------
+    (5,) float
+        ``E[d^k]`` for ``k`` in :data:`DISTANCE_POWERS`, then ``E[1 / (d + 0.05)]``, with
+        ``d`` the distance over its weighted mean (scale-free).
+    """
+    x = np.asarray(points, dtype=float)
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=float)
+    x = x - (w / w.sum()) @ x
+    r = np.linalg.norm(x, axis=1)
+    order = np.argsort(r, kind="stable")
+    rows = order[:: -(-len(x) // DISTANCE_ROWS)]
+    cols = order[:: max(1, len(x) // DISTANCE_COLS)]
+    a, b = x[rows], x[cols]
+    d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
+    d = np.sqrt(np.maximum(d2, 0.0))
+    pw = w[rows][:, None] * w[cols][None, :]
+    pw = np.where(d > 1e-12 * max(float(r.max()), 1e-300), pw, 0.0)
+    pw = pw / pw.sum()
+    d = d / float(np.sum(pw * d))
+    out = [float(np.sum(pw * d**k)) for k in DISTANCE_POWERS]
+    return np.array(out + [float(np.sum(pw / (d + DISTANCE_SOFTENING)))])
+
+
+__all__ = ["cloud_descriptors", "descriptor_names", "distance_moments", "distance_names",
+           "harmonic_energies", "n_descriptors"]

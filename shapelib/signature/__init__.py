@@ -60,7 +60,13 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 from ..params import SuperquadricParams
-from .constants import _FINE_KEEP, RESIDUAL_QUANTILES, _fine_names, _n_residual
+from .constants import (
+    _FINE_KEEP,
+    RESIDUAL_QUANTILES,
+    _fine_names,
+    _n_before_distances,
+    _n_residual,
+)
 from .constants import DATA_WEIGHT as DATA_WEIGHT  # importable from here, as before the split
 from .model import _is_extended, _model_level, _unpack, representative
 from .moments import _coarse_raw_2d, _coarse_raw_3d
@@ -75,11 +81,12 @@ from .spaces import (
 
 
 def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None,
-              need_data: bool = False) -> np.ndarray:
-    """The raw profile (residual entries, then in 3D the cloud descriptors).
+              need: int = 0) -> np.ndarray:
+    """The raw profile (residual entries, then in 3D the cloud descriptors and distances).
 
-    A stored profile may end after the residual entries (fits stored before the descriptors
-    existed): enough for the ``-v1`` spaces; ``need_data`` asks for the descriptors too.
+    A stored profile may end after the residual entries or after the cloud descriptors (fits
+    stored before the later entries existed): ``need`` is how many leading entries the space
+    reads (0: the residual entries).
     """
     if points is not None:
         return residual_profile(params, points)
@@ -89,11 +96,13 @@ def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None,
             return residual_profile(params, res.points)  # a plain fit keeps its points
         if stored is not None:
             prof = np.asarray(stored, float)
-            full, short = len(_fine_names(params.dim)), _n_residual(params.dim)
-            if prof.shape not in ((full,), (short,)) or (need_data and prof.size != full):
+            dim = params.dim
+            sizes = {len(_fine_names(dim)), _n_before_distances(dim), _n_residual(dim)}
+            least = max(need, _n_residual(dim))
+            if prof.ndim != 1 or prof.size not in sizes or prof.size < least:
                 raise InvalidParameterError(
                     f"metrics['residual_profile'] has {prof.size} entries; this space needs "
-                    f"{full if need_data else short} (re-run attach_residuals with the points)")
+                    f"{least} (re-run attach_residuals with the points)")
             return prof
     return _model_profile(params)
 
@@ -127,9 +136,14 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     rep = representative(params)
     dim = rep.dim
     coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
+    if spec.projection == "combined-3d-v1":
+        prof = _fine_raw(rep, res, points, need=len(_fine_names(dim)))
+        raw = np.concatenate([coarse, _combined_level(_combined_input(coarse, prof))])
+        return _finish(spec, raw, obj)
     if spec.projection is not None:
-        prof = _fine_raw(rep, res, points, need_data=True)
-        raw = np.concatenate([coarse, _data_level(prof[_n_residual(dim):])])
+        prof = _fine_raw(rep, res, points, need=_n_before_distances(dim))
+        raw = np.concatenate([coarse, _data_level(prof[_n_residual(dim):
+                                                       _n_before_distances(dim)])])
         return _finish(spec, raw, obj)
     fine = _fine_raw(rep, res, points)[_FINE_KEEP[dim]]
     parts = [coarse]
@@ -147,6 +161,38 @@ def _data_level(desc: np.ndarray) -> np.ndarray:
     from .. import _signature_v2 as c
 
     return ((desc - c.MEAN) / c.SPREAD) @ c.PROJECTION
+
+
+def combined_raw(obj: Any, *, points: Any = None) -> np.ndarray:
+    """The raw vector the ``combined-3d-v1`` level projects (3D; for its calibration).
+
+    Returns
+    -------
+    (7 + 25 + 41 + 5,) float
+        The coarse invariants, the residual profile, the cloud descriptors and the distance
+        moments of the (representative) model and its data, unstandardised; the corner
+        region's point fraction is left out (the seven fractions sum to 1, so it would make
+        the within-shape covariance singular).
+    """
+    params, res = _unpack(obj)
+    if params.dim != 3:
+        raise InvalidParameterError(f"combined_raw needs a 3D model, got {params.dim}D")
+    rep = representative(params)
+    prof = _fine_raw(rep, res, points, need=len(_fine_names(3)))
+    return _combined_input(_coarse_raw_3d(rep.size, rep.eps), prof)
+
+
+def _combined_input(coarse: np.ndarray, prof: np.ndarray) -> np.ndarray:
+    keep = np.array([n != "frac_corner" for n in _fine_names(3)])
+    return np.concatenate([coarse, prof[keep]])
+
+
+def _combined_level(raw: np.ndarray) -> np.ndarray:
+    """The ``combined-3d-v1`` combined level: the whole raw vector (coarse invariants,
+    residual profile, cloud descriptors, distance moments), standardised and projected."""
+    from .. import _signature_combined as c
+
+    return (((raw - c.MEAN) / c.SPREAD) @ c.PROJECTION) * c.WEIGHT
 
 
 def _finish(spec: SignatureSpace, raw: np.ndarray, obj: Any) -> np.ndarray:
@@ -204,6 +250,7 @@ __all__ = [
     "SignatureSpace",
     "attach_residuals",
     "coarse",
+    "combined_raw",
     "get_space",
     "representative",
     "residual_profile",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..descriptors import descriptor_names
+from ..descriptors import descriptor_names, distance_names
 
 #: Quantile levels of the log radial ratio in the residual block.
 RESIDUAL_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
@@ -42,12 +42,17 @@ def _fine_names(dim: int) -> list[str]:
     regs = _region_names(dim)
     names = q + [f"frac_{r}" for r in regs] + [f"lr_mean_{r}" for r in regs] + [
         f"lr_rms_{r}" for r in regs]
-    return names + (descriptor_names() if dim == 3 else [])
+    return names + (descriptor_names() + distance_names() if dim == 3 else [])
 
 
 def _n_residual(dim: int) -> int:
     """Entries of the profile before the cloud descriptors (all of it in 2D)."""
     return len(RESIDUAL_QUANTILES) + 3 * _n_regions(dim)
+
+
+def _n_before_distances(dim: int) -> int:
+    """Entries of the profile before the distance moments (profiles stored for v2 end here)."""
+    return len(_fine_names(dim)) - (len(distance_names()) if dim == 3 else 0)
 
 
 _COARSE_NAMES = {

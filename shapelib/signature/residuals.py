@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..descriptors import cloud_descriptors
+from ..descriptors import cloud_descriptors, distance_moments
 from ..errors import InvalidParameterError
 from ..params import SuperquadricParams
 from .constants import (
@@ -155,15 +155,18 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
 
     Returns
     -------
-    (len(RESIDUAL_QUANTILES) + 3 * R [+ n_descriptors()],) float
+    (len(RESIDUAL_QUANTILES) + 3 * R [+ n_descriptors() + 5],) float
         Quantiles of the log radial ratio ``lr = log(|p| / r_model)`` (``= (e/2) log F``,
         ``e = e1`` in 3D); then for each of the ``R`` direction regions (7 in 3D, 6 in 2D, see
         :func:`_regions`) the fraction of points, the mean of ``lr`` and its RMS (blended
         across frame ambiguities, see :func:`_blended_sums`).  In 3D the pose-invariant
         descriptors of the points themselves follow
         (:func:`shapelib.descriptors.cloud_descriptors`, the raw data level of
-        ``superquadric-3d-v2``); profiles stored before they existed end after the residual
-        entries, and still serve the ``-v1`` spaces.
+        ``superquadric-3d-v2``), then the moments of their pairwise distances
+        (:func:`shapelib.descriptors.distance_moments`, used by ``combined-3d-v1`` only).
+        Profiles stored before these existed end after the residual entries (they serve the
+        ``-v1`` spaces) or after the cloud descriptors (they serve ``superquadric-3d-v2``
+        too).
     """
     from ..superquadric import log_implicit, to_object
 
@@ -175,7 +178,7 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
     lr = 0.5 * params.eps[0] * log_implicit(p, params.size, params.eps, derivatives=False).lf
     prof = _profile_from(params, p, lr, np.ones(len(x)))
     if params.dim == 3:
-        prof = np.concatenate([prof, cloud_descriptors(x)])
+        prof = np.concatenate([prof, cloud_descriptors(x), distance_moments(x)])
     return prof
 
 
@@ -188,7 +191,7 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
         m = mesh(canon, _MODEL_RESOLUTION)
         pts, wts = m.triangles_center, m.area_faces
         return np.concatenate([_profile_from(canon, pts, np.zeros(len(pts)), wts),
-                               cloud_descriptors(pts, wts)])
+                               cloud_descriptors(pts, wts), distance_moments(pts, wts)])
     line = polyline(canon, 8 * _MODEL_RESOLUTION)
     nxt = np.roll(line, -1, axis=0)
     pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)

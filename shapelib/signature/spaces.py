@@ -47,8 +47,10 @@ class SignatureSpace:
     offset, spread, weight : (dim,) float
         Standardisation ``weight * (raw - offset) / spread``.
     projection : str, optional
-        Name of the fixed linear map that makes the raw ``data`` level from the cloud
-        descriptors (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`).
+        Name of the fixed linear map that makes the level after ``coarse``: the cloud
+        descriptors' ``data`` level (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`)
+        or the ``combined`` level of everything (``"combined-3d-v1"``:
+        :mod:`shapelib._signature_combined`).
     """
 
     name: str
@@ -120,8 +122,8 @@ def _build_spaces() -> dict[str, SignatureSpace]:
                                    spr[k0:]]),
             weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
         spaces[ext.name] = ext
-    v2 = _build_v2()
-    spaces[v2.name] = v2
+    for extra in (_build_v2(), _build_combined()):
+        spaces[extra.name] = extra
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
             arr.setflags(write=False)
@@ -152,6 +154,35 @@ def _build_v2() -> SignatureSpace:
         spread=np.concatenate([_COARSE_SPREAD[3], np.ones(_N_DATA)]),
         weight=np.concatenate([np.ones(k0), np.full(_N_DATA, DATA_WEIGHT)]),
         projection="superquadric-3d-v2")
+
+
+def _build_combined() -> SignatureSpace:
+    """``combined-3d-v1``: the v1 coarse level, then one projection of everything."""
+    from .. import _signature_combined as c
+
+    cn = _COARSE_NAMES[3]
+    k0, km = len(cn), int(c.PROJECTION.shape[1])
+    return SignatureSpace(
+        name="combined-3d-v1", version=1, model="superquadric", spatial_dim=3,
+        components=tuple(cn + [f"mix_{k:02d}" for k in range(km)]),
+        description=(
+            f"Plain superquadric (3D), fitted parameters and point-cloud descriptors together. "
+            f"coarse: the {k0} rotation invariants of the fitted model's solid moments, "
+            "exactly as superquadric-3d-v1; combined: "
+            f"{km} linear combinations of {c.PROJECTION.shape[0]} raw entries (those "
+            "coarse invariants, the residual profile of the data about the fitted model "
+            "less the corner's point fraction), the 41 cloud descriptors of "
+            "superquadric-3d-v2 and 5 moments of the pairwise "
+            "distances; shapelib.signature.combined_raw), standardised over the PSB "
+            "training models and projected on the directions that best separate different "
+            "shapes from two posed, noisy halves of one shape, each half fitted on its own "
+            "(no labels used), ordered by that ratio, unit within-shape variance, weighted "
+            "(ratio / ratio_1) ** -0.125 (tests/bench/calibrate_combined.py)."),
+        levels={"coarse": k0, "combined": k0 + km},
+        offset=np.concatenate([_COARSE_OFFSET[3], np.zeros(km)]),
+        spread=np.concatenate([_COARSE_SPREAD[3], np.ones(km)]),
+        weight=np.ones(k0 + km),
+        projection="combined-3d-v1")
 
 
 _SPACES: dict[str, SignatureSpace] | None = None

@@ -25,6 +25,18 @@ psb
     Princeton Shape Benchmark training split (``../shared/data/psb-train.npz``): leave-one-out
     nearest neighbour, first tier and second tier per signature space, next to the D2 shape
     distribution (Osada et al. 2002) computed in the same run.
+stability
+    Issue 12's two-halves test for every 3D space: each PSB model's points split into two
+    disjoint halves, each randomly rotated, rescaled 0.1-10 and given 1 % noise
+    (``bench_real.make_halves``, seed 2026); for each model the rank of the other half among
+    all other-half vectors (L2, both directions).  Target: the other half in the top 1 % for
+    >= 95 % of the models (plain spaces on the default fit, extended ones on extended fits;
+    ``--quick``: the 244-model subset, plain spaces only).
+molars
+    The 59 real primate molars (``../shared/data/specimens/primate-molars/points.npz``, 4,000
+    points each, 4 genera): leave-one-out genus nearest neighbour, first and second tier, for
+    every 3D space (plain spaces on the default fit, extended spaces on ``model="extended"``
+    fits) next to D2 (L1) in the same run.
 outlines
     The Momocs outlines (``../shared/data/outlines/*.jsonl``): the same scores against
     normalised elliptic Fourier descriptors (pyefd, 10 harmonics).
@@ -478,6 +490,65 @@ def psb_extended(pts: np.ndarray, labels: np.ndarray, idx: np.ndarray, jobs: int
             time.perf_counter() - t0, "fit_crashes": _crashes(results), "scores": table}
 
 
+def bench_stability(jobs: int, quick: bool, extended: str = "quick",
+                    seed: int = 2026) -> dict[str, Any]:
+    from bench_real import make_halves, rank_figures
+
+    path = DATA / "psb-train.npz"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    pts = np.load(path)["points"]
+    idx = _quick_subset(np.load(path)["labels"]) if quick else np.arange(len(pts))
+    clouds: list[np.ndarray] = []
+    for i in idx:
+        clouds.extend(make_halves(pts[i].astype(float), seed, int(i)))
+    models = ["superquadric"] + ([] if quick or extended == "none" else ["extended"])
+    out: dict[str, Any] = {"n_models": len(idx), "seed": seed, "target_top1pct": 0.95,
+                           "spaces": {}}
+    for model in models:
+        results = fit_all(clouds, jobs, model=model)
+        names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
+                 and (s["model"] == "extended") == (model == "extended")]
+        for name in names:
+            nan = np.full(signature_spaces()[name]["dim"], np.nan)
+            sig = np.stack([nan if isinstance(r, str) else signature(r, space=name)
+                            for r in results])
+            fig = rank_figures(sig[0::2], sig[1::2])
+            fig["met"] = bool(fig["top1pct_fraction"] >= 0.95)
+            out["spaces"][name] = fig
+        out[f"{model}_fit_crashes"] = _crashes(results)
+    return out
+
+
+def bench_molars(jobs: int) -> dict[str, Any]:
+    path = DATA / "specimens" / "primate-molars" / "points.npz"
+    if not path.exists():
+        return {"skipped": f"{path} not found"}
+    data = np.load(path)
+    clouds = [p.astype(float) for p in data["points"]]
+    labels = np.asarray(data["labels"])
+    table: dict[str, dict[str, float]] = {}
+    crashes: dict[str, list[str]] = {}
+    for model in ("superquadric", "extended"):
+        results = fit_all(clouds, jobs, model=model)
+        good = _ok(results)
+        crashes[model] = _crashes(results)
+        res = [results[i] for i in good]
+        names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
+                 and (s["model"] == "extended") == (model == "extended")]
+        for name in names:
+            sig = np.stack([signature(r, space=name) for r in res])
+            table[name] = retrieval_scores(pairwise(sig), labels[good])
+            if name == "superquadric-3d-v1":  # the fitted parameters alone
+                k = signature_spaces()[name]["levels"]["coarse"]
+                table[name + " [coarse]"] = retrieval_scores(pairwise(sig[:, :k]),
+                                                            labels[good])
+    d2 = np.stack([d2_descriptor(c, seed=0) for c in clouds])
+    table["D2 (64 bins, L1)"] = retrieval_scores(pairwise(d2, "l1"), labels)
+    return {"n": len(labels), "n_classes": len(set(labels.tolist())), "fit_crashes": crashes,
+            "scores": table}
+
+
 def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
     folder = DATA / "outlines"
     if not folder.exists():
@@ -549,6 +620,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             for d in (3, 2)},
         "determinism": lambda: bench_determinism(args.jobs),
         "psb": lambda: bench_psb(args.jobs, args.quick, args.extended),
+        "stability": lambda: bench_stability(args.jobs, args.quick, args.extended),
+        "molars": lambda: bench_molars(args.jobs),
         "outlines": lambda: bench_outlines(args.jobs, args.quick),
     }
     for name, fn in sections.items():
@@ -618,6 +691,27 @@ def _report(rep: dict[str, Any]) -> None:
                 e = p["extended"]
                 _print_scores(f"PSB, extended fits ({e['n']} models, {e['n_classes']} "
                               f"classes, {e['fit_s_total']:.0f} s)", e["scores"])
+    if "stability" in rep:
+        st = rep["stability"]
+        if "skipped" in st:
+            print(f"\nStability: skipped ({st['skipped']})")
+        else:
+            print(f"\nStability, two halves ({st['n_models']} PSB models; other half in the "
+                  "top 1 %, target >= 0.95)")
+            for name, f in st["spaces"].items():
+                print(f"  {name:34s} top1% {f['top1pct_fraction']:.3f} rank1 "
+                      f"{f['rank1_fraction']:.3f} median rank {f['median_rank']:.0f} worst "
+                      f"{f['worst_rank']}  {'met' if f['met'] else 'NOT met'}")
+    if "molars" in rep:
+        m = rep["molars"]
+        if "skipped" in m:
+            print(f"\nMolars: skipped ({m['skipped']})")
+        else:
+            _print_scores(f"Primate molars ({m['n']} specimens, {m['n_classes']} genera)",
+                          m["scores"])
+            for model, c in m["fit_crashes"].items():
+                if c:
+                    print(f"  {len(c)} {model} fits raised and are left out: {c[0]}")
     if "outlines" in rep:
         o = rep["outlines"]
         if "skipped" in o:
