@@ -261,7 +261,10 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None) -> n
     d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
     d = np.sqrt(np.maximum(d2, 0.0))
     pw = w[rows][:, None] * w[cols][None, :]
-    pw = np.where(d > 1e-12 * max(float(r.max()), 1e-300), pw, 0.0)
+    # a point with itself by index (its computed distance is rounding noise), duplicates
+    # below 1e-6 of the radius (far above that noise)
+    keep = (rows[:, None] != cols[None, :]) & (d > 1e-6 * float(r.max()))
+    pw = np.where(keep, pw, 0.0)
     pw = pw / pw.sum()
     d = d / float(np.sum(pw * d))
     out = [float(np.sum(pw * d**k)) for k in DISTANCE_POWERS]

@@ -36,6 +36,14 @@ Each space's vector is a sequence of levels, each a leading part of the next
     ``result.metrics["residual_profile"]``; a bare parameter set has residual zero (the model
     *is* the surface) and the model's own area fractions.
 
+``data`` (``superquadric-3d-v2``) and ``combined`` (``combined-3d-v1``, the 3D default)
+    Fixed linear projections calibrated without labels on PSB training models: v2's of the
+    41 cloud descriptors of :mod:`shapelib.descriptors`; the combined level's of everything
+    at once (:func:`combined_raw`: the coarse invariants, the residual profile, the cloud
+    descriptors and the D2 distance moments), on the directions that best separate
+    different shapes from two fitted, posed, noisy halves of one shape
+    (``tests/bench/calibrate_combined.py``).
+
 Standardisation: every component is ``weight * (raw - offset) / spread`` with constants of the
 space version: coarse offsets and spreads are the mean and standard deviation over random
 shapes (semi-axes log-uniform over a 4:1 range, exponents uniform in [0.1, 1.9]); fine ones

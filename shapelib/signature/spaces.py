@@ -210,12 +210,11 @@ def get_space(name: str) -> SignatureSpace:
             f"space must be one of {', '.join(sorted(_spaces()))}; got {name!r}") from None
 
 
-#: Default space of plain fits per dimension.  3D stays v1: v2 is better on PSB retrieval
-#: and on the real scans, equal on the invariance benchmark, but worse on the index's
-#: six-class synthetic library (precision@5 0.82 against 1.0: its cubes and octahedra
-#: differ in proportions by +-7 %, and v2 weights proportions above the fourth-order
-#: "squareness" that tells them apart), so it is not better everywhere.
-DEFAULT_SPACES = {3: "superquadric-3d-v1", 2: "superellipse-2d-v1"}
+#: Default space of plain fits per dimension: the one that scores best on real specimens.
+#: 3D: combined-3d-v1 (59 primate molars, leave-one-out genus NN 0.949 against 0.881 for
+#: superquadric-3d-v2 and 0.847 for -v1; PSB train NN 0.579; bench_signature's molars
+#: and psb sections, tests/bench/results/signature.json).
+DEFAULT_SPACES = {3: "combined-3d-v1", 2: "superellipse-2d-v1"}
 
 
 def space_for(obj: Any) -> str:

@@ -30,8 +30,8 @@ from shapelib.signature import (
 FIT_SETTINGS = settings(max_examples=4, deadline=None, derandomize=True, database=None,
                         suppress_health_check=[HealthCheck.too_slow])
 FAST_SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
-NAMES = ["extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1", "superquadric-3d-v1",
-         "superquadric-3d-v2"]
+NAMES = ["combined-3d-v1", "extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1",
+         "superquadric-3d-v1", "superquadric-3d-v2"]
 
 
 def random_params(rng: np.random.Generator, dim: int) -> SuperquadricParams:
@@ -75,14 +75,14 @@ def test_signature_spaces_listing():
     assert spaces["superellipse-2d-v1"]["dim"] <= 32
 
 
-def test_v2_shares_the_v1_coarse_level_and_v1_stays_the_3d_default():
+def test_v2_shares_the_v1_coarse_level_and_combined_is_the_3d_default():
     s = signature_spaces()
     k = s[V1]["levels"]["coarse"]
     assert s[V2]["levels"]["coarse"] == k and s[V2]["components"][:k] == s[V1]["components"][:k]
     p = random_params(np.random.default_rng(5), 3)
     np.testing.assert_array_equal(coarse(signature(p, V1), V1), coarse(signature(p, V2), V2))
-    assert space_for(p) == V1 and space_for(random_params(np.random.default_rng(5), 2)) \
-        == "superellipse-2d-v1"
+    assert space_for(p) == "combined-3d-v1" and space_for(
+        random_params(np.random.default_rng(5), 2)) == "superellipse-2d-v1"
 
 
 def test_old_stored_profile_serves_v1_not_v2():
