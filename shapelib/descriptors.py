@@ -229,7 +229,8 @@ def distance_names() -> list[str]:
     return [f"d2_m{k:g}" for k in DISTANCE_POWERS] + ["d2_inv"]
 
 
-def distance_moments(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+def distance_moments(points: np.ndarray, weights: np.ndarray | None = None, *,
+                     all_pairs: bool = False) -> np.ndarray:
     """Moments of the pairwise distances of a 3D point set, divided by their mean.
 
     Rows are every ``ceil(N / DISTANCE_ROWS)``-th point and columns every
@@ -243,6 +244,9 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None) -> n
         Any pose and scale; at least two distinct points.
     weights : (N,) float, optional
         Non-negative weights (e.g. triangle areas of a mesh); default 1 each.
+    all_pairs : bool
+        Use every pair (no subsets): for a symmetric mesh, whose many equal radii would
+        let rounding choose the subsets.
 
     Returns
     -------
@@ -255,8 +259,8 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None) -> n
     x = x - (w / w.sum()) @ x
     r = np.linalg.norm(x, axis=1)
     order = np.argsort(r, kind="stable")
-    rows = order[:: -(-len(x) // DISTANCE_ROWS)]
-    cols = order[:: max(1, len(x) // DISTANCE_COLS)]
+    rows = order if all_pairs else order[:: -(-len(x) // DISTANCE_ROWS)]
+    cols = order if all_pairs else order[:: max(1, len(x) // DISTANCE_COLS)]
     a, b = x[rows], x[cols]
     d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
     d = np.sqrt(np.maximum(d2, 0.0))

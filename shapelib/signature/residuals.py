@@ -190,8 +190,11 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
     if params.dim == 3:
         m = mesh(canon, _MODEL_RESOLUTION)
         pts, wts = m.triangles_center, m.area_faces
+        coarse_mesh = mesh(canon, _MODEL_RESOLUTION // 2)  # all pairs: about 1.3 M
+        dist = distance_moments(coarse_mesh.triangles_center, coarse_mesh.area_faces,
+                                all_pairs=True)
         return np.concatenate([_profile_from(canon, pts, np.zeros(len(pts)), wts),
-                               cloud_descriptors(pts, wts), distance_moments(pts, wts)])
+                               cloud_descriptors(pts, wts), dist])
     line = polyline(canon, 8 * _MODEL_RESOLUTION)
     nxt = np.roll(line, -1, axis=0)
     pts, wts = 0.5 * (line + nxt), np.linalg.norm(nxt - line, axis=1)

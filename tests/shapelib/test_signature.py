@@ -49,7 +49,7 @@ def cloud(dim: int, seed: int, n: int = 1200, noise: float = 0.01):
     return pts
 
 
-V1, V2 = "superquadric-3d-v1", "superquadric-3d-v2"
+V1, V2, C1 = "superquadric-3d-v1", "superquadric-3d-v2", "combined-3d-v1"
 
 
 def sig_of(points: np.ndarray, space: str | None = None) -> np.ndarray:
@@ -254,17 +254,17 @@ def test_rectangle_and_rhombus_are_told_apart():
 def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
-    assert res.signature_space == space_for(res) == V1
-    # fit() keeps its points for the data's profile (residuals and cloud descriptors), so
-    # res.signature needs no points, in either 3D space
-    assert len(res.residual_profile()) == 5 + 3 * 7 + 41
-    for space in (V1, V2):
+    assert res.signature_space == space_for(res) == C1
+    # fit() keeps its points for the data's profile (residuals, cloud descriptors, distance
+    # moments), so res.signature needs no points, in any 3D space
+    assert len(res.residual_profile()) == 5 + 3 * 7 + 41 + 5
+    for space in (V1, V2, C1):
         np.testing.assert_array_equal(signature(res, space), signature(res, space, points=x))
-    np.testing.assert_array_equal(res.signature, signature(res, V1))
+    np.testing.assert_array_equal(res.signature, signature(res, C1))
     np.testing.assert_array_equal(shapelib.signature_vector(res, space=V1), signature(res, V1))
     att = attach_residuals(res, x)
     np.testing.assert_array_equal(att.signature, res.signature)
-    for space in (V1, V2):
+    for space in (V1, V2, C1):
         bare = signature(res.params, space)  # no data: the model's own surface
         assert not np.array_equal(signature(res, space), bare)
         k = get_space(space).levels["coarse"]
