@@ -66,6 +66,6 @@ INDEX_TYPES = ("flat", "hnsw", "ivf")
 #: What a space may be configured with: a concrete type, or ``auto`` (chosen by size).
 INDEX_CHOICES = ("auto", *INDEX_TYPES)
 AUTO = "auto"
-#: The signature space of ``shapelib bench-index`` (plain superquadric, 3D).  Kept here, with
+#: The signature space of ``shapelib bench-index`` (the 3D default).  Kept here, with
 #: no imports, so that the CLI can name it in its help without loading FAISS.
-DEFAULT_SPACE = "superquadric-3d-v1"
+DEFAULT_SPACE = "combined-3d-v1"

@@ -30,5 +30,5 @@ from .warmup import warmup
 __all__ = ["EOF_CODES", "HAVE_NUMBA", "KERNELS", "ORTHOGONAL", "costs", "enabled",
            "ext_normal_equations", "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext",
            "lm_many", "marquardt", "normal_equations", "orthogonal3", "plane_variance",
-           "radial_distance", "residuals_jacobian", "rim_gaps", "state", "use", "vexp_array", "vlog_array",
-           "warmup"]
+           "radial_distance", "residuals_jacobian", "rim_gaps", "state", "use", "vexp_array",
+           "vlog_array", "warmup"]

@@ -48,8 +48,10 @@ class SignatureSpace:
     offset, spread, weight : (dim,) float
         Standardisation ``weight * (raw - offset) / spread``.
     projection : str, optional
-        Name of the fixed linear map that makes the raw ``data`` level from the cloud
-        descriptors (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`).
+        Name of the fixed linear map that makes the level after ``coarse``: the cloud
+        descriptors' ``data`` level (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`)
+        or the ``combined`` level of everything (``"combined-3d-v1"``:
+        :mod:`shapelib._signature_combined`).
     """
 
     name: str
@@ -121,11 +123,8 @@ def _build_spaces() -> dict[str, SignatureSpace]:
                                    spr[k0:]]),
             weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
         spaces[ext.name] = ext
-    v2 = _build_v2()
-    spaces[v2.name] = v2
-    for dim in (3, 2):
-        ps = _build_parts(dim)
-        spaces[ps.name] = ps
+    for extra in (_build_v2(), _build_combined(), _build_parts(3), _build_parts(2)):
+        spaces[extra.name] = extra
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
             arr.setflags(write=False)
@@ -191,6 +190,35 @@ def _build_parts(dim: int) -> SignatureSpace:
         weight=np.full(kp, PARTS_WEIGHT))
 
 
+def _build_combined() -> SignatureSpace:
+    """``combined-3d-v1``: the v1 coarse level, then one projection of everything."""
+    from .. import _signature_combined as c
+
+    cn = _COARSE_NAMES[3]
+    k0, km = len(cn), int(c.PROJECTION.shape[1])
+    return SignatureSpace(
+        name="combined-3d-v1", version=1, model="superquadric", spatial_dim=3,
+        components=tuple(cn + [f"mix_{k:02d}" for k in range(km)]),
+        description=(
+            f"Plain superquadric (3D), fitted parameters and point-cloud descriptors together. "
+            f"coarse: the {k0} rotation invariants of the fitted model's solid moments, "
+            "exactly as superquadric-3d-v1; combined: "
+            f"{km} linear combinations of {c.PROJECTION.shape[0]} raw entries (those "
+            "coarse invariants, the residual profile of the data about the fitted model "
+            "less the corner's point fraction), the 41 cloud descriptors of "
+            "superquadric-3d-v2 and 5 moments of the pairwise "
+            "distances; shapelib.signature.combined_raw), standardised over the PSB "
+            "training models and projected on the directions that best separate different "
+            "shapes from two posed, noisy halves of one shape, each half fitted on its own "
+            "(no labels used), ordered by that ratio, unit within-shape variance, weighted "
+            "(ratio / ratio_1) ** -0.125 (tests/bench/calibrate_combined.py)."),
+        levels={"coarse": k0, "combined": k0 + km},
+        offset=np.concatenate([_COARSE_OFFSET[3], np.zeros(km)]),
+        spread=np.concatenate([_COARSE_SPREAD[3], np.ones(km)]),
+        weight=np.ones(k0 + km),
+        projection="combined-3d-v1")
+
+
 _SPACES: dict[str, SignatureSpace] | None = None
 
 
@@ -216,12 +244,11 @@ def get_space(name: str) -> SignatureSpace:
             f"space must be one of {', '.join(sorted(_spaces()))}; got {name!r}") from None
 
 
-#: Default space of plain fits per dimension.  3D stays v1: v2 is better on PSB retrieval
-#: and on the real scans, equal on the invariance benchmark, but worse on the index's
-#: six-class synthetic library (precision@5 0.82 against 1.0: its cubes and octahedra
-#: differ in proportions by +-7 %, and v2 weights proportions above the fourth-order
-#: "squareness" that tells them apart), so it is not better everywhere.
-DEFAULT_SPACES = {3: "superquadric-3d-v1", 2: "superellipse-2d-v1"}
+#: Default space of plain fits per dimension: the one that scores best on real specimens.
+#: 3D: combined-3d-v1 (59 primate molars, leave-one-out genus NN 0.949 against 0.881 for
+#: superquadric-3d-v2 and 0.847 for -v1; PSB train NN 0.579; bench_signature's molars
+#: and psb sections, tests/bench/results/signature.json).
+DEFAULT_SPACES = {3: "combined-3d-v1", 2: "superellipse-2d-v1"}
 
 
 def space_for(obj: Any) -> str:

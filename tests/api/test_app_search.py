@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from shapelib.signature import DEFAULT_SPACES
+
 SHAPES = {"ball": ((1, 1, 1), (1, 1)), "ball2": ((1.05, 1, 0.98), (1, 1)),
           "box": ((1, 1, 1), (0.2, 0.2)), "cigar": ((0.4, 0.4, 2.0), (1, 1)),
           "disc": ((1.5, 1.5, 0.3), (1, 1))}
@@ -49,7 +51,7 @@ def test_search_by_file_finds_the_same_shape_first(client, h, library):
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["results"][0]["name"] == "cigar"
-    assert body["query"]["n_points"] == 700 and body["space"] == "superquadric-3d-v1"
+    assert body["query"]["n_points"] == 700 and body["space"] == DEFAULT_SPACES[3]
     # nothing was stored by the query
     assert len(client.get("/fits").json()["fits"]) == len(SHAPES)
 

@@ -30,8 +30,8 @@ from shapelib.signature import (
 FIT_SETTINGS = settings(max_examples=4, deadline=None, derandomize=True, database=None,
                         suppress_health_check=[HealthCheck.too_slow])
 FAST_SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
-NAMES = ["extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1", "superquadric-3d-v1",
-         "superquadric-3d-v2"]
+NAMES = ["combined-3d-v1", "extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1",
+         "superquadric-3d-v1", "superquadric-3d-v2"]
 
 
 def random_params(rng: np.random.Generator, dim: int) -> SuperquadricParams:
@@ -49,7 +49,7 @@ def cloud(dim: int, seed: int, n: int = 1200, noise: float = 0.01):
     return pts
 
 
-V1, V2 = "superquadric-3d-v1", "superquadric-3d-v2"
+V1, V2, C1 = "superquadric-3d-v1", "superquadric-3d-v2", "combined-3d-v1"
 
 
 def sig_of(points: np.ndarray, space: str | None = None) -> np.ndarray:
@@ -75,14 +75,14 @@ def test_signature_spaces_listing():
     assert spaces["superellipse-2d-v1"]["dim"] <= 32
 
 
-def test_v2_shares_the_v1_coarse_level_and_v1_stays_the_3d_default():
+def test_v2_shares_the_v1_coarse_level_and_combined_is_the_3d_default():
     s = signature_spaces()
     k = s[V1]["levels"]["coarse"]
     assert s[V2]["levels"]["coarse"] == k and s[V2]["components"][:k] == s[V1]["components"][:k]
     p = random_params(np.random.default_rng(5), 3)
     np.testing.assert_array_equal(coarse(signature(p, V1), V1), coarse(signature(p, V2), V2))
-    assert space_for(p) == V1 and space_for(random_params(np.random.default_rng(5), 2)) \
-        == "superellipse-2d-v1"
+    assert space_for(p) == "combined-3d-v1" and space_for(
+        random_params(np.random.default_rng(5), 2)) == "superellipse-2d-v1"
 
 
 def test_old_stored_profile_serves_v1_not_v2():
@@ -254,17 +254,17 @@ def test_rectangle_and_rhombus_are_told_apart():
 def test_fit_result_properties_and_stored_profile():
     x = cloud(3, 8)
     res = fit(x, seed=0)
-    assert res.signature_space == space_for(res) == V1
-    # fit() keeps its points for the data's profile (residuals and cloud descriptors), so
-    # res.signature needs no points, in either 3D space
-    assert len(res.residual_profile()) == 5 + 3 * 7 + 41
-    for space in (V1, V2):
+    assert res.signature_space == space_for(res) == C1
+    # fit() keeps its points for the data's profile (residuals, cloud descriptors, distance
+    # moments), so res.signature needs no points, in any 3D space
+    assert len(res.residual_profile()) == 5 + 3 * 7 + 41 + 5
+    for space in (V1, V2, C1):
         np.testing.assert_array_equal(signature(res, space), signature(res, space, points=x))
-    np.testing.assert_array_equal(res.signature, signature(res, V1))
+    np.testing.assert_array_equal(res.signature, signature(res, C1))
     np.testing.assert_array_equal(shapelib.signature_vector(res, space=V1), signature(res, V1))
     att = attach_residuals(res, x)
     np.testing.assert_array_equal(att.signature, res.signature)
-    for space in (V1, V2):
+    for space in (V1, V2, C1):
         bare = signature(res.params, space)  # no data: the model's own surface
         assert not np.array_equal(signature(res, space), bare)
         k = get_space(space).levels["coarse"]
