@@ -148,6 +148,11 @@ class _Decomposer:
         from .fit import fit
 
         opts = {**self.opts, **(extra or {})}
+        if model != "extended":
+            # a part's points are a partial view of its superquadric wherever it joins
+            # another part; that junction is no rim centred on the part (what the
+            # partial-view finish assumes), so parts end in their EOF's optimum
+            opts.setdefault("finish", "eof")
         if not final:
             idx = idx[self.keep[idx]]
         try:

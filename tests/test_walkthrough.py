@@ -53,6 +53,6 @@ def test_walkthrough_runs(shared_data: Path, tmp_path: Path) -> None:
                          timeout=1800)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "59 stored, 0 already stored, 0 failed" in res.stdout
-    assert "match  max param diff" in res.stdout and "ok: 59 specimens" in res.stdout
+    assert "1 of 1 reruns match" in res.stdout and "ok: 59 specimens" in res.stdout
     # the stored Mirza file finds itself first, at distance 0
     assert re.search(r"^\s+1\s+0\s+fit \d+ .*\[Mirza\]$", res.stdout, re.M), res.stdout

@@ -141,6 +141,10 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     params, res = _unpack(obj)
     name = space if space is not None else space_for(obj)
     spec = get_space(name)
+    if spec.model == "parts":
+        raise InvalidParameterError(
+            f"space {name!r} describes multi-part fits (shapelib.decompose); got a "
+            f"{type(obj).__name__}")
     if spec.spatial_dim != params.dim:
         raise InvalidParameterError(
             f"space {name!r} is {spec.spatial_dim}D but the model is {params.dim}D")

@@ -71,13 +71,14 @@ def model(c: dict[str, Any]) -> Any:
 
 
 def signatures(c: dict[str, Any]) -> dict[str, np.ndarray]:
-    """Every space of the case's dimension, with and without its points."""
+    """Every single-model space of the case's dimension, with and without its points (the
+    multi-part spaces describe decompositions, not one model)."""
     from shapelib.signature import signature, signature_spaces
 
     m = model(c)
     out = {}
     for name, spec in signature_spaces().items():
-        if spec["spatial_dim"] != len(c["size"]):
+        if spec["spatial_dim"] != len(c["size"]) or spec["model"] == "parts":
             continue
         out[f"{name}|points"] = signature(m, space=name, points=c["points"])
         out[f"{name}|bare"] = signature(m, space=name)

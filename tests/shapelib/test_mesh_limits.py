@@ -59,16 +59,16 @@ def instanced(sphere_glb: tuple[dict[str, Any], bytes], n: int) -> bytes:
 
 
 def refused_fast(data: bytes, name: str, exc: type[Exception], match: str) -> None:
-    """Refused with ``exc`` in well under a second, allocating < 5 MB (Python heap)."""
+    """Refused with ``exc`` allocating < 5 MB (Python heap), so before any geometry is
+    decoded.  How fast is measured by tests/bench/bench_faults.py, not here (CPU time under
+    tracemalloc on a shared machine is no test)."""
     tracemalloc.start()
-    t0 = time.process_time()
     try:
         with pytest.raises(exc, match=match) as info:
             load_points_bytes(data, name, n_samples=256)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert time.process_time() - t0 < 0.5
     assert peak < 5 * 2**20 + 3 * len(data), peak
     assert "\n" not in str(info.value)
 

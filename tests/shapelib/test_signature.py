@@ -31,7 +31,8 @@ FIT_SETTINGS = settings(max_examples=4, deadline=None, derandomize=True, databas
                         suppress_health_check=[HealthCheck.too_slow])
 FAST_SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
 NAMES = ["combined-3d-v1", "extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1",
-         "superquadric-3d-v1", "superquadric-3d-v2"]
+         "superquadric-3d-v1", "superquadric-3d-v2", "superquadric-parts-2d-v1",
+         "superquadric-parts-3d-v1"]
 
 
 def random_params(rng: np.random.Generator, dim: int) -> SuperquadricParams:
@@ -110,8 +111,12 @@ def test_coarse_level_shared_between_plain_and_extended():
                                       coarse(signature(p, ext), ext))
 
 
+#: The spaces of one model (the multi-part ones are tested in test_signature_parts.py).
+SINGLE = [n for n in NAMES if "-parts-" not in n]
+
+
 @FAST_SETTINGS
-@given(st.integers(0, 2**31 - 1), st.sampled_from(NAMES))
+@given(st.integers(0, 2**31 - 1), st.sampled_from(SINGLE))
 def test_fixed_length_float32_finite(seed, name):
     spec = get_space(name)
     p = random_params(np.random.default_rng(seed), spec.spatial_dim)

@@ -46,7 +46,7 @@ def test_fixture_covers_every_space_and_both_dimensions():
     from shapelib.signature import signature_spaces
 
     keys = {k.split("|")[0] for _, s in CASES for k in s}
-    assert keys == set(signature_spaces())
+    assert keys == {n for n, sp in signature_spaces().items() if sp["model"] != "parts"}
     assert {len(c["size"]) for c, _ in CASES} == {2, 3}
     assert {c["kind"] for c, _ in CASES} == {"plain", "extended"}
 

@@ -85,3 +85,9 @@ def test_config_replays_the_fit(snowman, snowman_fit):
     again = shapelib.fit(snowman, **snowman_fit.config)
     assert again.config == snowman_fit.config and again.eof == snowman_fit.eof
     np.testing.assert_array_equal(again.signature, snowman_fit.signature)
+
+
+def test_a_single_model_has_no_parts_signature():
+    params = shapelib.SuperquadricParams(size=(1.0, 0.5, 0.3), eps=(0.5, 1.0))
+    with pytest.raises(InvalidParameterError, match="multi-part fits"):
+        signature(params, space="superquadric-parts-3d-v1")
