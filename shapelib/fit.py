@@ -236,6 +236,9 @@ def _fit_parts(points: np.ndarray, *, seed: int, eof: str | None, optimizer: str
     """
     from .decomposition import decompose
 
+    if part_model not in ("superquadric", "extended"):
+        raise InvalidParameterError("part_model must be 'superquadric' or 'extended', got "
+                                    f"{part_model!r}")
     given = {"eof": (eof, None), "optimizer": (optimizer, "lm"), "robust": (robust, "auto"),
              "multistart": (multistart, True), "max_nfev": (max_nfev, None)}
     fit_opts = {k: v for k, (v, default) in given.items() if v != default}

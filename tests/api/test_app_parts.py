@@ -107,3 +107,11 @@ def test_cli_fit_model_parts(tmp_path, snowman):
     assert table.exit_code == 0 and "part fit of snowman.xyz" in table.output
     bad = runner.invoke(cli, ["fit", str(f), "--max-parts", "3"])
     assert bad.exit_code != 0 and "--max-parts needs --model parts" in bad.output
+
+
+def test_bad_parts_option_is_a_4xx_and_stores_nothing(client, h, snowman):
+    r = client.post("/specimens", files={"file": ("s.xyz", h.xyz_bytes(snowman))},
+                    data={"model": "parts", "options": json.dumps({"max_parts": 0})})
+    assert 400 <= r.status_code < 500, r.text
+    assert "max_parts" in r.json()["error"]["message"]
+    assert client.get("/specimens").json()["specimens"] == []

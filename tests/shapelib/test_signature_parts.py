@@ -91,3 +91,10 @@ def test_a_single_model_has_no_parts_signature():
     params = shapelib.SuperquadricParams(size=(1.0, 0.5, 0.3), eps=(0.5, 1.0))
     with pytest.raises(InvalidParameterError, match="multi-part fits"):
         signature(params, space="superquadric-parts-3d-v1")
+
+
+def test_bad_parts_options_are_one_clear_error(snowman):
+    with pytest.raises(InvalidParameterError, match="part_model must be"):
+        shapelib.fit(snowman, model="parts", part_model="cube")
+    with pytest.raises(InvalidParameterError, match="max_parts must be"):
+        shapelib.fit(snowman, model="parts", max_parts=0)
