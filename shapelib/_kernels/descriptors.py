@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ._jit import jit
+from .neighbourhood import scatter3, smallest_eigenvalue3
 
 
 @jit
@@ -71,24 +72,21 @@ def plane_variance(x, nb, out):  # type: ignore[no-untyped-def]
     d = x.shape[1]
     k = nb.shape[1]
     for i in range(nb.shape[0]):
+        if d == 3:
+            c00, c01, c02, c11, c12, c22 = scatter3(x, nb, i)
+            out[i] = smallest_eigenvalue3(c00 / k, c01 / k, c02 / k, c11 / k, c12 / k, c22 / k)
+            continue
         m0 = 0.0
         m1 = 0.0
-        m2 = 0.0
         for j in range(k):
             p = nb[i, j]
             m0 += x[p, 0]
             m1 += x[p, 1]
-            if d == 3:
-                m2 += x[p, 2]
         m0 /= k
         m1 /= k
-        m2 /= k
         c00 = 0.0
         c01 = 0.0
-        c02 = 0.0
         c11 = 0.0
-        c12 = 0.0
-        c22 = 0.0
         for j in range(k):
             p = nb[i, j]
             a = x[p, 0] - m0
@@ -96,34 +94,8 @@ def plane_variance(x, nb, out):  # type: ignore[no-untyped-def]
             c00 += a * a
             c01 += a * b
             c11 += b * b
-            if d == 3:
-                c = x[p, 2] - m2
-                c02 += a * c
-                c12 += b * c
-                c22 += c * c
         c00 /= k
         c01 /= k
-        c02 /= k
         c11 /= k
-        c12 /= k
-        c22 /= k
-        if d == 2:
-            h = 0.5 * (c00 - c11)
-            out[i] = 0.5 * (c00 + c11) - math.sqrt(h * h + c01 * c01)
-            continue
-        q = (c00 + c11 + c22) / 3.0
-        p1 = c01 * c01 + c02 * c02 + c12 * c12
-        a00 = c00 - q
-        a11 = c11 - q
-        a22 = c22 - q
-        p2 = a00 * a00 + a11 * a11 + a22 * a22 + 2.0 * p1
-        if p2 <= 0.0:  # a multiple of the identity
-            out[i] = q
-            continue
-        pp = math.sqrt(p2 / 6.0)
-        det = (a00 * (a11 * a22 - c12 * c12) - c01 * (c01 * a22 - c12 * c02)
-               + c02 * (c01 * c12 - a11 * c02))
-        r = 0.5 * det / (pp * pp * pp)
-        r = min(max(r, -1.0), 1.0)
-        phi = math.acos(r) / 3.0
-        out[i] = q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
+        h = 0.5 * (c00 - c11)
+        out[i] = 0.5 * (c00 + c11) - math.sqrt(h * h + c01 * c01)
