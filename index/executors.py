@@ -14,20 +14,18 @@ Executors
     ``ProcessPoolExecutor`` of ``jobs - 1`` workers.  The workers start from the standard
     ``forkserver`` (``spawn`` where there is none), so none inherits this process's threads,
     locks or database connections; the forkserver imports the worker's modules once
-    (:data:`WORKER_PRELOAD`) and every worker forks from it with them loaded.  Workers exit
-    when this process is gone, even after ``kill -9``.  This process fits whatever the workers
-    have not taken yet when it has nothing to write, from the first input on while the
-    workers start, so the two cores stay busy without a third process.
-
-    Like every ``multiprocessing`` worker, a worker imports the main script of this process
-    (as ``__mp_main__``): a script that calls ``ingest(jobs > 1)`` at its top level must do so
-    under ``if __name__ == "__main__":``.  Without the guard the worker refuses to ingest, and
-    the ingest fails with a :class:`~index.errors.StoreError` saying so.
+    (:data:`WORKER_PRELOAD`) and every worker forks from it with them loaded.  Workers import
+    only the package, never the caller's main script (:mod:`index.processes`), so ``ingest``
+    works alike from a script with or without ``if __name__ == "__main__":``, ``python -c``,
+    standard input or a notebook.  Workers exit when this process is gone, even after
+    ``kill -9``.  This process fits whatever the workers have not taken yet when it has
+    nothing to write, from the first input on while the workers start, so the two cores stay
+    busy without a third process.
 ``dask``
     A ``distributed`` cluster: the scheduler at ``scheduler`` (``tcp://host:8786``), or, when
     no address is given, a ``LocalCluster`` of ``max(jobs, 2)`` single-threaded worker
     processes bound to 127.0.0.1 with no dashboard (nothing listens beyond loopback), closed
-    when the ingest ends.  Remote
+    when the ingest ends; its worker processes start without the caller's main script too.  Remote
     workers must be able to import ``index`` and the core module; they read the database
     (when they can reach it) only to skip fits already stored.
 """
@@ -41,18 +39,21 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import ExitStack
-from multiprocessing import current_process, get_all_start_methods, get_context
 from multiprocessing.context import BaseContext
 from typing import Any
 
 from sqlalchemy import Engine
 
 from .errors import BadRequest, StoreError
+from .processes import default_method, package_context, package_processes
 from .worker import FileTask, Prepared, init_pool_worker, init_worker, prepare
 
 EXECUTORS = ("local", "dask")
 #: Workers of the LocalCluster started by ``executor="dask"`` without a scheduler address.
 DASK_LOCAL_WORKERS = 2
+#: Name of the worker processes a ``distributed`` Nanny starts (they import only the package
+#: while the LocalCluster of an ingest runs, :func:`index.processes.package_processes`).
+DASK_WORKER_PROCESS = "Dask Worker process (from Nanny)"
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT_S = 20
 
@@ -96,28 +97,18 @@ def prepared(tasks: list[FileTask], names: list[str], *, engine: Engine, jobs: i
 
 def _context(core: str) -> BaseContext:
     """The start method of the local pool: ``forkserver`` with the worker's modules preloaded
-    where the platform has it, else ``spawn``.  The preload list counts only when the
+    where the platform has it, else ``spawn``; processes that import only the package
+    (:func:`index.processes.package_context`).  The preload list counts only when the
     forkserver first starts in this process."""
-    if "forkserver" not in get_all_start_methods():
-        return get_context("spawn")
-    ctx = get_context("forkserver")
-    ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
+    ctx = package_context(default_method())
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload([*WORKER_PRELOAD, core, *CORE_PRELOAD.get(core, ())])
     return ctx
 
 
 def worker_context(core: str) -> BaseContext:
     """The multiprocessing context worker processes start from (see :func:`_context`)."""
     return _context(core)
-
-
-def check_main_process(jobs: int) -> None:
-    """Refuse a parallel ingest in a ``multiprocessing`` child: it is a worker importing the
-    caller's unguarded main script (see the module doc), or a nested pool."""
-    name = current_process().name
-    if jobs > 1 and name != "MainProcess":
-        raise BadRequest(f"ingest with jobs={jobs} called in the worker process {name}: a "
-                         "script that ingests with jobs > 1 must do so under "
-                         "'if __name__ == \"__main__\":' (workers import the main script)")
 
 
 def _ready(_: int) -> int:
@@ -151,10 +142,8 @@ def _pool(tasks: list[FileTask], names: list[str], *, jobs: int, engine: Engine)
                                local=lambda t: prepare(t, engine), started=started,
                                failed=failed, window=4 * n_workers)
         except BrokenProcessPool as exc:
-            raise StoreError(
-                "an ingest worker process exited unexpectedly (killed, out of memory, or it "
-                "refused to start: a script that ingests with jobs > 1 must do so under "
-                "'if __name__ == \"__main__\":')") from exc
+            raise StoreError("an ingest worker process exited unexpectedly (killed or out of "
+                             "memory)") from exc
         finally:
             starter.join()
 
@@ -227,6 +216,7 @@ def _dask(tasks: list[FileTask], names: list[str], *, jobs: int,
                 raise BadRequest(f"cannot connect to the Dask scheduler at {scheduler}: "
                                  f"{exc}") from None
         else:
+            stack.enter_context(package_processes(DASK_WORKER_PROCESS))
             cluster = stack.enter_context(LocalCluster(
                 n_workers=max(jobs, DASK_LOCAL_WORKERS), threads_per_worker=1, processes=True,
                 host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR,

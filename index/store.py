@@ -217,8 +217,6 @@ class ShapeDB:
 
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
-        if executor == "local":
-            executors.check_main_process(jobs)
         files = expand_paths(paths, strict=True)
         for what, seq in (("names", names), ("labels", labels), ("metas", metas)):
             if seq is not None and len(seq) != len(files):

@@ -93,3 +93,38 @@ def test_executor_arguments_checked(db: Any, tmp_path: Path) -> None:
         db.ingest([tmp_path], executor="spark")
     with pytest.raises(BadRequest, match="scheduler"):
         db.ingest([tmp_path], scheduler="tcp://127.0.0.1:8786")
+
+
+DASK_UNGUARDED = r"""
+import json, os, sys
+from index import ShapeDB
+print("ran", os.getpid(), flush=True)
+with ShapeDB(sys.argv[1], core="store_fakecore") as db:
+    rep = db.ingest(sys.argv[2:], jobs=2, executor="dask", options={"report_pid": True})
+    pids = [db.get_fit(i)["config"]["pid"] for i in rep["fit_ids"]]
+print("done", rep["stored"], json.dumps(pids), flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_from_an_unguarded_script(tmp_path: Path) -> None:
+    # the LocalCluster's worker processes do not run the script (a Nanny whose worker ran
+    # this top-level ingest again failed to start)
+    import subprocess
+    import sys
+
+    from store_helpers import HERE, REPO
+
+    files = write_clouds(tmp_path / "in", 4)
+    script = tmp_path / "unguarded_dask.py"
+    script.write_text(DASK_UNGUARDED)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPELIB_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO)])
+    proc = subprocess.run([sys.executable, str(script), str(tmp_path / "d.db"),
+                           *map(str, files)], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("ran "), proc.stdout
+    n, pids = lines[1].split(" ", 2)[1:]
+    assert n == "4" and int(lines[0].split()[1]) not in json.loads(pids), proc.stdout

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -172,29 +173,94 @@ def test_a_guarded_script_ingests_in_parallel(tmp_path: Path) -> None:
     assert proc.returncode == 0, err
     lines = out.splitlines()
     assert lines[-1] == "done 6"
-    # the worker imported the script (the multiprocessing rule) but ran no ingest of its own
+    # the script ran once (workers do not import it) and every item was stored here
+    assert len([ln for ln in lines if ln.startswith("ran")]) == 1
     assert [ln for ln in lines if ln.startswith("stored")] == [f"stored {proc.pid}"] * 6
 
 
+# the same work with no main guard, as ``python -c``, from standard input and as a notebook
+# runs it (``exec`` of a cell in a module namespace): every line runs in the parent only
+UNGUARDED = r"""
+import json, os, sys
+from index import ShapeDB
+print("ran", os.getpid(), flush=True)
+db_path, warm, *files = ARGS
+with ShapeDB(db_path, core="store_fakecore") as db:
+    db.ingest([warm], jobs=2)  # the forkserver is up from here on
+    rep = db.ingest(files, jobs=2, options={"report_pid": True, "delay": 0.1})
+    pids = [db.get_fit(i)["config"]["pid"] for i in rep["fit_ids"]]
+print("done", rep["stored"], json.dumps(pids), flush=True)
+"""
+NOTEBOOK = r"""
+import sys, types
+cell = compile(sys.stdin.read(), "<cell>", "exec")
+ns = types.ModuleType("__main__").__dict__  # a kernel's user namespace: no file, no spec
+exec(cell, ns)
+"""
+
+
+def _unguarded_run(tmp_path: Path, how: str) -> tuple[Any, str]:
+    warm = write_clouds(tmp_path / "warm", 2, start=100, prefix="w")[0].parent
+    files = write_clouds(tmp_path / "in", 12)
+    args = [str(tmp_path / f"{how}.db"), str(warm), *map(str, files)]
+    code = UNGUARDED.replace("ARGS", repr(args))
+    stdin = None
+    if how == "script":
+        p = tmp_path / "unguarded.py"
+        p.write_text(code)
+        cmd = [str(p)]
+    elif how == "-c":
+        cmd = ["-c", code]
+    elif how == "stdin":
+        cmd, stdin = ["-"], code
+    else:  # notebook
+        cmd, stdin = ["-c", NOTEBOOK], code
+    proc = _popen(cmd, stdin=__import__("subprocess").PIPE)
+    out, err = proc.communicate(stdin, timeout=300)
+    return proc, out + err
+
+
 @pytest.mark.slow
-def test_an_unguarded_script_fails_cleanly_and_its_worker_stores_nothing(
+@pytest.mark.parametrize("how", ["script", "-c", "stdin", "notebook"])
+def test_an_unguarded_script_ingests_in_parallel(tmp_path: Path, how: str) -> None:
+    proc, text = _unguarded_run(tmp_path, how)
+    assert proc.returncode == 0, text
+    lines = text.splitlines()
+    assert lines.count(f"ran {proc.pid}") == 1 and len([ln for ln in lines
+                                                        if ln.startswith("ran")]) == 1, text
+    done = [ln for ln in lines if ln.startswith("done")]
+    assert len(done) == 1 and done[0].startswith("done 12 "), text
+    pids = json.loads(done[0].split(" ", 2)[2])
+    # two fitting processes, the script's and a worker that never ran the script
+    assert proc.pid in pids and len(set(pids)) == 2, pids
+
+
+REAL_CORE = r"""
+import sys
+import numpy as np
+import shapelib
+from index import ShapeDB
+print("ran", flush=True)
+for i in range(4):
+    np.save(f"{sys.argv[1]}/g{i}.npy", shapelib.generate(
+        "superquadric", size=(1.0, 0.8 - 0.1 * i, 0.5), eps=(0.6, 1.2), n=300, seed=i))
+with ShapeDB(sys.argv[2]) as db:
+    rep = db.ingest([sys.argv[1]], jobs=2)
+print("done", rep["stored"], rep["failed"], flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_an_unguarded_script_ingests_generated_specimens_with_the_core(
         tmp_path: Path) -> None:
-    # 40 x 0.25 s of fits: the parent is still fitting when the worker has started (~3 s on
-    # busy cores), refused and so broken the pool
-    files = write_clouds(tmp_path / "in", 40)
-    proc = _popen([str(_script(tmp_path, False)), str(tmp_path / "u.db"), "0.25",
-                   *map(str, files)])
-    out, err = proc.communicate(timeout=300)
-    assert "BadRequest: ingest with jobs=2 called in the worker process" in err, err
-    assert proc.returncode != 0 and "done" not in out
-    assert "StoreError: an ingest worker process exited" in err and "__name__" in err, err
-    lines = out.splitlines()
-    assert len([ln for ln in lines if ln.startswith("ran")]) == 2  # the worker imported it
-    # and refused before ingesting anything: all that is stored is the parent's own work
-    stored = [ln for ln in lines if ln.startswith("stored")]
-    assert set(stored) <= {f"stored {proc.pid}"} and len(stored) < 40
-    with ShapeDB(tmp_path / "u.db", core="store_fakecore") as db:
-        assert len(db.list_fits()) == len(stored)
+    (tmp_path / "in").mkdir()
+    script = tmp_path / "real.py"
+    script.write_text(REAL_CORE)
+    proc = _popen([str(script), str(tmp_path / "in"), str(tmp_path / "r.db")])
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert out.splitlines() == ["ran", "done 4 0"], out + err
+    assert "Traceback" not in err, err
 
 
 def _descendants(pid: int) -> set[int]:
