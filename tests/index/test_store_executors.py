@@ -319,3 +319,21 @@ def test_workers_exit_after_kill9_of_the_ingesting_process(tmp_path: Path) -> No
         for p in kids:
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
+
+
+def test_package_processes_get_no_main_module_and_others_keep_theirs() -> None:
+    from multiprocessing import spawn
+
+    from index.processes import MAIN_KEYS, PREFIX, package_context, package_processes
+
+    ctx = package_context("spawn")
+    p = ctx.Process(target=print, name="fit")
+    assert p.name == f"{PREFIX}fit" and ctx.Process(target=print, name=p.name).name == p.name
+    here = spawn.get_preparation_data("someone-else")
+    assert set(MAIN_KEYS) & set(here), here  # pytest's own __main__, as multiprocessing has it
+    assert not set(MAIN_KEYS) & set(spawn.get_preparation_data(p.name))
+    assert here["sys_path"] == spawn.get_preparation_data(p.name)["sys_path"]
+    with package_processes("Dask Worker process (from Nanny)"):
+        assert not set(MAIN_KEYS) & set(
+            spawn.get_preparation_data("Dask Worker process (from Nanny)"))
+    assert set(MAIN_KEYS) & set(spawn.get_preparation_data("Dask Worker process (from Nanny)"))
