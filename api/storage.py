@@ -190,7 +190,7 @@ class Library:
 
     def rerun(self, fit_id: int) -> list[dict[str, Any]]:
         with self.writing() as db:
-            return db.rerun(fit_id=fit_id)
+            return db.rerun(fit_id=fit_id, progress=False)  # a server draws no bar
 
     # -- reads ------------------------------------------------------------------------------
     def get_fit(self, fit_id: int) -> dict[str, Any]:

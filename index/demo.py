@@ -82,7 +82,7 @@ def build_library(db: ShapeDB, *, n_per_class: int = 6, seed: int = 0, n_points:
         res = db.query(fit_id=f, k=k)["results"]
         hits[label_of[f]].append(sum(r["label"] == label_of[f] for r in res) / k)
     first = db.query(fit_id=fit_ids[0], k=k)
-    rerun = db.rerun(fit_id=fit_ids[0])[0]
+    rerun = db.rerun(fit_id=fit_ids[0], progress=False)[0]
     per_class = {c: float(np.mean(v)) for c, v in hits.items() if v}
     return {
         "specimens": len(fit_ids), "classes": list(SHAPE_CLASSES), "fit_ids": fit_ids,

@@ -15,6 +15,7 @@ from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
 from .migrate import current_revision, head_revision, schema_diff
 from .models import Experiment, IndexState, Scan, Specimen
+from .progress import ProgressArg, reporting, resolve
 from .records import load_core, replay_kwargs, run_fit
 from .sync import bump_state
 from .vectors import VectorIndex
@@ -56,7 +57,8 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, bool]:
 
 
 def rerun(
-    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
+    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False,
+    progress: ProgressArg = None,
 ) -> list[dict[str, Any]]:
     """Re-execute stored experiments from the stored points and resolved recipe.
 
@@ -64,6 +66,10 @@ def rerun(
     recipe, see :func:`index.records.replay_kwargs`), so every choice the original fit's
     pipeline made is replayed.  Each rerun is stored as a new experiment with ``rerun_of``
     set and its report in ``metrics["rerun"]``.
+
+    ``progress`` is called as ``progress(done, total, report)`` after each rerun is stored
+    (``None``: a bar on an interactive standard error; ``True``, ``False``: a bar or
+    nothing; see :mod:`index.progress`).
 
     Returns
     -------
@@ -76,6 +82,7 @@ def rerun(
     """
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
+    report_fn = resolve(progress, "rerun")
     with read_session(db.engine) as s:
         if fit_id is not None:
             if s.get(Experiment, int(fit_id)) is None:
@@ -85,33 +92,42 @@ def rerun(
             ids = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
                                  .order_by(Experiment.id)))
     core = load_core(db.core)
-    out = []
-    for i in ids:
-        with read_session(db.engine) as s:
-            e = s.get(Experiment, i)
-            if e is None:  # deleted meanwhile
-                continue
-            scan = s.get(Scan, e.scan_id)
-            assert scan is not None
-            pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
-            kwargs = replay_kwargs(e.config, e.fit_kwargs)
-            old = {"params": e.params, "signature": signature_array(e.signature),
-                   "eof": e.eof, "versions": dict(e.versions or {})}
-            scan_id, old_space = scan.id, e.signature_space
-        rec = run_fit(core, pts, kwargs=kwargs, key=None, space=old_space)
-        report = compare_rerun(old, rec)
-        rec.metrics["rerun"] = {"of": i, **report}
-        with write_session(db.engine) as s:
-            new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
-            s.add(new)
-            bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
-                       version=rec.signature_version)
-            s.flush()
-            new_id = new.id
-        db.index.touch([rec.signature_space])
-        out.append({"fit_id": i, "new_fit_id": new_id, **report})
+    out: list[dict[str, Any]] = []
+    with reporting(report_fn, len(ids)) as step:
+        for i in ids:
+            row = _rerun_one(db, core, i)
+            if row is not None:  # a fit deleted meanwhile is skipped
+                out.append(row)
+                step(row)
     db.index.save()
     return out
+
+
+def _rerun_one(db: ShapeDB, core: Any, i: int) -> dict[str, Any] | None:
+    """Rerun the fit ``i`` and store it; its report (``None``: deleted meanwhile)."""
+    with read_session(db.engine) as s:
+        e = s.get(Experiment, i)
+        if e is None:  # deleted meanwhile
+            return None
+        scan = s.get(Scan, e.scan_id)
+        assert scan is not None
+        pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
+        kwargs = replay_kwargs(e.config, e.fit_kwargs)
+        old = {"params": e.params, "signature": signature_array(e.signature),
+               "eof": e.eof, "versions": dict(e.versions or {})}
+        scan_id, old_space = scan.id, e.signature_space
+    rec = run_fit(core, pts, kwargs=kwargs, key=None, space=old_space)
+    report = compare_rerun(old, rec)
+    rec.metrics["rerun"] = {"of": i, **report}
+    with write_session(db.engine) as s:
+        new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
+        s.add(new)
+        bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
+                   version=rec.signature_version)
+        s.flush()
+        new_id = new.id
+    db.index.touch([rec.signature_space])
+    return {"fit_id": i, "new_fit_id": new_id, **report}
 
 
 def compare_rerun(old: dict[str, Any], rec: Any) -> dict[str, Any]:
@@ -215,25 +231,25 @@ def measure_recall(vi: VectorIndex, ids: np.ndarray, vecs: np.ndarray, *,
 
 
 def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = None,
-            options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+            options: dict[str, Any] | None = None,
+            progress: ProgressArg = None) -> list[dict[str, Any]]:
     """Rebuild the index of ``space`` (or all) from SQL; optionally switch its type.
 
     Returns one report per space with the recall@10 of the new index against exact search,
     the concrete ``index_type`` built and the ``configured`` type (``auto`` or pinned).
+    ``progress`` is called as ``progress(done, total, row)`` after each space is rebuilt
+    (``None``: a bar on an interactive standard error; see :mod:`index.progress`).
     """
+    report_fn = resolve(progress, "reindex")
     names = [st.space for st in db.index.spaces()]
     if space is not None and space not in names:
         raise NotFound(f"no fits in signature space {space!r}")
     out: list[dict[str, Any]] = []
-    for sp in [space] if space else names:
-        t0 = time.perf_counter()
-        vi = db.index.rebuild(sp, index_type=index_type, options=options)
-        build_s = time.perf_counter() - t0
-        with read_session(db.engine) as s:
-            ids, vecs = _space_vectors(s, sp, vi.dim)
-        recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
-        out.append({"space": sp, "count": vi.count, "index_type": vi.index_type,
-                    "index_options": vi.options, "recall_at_10": recall, "build_s": build_s})
+    todo = [space] if space else names
+    with reporting(report_fn, len(todo)) as step:
+        for sp in todo:
+            out.append(_reindex_one(db, sp, index_type=index_type, options=options))
+            step(out[-1])
     configured_now = {st.space: st.index_type for st in db.index.spaces()}
     for row in out:
         row["configured"] = configured_now.get(str(row["space"]), "auto")
@@ -242,6 +258,19 @@ def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = N
         for orphan in set(db.index.files.spaces_on_disk()) - set(names):
             db.index.files.remove(orphan)
     return out
+
+
+def _reindex_one(db: ShapeDB, sp: str, *, index_type: str | None,
+                 options: dict[str, Any] | None) -> dict[str, Any]:
+    """Rebuild the index of the space ``sp``; its report row (without ``configured``)."""
+    t0 = time.perf_counter()
+    vi = db.index.rebuild(sp, index_type=index_type, options=options)
+    build_s = time.perf_counter() - t0
+    with read_session(db.engine) as s:
+        ids, vecs = _space_vectors(s, sp, vi.dim)
+    recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
+    return {"space": sp, "count": vi.count, "index_type": vi.index_type,
+            "index_options": vi.options, "recall_at_10": recall, "build_s": build_s}
 
 
 def _space_vectors(s: Any, space: str, dim: int) -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ from .fastread import FastReads, Memo, RowCache
 from .migrate import ensure_schema
 from .models import Experiment, IndexState, Scan, Specimen
 from .names import check_label, check_meta, check_name
+from .progress import ProgressArg, ProgressFn, reporting, resolve
 from .records import load_core
 from .settings import StoreSettings, load_settings
 from .sync import IndexManager, bump_states
@@ -36,8 +37,6 @@ from .worker import FileTask, Prepared, prepare
 #: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
 SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
                  ".txt", ".xyz")
-
-ProgressFn = Callable[[dict[str, Any]], None]
 
 # Statements of the ingest writer, built once (values are bound per call).
 _SCAN_BY_SHA = (select(Scan.id, Scan.specimen_id, Specimen.name)
@@ -163,7 +162,7 @@ class ShapeDB:
         meta: dict[str, Any] | None = None, models: Sequence[str] | None = None, seed: int = 0,
         options: dict[str, Any] | None = None, n_samples: int = DEFAULTS.n_samples,
         jobs: int = 1, names: Sequence[str] | None = None, save_every: int = DEFAULTS.save_every,
-        progress: ProgressFn | None = None, executor: str = "local",
+        progress: ProgressArg = None, executor: str = "local",
         scheduler: str | None = None, space: str | None = None,
         labels: Sequence[str | None] | None = None,
         metas: Sequence[dict[str, Any] | None] | None = None,
@@ -194,8 +193,11 @@ class ShapeDB:
             scheduler, the workers of the LocalCluster started (at least 2).
         save_every : int
             Write the index files after this many stored specimens (and at the end).
-        progress : callable, optional
-            Called with each item as it completes.
+        progress : None, bool or callable
+            ``progress(done, total, item)`` after each item is stored (or reported failed),
+            in input order; ``None`` (default): a bar on standard error when it is an
+            interactive terminal, else nothing; ``True``: a bar; ``False``: nothing
+            (:mod:`index.progress`).
         executor : {"local", "dask"}
             Where the fits run (see :mod:`index.executors`); results are always written
             here, one transaction per specimen.
@@ -217,6 +219,7 @@ class ShapeDB:
 
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
+        report = resolve(progress, "ingest")
         files = expand_paths(paths, strict=True)
         for what, seq in (("names", names), ("labels", labels), ("metas", metas)):
             if seq is not None and len(seq) != len(files):
@@ -232,7 +235,7 @@ class ShapeDB:
         item_metas = [meta if m is None else check_meta({**(meta or {}), **m})
                       for m in metas or [None] * len(files)]
         return self._run(tasks, item_names, labels=item_labels, metas=item_metas, jobs=jobs,
-                         save_every=save_every, progress=progress, executor=executor,
+                         save_every=save_every, progress=report, executor=executor,
                          scheduler=scheduler)
 
     def ingest_points(
@@ -289,7 +292,7 @@ class ShapeDB:
         """
         name, label, meta = check_name(name), check_label(label), check_meta(meta)
         rep = self._run_prepared(iter([(prep, name)]), labels=[label], metas=[meta],
-                                 save_every=1, progress=None)
+                                 save_every=1, progress=None, total=1)
         item = rep["items"][0]
         if item["status"] == "failed":
             raise BadRequest(item["error"])
@@ -324,11 +327,20 @@ class ShapeDB:
         stream = executors.prepared(tasks, names, engine=self.engine, jobs=jobs,
                                     executor=executor, scheduler=scheduler)
         return self._run_prepared(stream, labels=labels, metas=metas, save_every=save_every,
-                                  progress=progress)
+                                  progress=progress, total=len(tasks))
 
     def _run_prepared(self, stream: Iterator[tuple[Prepared, str]], *,
                       labels: Sequence[str | None], metas: Sequence[dict[str, Any] | None],
-                      save_every: int, progress: ProgressFn | None) -> dict[str, Any]:
+                      save_every: int, progress: ProgressFn | None,
+                      total: int) -> dict[str, Any]:
+        with reporting(progress, total) as step:
+            return self._write_stream(stream, labels=labels, metas=metas,
+                                      save_every=save_every, step=step)
+
+    def _write_stream(self, stream: Iterator[tuple[Prepared, str]], *,
+                      labels: Sequence[str | None], metas: Sequence[dict[str, Any] | None],
+                      save_every: int, step: Callable[[dict[str, Any]], None]
+                      ) -> dict[str, Any]:
         items: list[dict[str, Any]] = []
         n_errors = len(self.index.errors)
         since_save = 0
@@ -347,8 +359,7 @@ class ShapeDB:
                 if since_save >= save_every:
                     self.index.save()
                     since_save = 0
-            if progress is not None:
-                progress(item)
+            step(item)
         self.index.save()
         counts = {s: sum(i["status"] == s for i in items) for s in ("stored", "exists", "failed")}
         return {"items": items, **counts,
@@ -453,11 +464,13 @@ class ShapeDB:
                                   label=label, where=where, exclude=exclude,
                                   query_fit=query_fit, all_fits=all_fits)
 
-    def rerun(self, *, fit_id: int | None = None, all_fits: bool = False) -> list[dict[str, Any]]:
-        """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""
+    def rerun(self, *, fit_id: int | None = None, all_fits: bool = False,
+              progress: ProgressArg = None) -> list[dict[str, Any]]:
+        """Re-execute stored experiments; see :func:`index.maintenance.rerun` (``progress``
+        as in :meth:`ingest`, once per rerun)."""
         from . import maintenance
 
-        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits)
+        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits, progress=progress)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
         """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""
@@ -466,11 +479,15 @@ class ShapeDB:
         return maintenance.check(self, deep=deep)
 
     def reindex(self, *, space: str | None = None, index_type: str | None = None,
-                options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-        """Rebuild indexes from SQL (optionally switching type); reports recall vs exact."""
+                options: dict[str, Any] | None = None,
+                progress: ProgressArg = None) -> list[dict[str, Any]]:
+        """Rebuild indexes from SQL (optionally switching type); reports recall vs exact;
+        see :func:`index.maintenance.reindex` (``progress`` as in :meth:`ingest`, once per
+        space)."""
         from . import maintenance
 
-        return maintenance.reindex(self, space=space, index_type=index_type, options=options)
+        return maintenance.reindex(self, space=space, index_type=index_type, options=options,
+                                   progress=progress)
 
     def set_label(self, *, label: str | None, specimen_id: int | None = None,
                   name: str | None = None) -> dict[str, Any]:

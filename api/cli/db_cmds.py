@@ -190,30 +190,27 @@ def _ingest(paths: tuple[str, ...], *, db_path: str | None, index_dir: str | Non
         kwargs["labels"], kwargs["metas"] = labels_for(files, labels_csv=labels_csv,
                                                        label_from=label_from)
         inputs = [str(f) for f in files]
+    from index.progress import Bar
+
+    # the bar of the Python API (index.progress), next to one line per item
+    bar = Bar("ingest") if not as_json and sys.stderr.isatty() else None
+
+    def progress(done: int, total: int, item: dict[str, Any]) -> None:
+        if as_json:
+            click.echo(json.dumps({k: item.get(k) for k in (
+                "status", "name", "path", "fit_ids", "specimen_id", "error")},
+                default=str), err=True)
+        else:
+            click.echo(_item_line(item))
+        if bar is not None:
+            bar(done, total, item)
+
     with _open(db_path, index_dir, create=True) as db:
-        bar = None
-        if not as_json and sys.stderr.isatty():
-            from rich.progress import Progress
-
-            files = expand_paths(paths, strict=True)
-            bar = Progress(transient=True)
-            task = bar.add_task("ingest", total=len(files))
-            bar.start()
-
-        def progress(item: dict[str, Any]) -> None:
-            if as_json:
-                click.echo(json.dumps({k: item.get(k) for k in (
-                    "status", "name", "path", "fit_ids", "specimen_id", "error")},
-                    default=str), err=True)
-            else:
-                click.echo(_item_line(item))
-            if bar is not None:
-                bar.update(task, advance=1, description=str(item["name"]))
         try:
             return db.ingest(inputs, progress=progress, **kwargs)
         finally:
             if bar is not None:
-                bar.stop()
+                bar.close()
 
 
 def _item_line(it: dict[str, Any]) -> str:
@@ -280,7 +277,7 @@ def rerun(fit_id: int | None, all_fits: bool, db_path: str | None, index_dir: st
     if (fit_id is None) == (not all_fits):
         raise click.UsageError("give FIT_ID or --all (one of them)")
     with _open(db_path, index_dir) as db:
-        rows = db.rerun(fit_id=fit_id, all_fits=all_fits)
+        rows = db.rerun(fit_id=fit_id, all_fits=all_fits, progress=False if as_json else None)
     bad = [r for r in rows if not r["match"]]
     if as_json:
         emit_json({"reruns": rows, "match": not bad,
@@ -449,7 +446,8 @@ def reindex(space: str | None, index_type: str | None, options: tuple[str, ...],
     if opts and index_type is None:
         raise click.UsageError("--option needs --type")
     with _open(db_path, index_dir) as db:
-        rows = db.reindex(space=space, index_type=index_type, options=opts or None)
+        rows = db.reindex(space=space, index_type=index_type, options=opts or None,
+                          progress=False if as_json else None)
     if as_json:
         emit_json({"spaces": rows})
         return

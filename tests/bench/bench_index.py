@@ -138,7 +138,7 @@ def bench_ingest(tmp: Path, n_scans: int, jobs: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     with ShapeDB(path) as db:
         rep = db.ingest([d], jobs=jobs, n_samples=INGEST_SAMPLES,
-                        progress=lambda _item: done.append(time.perf_counter() - t0))
+                        progress=lambda _done, _total, _item: done.append(time.perf_counter() - t0))
     wall = time.perf_counter() - t0
     cpu = _cpu_seconds() - c0
     t1 = time.perf_counter()

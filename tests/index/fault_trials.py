@@ -169,7 +169,7 @@ INGEST = r"""
 import sys
 from index import ShapeDB
 db = ShapeDB(sys.argv[1], index_dir=sys.argv[2], core="store_fakecore")
-def progress(item):
+def progress(done, total, item):
     if item["status"] == "stored":
         print("stored", *item["fit_ids"], flush=True)
 rep = db.ingest(sys.argv[5:], options={"delay": float(sys.argv[3])}, save_every=int(sys.argv[4]),

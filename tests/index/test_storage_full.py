@@ -47,7 +47,7 @@ def test_disk_full_mid_batch(tmp_path: Path) -> None:
         _fill_after(db, 40)  # 40 x 4 kB pages: room for a few scans, not twelve
         with pytest.raises(StorageFull, match=r"disk is full.*\((\d+) specimen\(s\) of this "
                                               r"batch were stored") as info:
-            db.ingest(files, progress=seen.append)
+            db.ingest(files, progress=lambda done, total, item: seen.append(item))
         assert StorageFull.status == 507
     found = re.search(r"\((\d+) specimen", str(info.value))
     assert found is not None

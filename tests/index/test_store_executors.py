@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from store_helpers import snapshot, write_clouds
 
-from index import ShapeDB
 from index.executors import LOCAL_AHEAD, _shared
 from index.worker import FileTask, Prepared
 
@@ -138,7 +137,7 @@ print("ran", os.getpid(), flush=True)
 def main():
     with ShapeDB(sys.argv[1], core="store_fakecore") as db:
         rep = db.ingest(sys.argv[3:], jobs=2, options={"delay": float(sys.argv[2])},
-                        progress=lambda item: print("stored", os.getpid(), flush=True))
+                        progress=lambda done, total, item: print("stored", os.getpid(), flush=True))
     print("done", rep["stored"], flush=True)
 
 {call}

@@ -24,7 +24,8 @@ import sys
 from index import ShapeDB
 db = ShapeDB(sys.argv[1], index_dir=sys.argv[2], core="store_fakecore")
 rep = db.ingest(sys.argv[4:], options={{"delay": float(sys.argv[3])}}, save_every=1,
-                jobs={jobs}, progress=lambda item: print(item["status"], flush=True))
+                jobs={jobs},
+                progress=lambda done, total, item: print(item["status"], flush=True))
 db.close()
 print(rep["stored"], rep["exists"], rep["failed"], flush=True)
 sys.exit(1 if rep["failed"] else 0)
