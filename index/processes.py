@@ -28,7 +28,7 @@ import threading
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
-from functools import lru_cache
+from functools import cache
 from multiprocessing import context as _mp
 from multiprocessing import get_all_start_methods, spawn
 from multiprocessing.context import BaseContext
@@ -113,7 +113,7 @@ if hasattr(_mp, "ForkServerProcess"):  # POSIX
     _CONTEXTS["forkserver"] = ForkServerContext
 
 
-@lru_cache(maxsize=None)
+@cache
 def package_context(method: str) -> BaseContext:
     """The ``multiprocessing`` context of ``method`` (``forkserver`` or ``spawn``) whose
     processes are named :data:`PREFIX` ``...`` and so start without the main module."""
