@@ -13,7 +13,7 @@ from .codec import decompress_points, points_sha256, signature_array
 from .db import read_session, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
-from .migrate import current_revision, head_revision, schema_diff
+from .migrate import HEAD_REVISION, schema_diff, stored_revision
 from .models import Experiment, IndexState, Scan, Specimen
 from .progress import ProgressArg, reporting, resolve
 from .records import load_core, replay_kwargs, run_fit
@@ -293,9 +293,9 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
     """
     problems: list[str] = []
     repaired: list[str] = []
-    rev = current_revision(db.engine)
-    if rev != head_revision():
-        problems.append(f"schema at {rev}, not {head_revision()}")
+    rev = stored_revision(db.engine)  # one row, no Alembic (HEAD_REVISION is tested)
+    if rev != HEAD_REVISION:
+        problems.append(f"schema at {rev}, not {HEAD_REVISION}")
     elif diff := schema_diff(db.engine):
         problems.append(f"schema differs from the models: {diff[:3]}")
     with read_session(db.engine) as s:

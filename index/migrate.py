@@ -9,9 +9,9 @@ already at :data:`HEAD_REVISION` reads one row (CLI start-up).
 from __future__ import annotations
 
 from importlib.resources import files
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import Connection, Engine, inspect, text
+from sqlalchemy import Connection, Engine, create_engine, inspect, text
 
 from .db import writer
 from .errors import SchemaOutdated
@@ -78,7 +78,7 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
         ``None`` (default): migrate a new database only, refuse an outdated one.
         ``True``: always migrate to head.  ``False``: never migrate; refuse anything not at head.
     """
-    if _stored_revision(engine) == HEAD_REVISION:
+    if stored_revision(engine) == HEAD_REVISION:
         return HEAD_REVISION
     from alembic import command
     from alembic.runtime.migration import MigrationContext
@@ -102,7 +102,7 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
     return head
 
 
-def _stored_revision(engine: Engine) -> str | None:
+def stored_revision(engine: Engine) -> str | None:
     """The single row of Alembic's version table, read without Alembic (``None`` if absent)."""
     with engine.connect() as conn:
         if not inspect(conn).has_table("alembic_version"):
@@ -122,8 +122,58 @@ def downgrade(engine: Engine, revision: str = "base") -> None:
         command.downgrade(cfg, revision)
 
 
+def _reflected(conn: Connection) -> dict[str, Any]:
+    """What SQLAlchemy's inspector reads of the schema: per table its columns (name, type,
+    nullable, default), primary key, indexes, unique constraints and foreign keys."""
+    insp = inspect(conn)
+    out: dict[str, Any] = {}
+    for t in sorted(set(insp.get_table_names()) - {"alembic_version"}):
+        out[t] = {
+            "columns": [(c["name"], str(c["type"]), c["nullable"], c.get("default"))
+                        for c in insp.get_columns(t)],
+            "pk": insp.get_pk_constraint(t)["constrained_columns"],
+            "indexes": sorted((str(i["name"]), tuple(i["column_names"]), bool(i["unique"]))
+                              for i in insp.get_indexes(t)),
+            "unique": sorted(tuple(u["column_names"]) for u in insp.get_unique_constraints(t)),
+            "foreign_keys": sorted((tuple(f["constrained_columns"]), f["referred_table"],
+                                    tuple(f["referred_columns"]))
+                                   for f in insp.get_foreign_keys(t)),
+        }
+    return out
+
+
+def _models_reflected_sqlite() -> dict[str, Any]:
+    """:func:`_reflected` of the models' tables created in an in-memory SQLite database."""
+    ref = create_engine("sqlite://")
+    try:
+        Base.metadata.create_all(ref)
+        with ref.connect() as conn:
+            return _reflected(conn)
+    finally:
+        ref.dispose()
+
+
 def schema_diff(engine: Engine) -> list[object]:
-    """Differences autogenerate finds between the models and the database (empty = in sync)."""
+    """Differences autogenerate finds between the models and the database (empty = in sync).
+
+    A SQLite database whose reflected schema is that of the models created afresh
+    (:func:`_reflected`, ~30 ms) is in sync without loading Alembic (~0.15 s of CPU, most of
+    ``shapelib check``'s start-up); any other database is compared by Alembic, which also
+    names the differences.
+    """
+    if engine.dialect.name == "sqlite" and sqlite_schema_is_models(engine):
+        return []
+    return alembic_schema_diff(engine)
+
+
+def sqlite_schema_is_models(engine: Engine) -> bool:
+    """Whether the SQLite database's reflected schema is that of the models (no Alembic)."""
+    with engine.connect() as conn:
+        return _reflected(conn) == _models_reflected_sqlite()
+
+
+def alembic_schema_diff(engine: Engine) -> list[object]:
+    """Alembic autogenerate's differences between the models and the database."""
     from alembic.autogenerate import compare_metadata
     from alembic.runtime.migration import MigrationContext
 

@@ -43,3 +43,13 @@ def test_list_loads_no_fit_faiss_or_alembic(tmp_path: Path) -> None:
     loaded = _loaded(code, "list", "--db", str(tmp_path / "a.db"))
     assert loaded & {"numba", "trimesh", "scipy", "faiss", "alembic", "shapelib.fit"} == set()
     assert "sqlalchemy" in loaded  # the probe did run the command
+
+
+def test_check_of_a_database_at_head_loads_no_alembic(tmp_path: Path) -> None:
+    from index import ShapeDB
+
+    ShapeDB(tmp_path / "a.db").close()  # an empty database at head
+    code = ("from api.cli import main\ntry:\n    main(sys.argv[1:])\n"
+            "except SystemExit:\n    pass")
+    loaded = _loaded(code, "check", "--db", str(tmp_path / "a.db"))
+    assert "alembic" not in loaded and "sqlalchemy" in loaded, loaded

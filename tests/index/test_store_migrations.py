@@ -14,6 +14,7 @@ from index.db import make_engine
 from index.errors import SchemaOutdated
 from index.migrate import (
     alembic_config,
+    alembic_schema_diff,
     current_revision,
     downgrade,
     ensure_schema,
@@ -27,14 +28,14 @@ def test_upgrade_autogenerate_downgrade(backend: Any) -> None:
     assert current_revision(engine) is None
     assert ensure_schema(engine) == head_revision()
     assert current_revision(engine) == head_revision()
-    assert schema_diff(engine) == []
+    assert alembic_schema_diff(engine) == [] and schema_diff(engine) == []
     tables = set(inspect(engine).get_table_names())
     assert {"specimens", "scans", "experiments", "index_state", "alembic_version"} <= tables
     downgrade(engine, "base")
     assert set(inspect(engine).get_table_names()) <= {"alembic_version"}
     assert current_revision(engine) is None
     ensure_schema(engine)  # a database at base is empty again: migrated automatically
-    assert schema_diff(engine) == []
+    assert alembic_schema_diff(engine) == [] and schema_diff(engine) == []
     engine.dispose()
 
 
@@ -89,3 +90,33 @@ def test_head_constant_matches_the_scripts() -> None:
     from index.migrate import HEAD_REVISION
 
     assert HEAD_REVISION == head_revision()
+
+
+def test_a_migrated_sqlite_schema_is_known_in_sync_without_alembic(tmp_path: Path) -> None:
+    """``check`` skips Alembic when the reflected schema is the models' own; a database that
+    drifted from the models is still compared (and its differences named) by Alembic."""
+    from index.migrate import sqlite_schema_is_models
+
+    engine = make_engine(f"sqlite:///{tmp_path / 'a.db'}")
+    ensure_schema(engine)
+    assert sqlite_schema_is_models(engine)  # the fast path is taken on a database at head
+    with engine.begin() as c:
+        c.exec_driver_sql("ALTER TABLE specimens ADD COLUMN stray TEXT")
+    assert not sqlite_schema_is_models(engine)
+    diff = schema_diff(engine)
+    assert repr(diff) == repr(alembic_schema_diff(engine)) and "stray" in repr(diff), diff
+    engine.dispose()
+
+
+@pytest.mark.parametrize("drift", ["DROP INDEX {index}", "ALTER TABLE scans ADD COLUMN x INT"])
+def test_check_reports_a_schema_that_drifted(tmp_path: Path, drift: str) -> None:
+    from index import ShapeDB
+
+    with ShapeDB(tmp_path / "d.db", core="store_fakecore") as db:
+        index = next(i["name"] for i in inspect(db.engine).get_indexes("experiments"))
+        assert db.check()["ok"]
+        with db.engine.begin() as c:
+            c.exec_driver_sql(drift.format(index=index))
+        rep = db.check()
+    assert not rep["ok"] and any("schema differs from the models" in p
+                                 for p in rep["problems"]), rep
