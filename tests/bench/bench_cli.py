@@ -9,7 +9,8 @@ then each command of :data:`COMMANDS` runs ``--runs`` times (after one warm-up r
 ``shapelib`` process, pinned to one core.  Reported per command: median wall and CPU seconds
 (user + system of the child, less sensitive to a loaded machine than wall time) and the
 ``python -X importtime`` total of one run.  ``--ref`` runs the same commands against another
-checkout (e.g. the code before the change) on the same database.  Prints a table and writes
+checkout (e.g. the code before the change) on the same database, interleaved run by run with
+this one.  Prints a table and writes
 ``tests/bench/results/cli.json``.
 """
 
@@ -95,21 +96,36 @@ def import_total_s(repo: Path, args: list[str]) -> float:
                if (m := top.match(line))) / 1e6
 
 
-def measure(repo: Path, db: Path, runs: int, *, ref: bool = False) -> list[dict[str, Any]]:
+def _row(name: str, samples: list[tuple[float, float]], import_s: float) -> dict[str, Any]:
+    wall = statistics.median(w for w, _ in samples)
+    return {"command": name, "wall_median_s": wall, "wall_min_s": min(w for w, _ in samples),
+            "cpu_median_s": statistics.median(c for _, c in samples), "import_s": import_s,
+            "met": wall <= TARGET_S}
+
+
+def measure(repo: Path, db: Path, runs: int,
+            ref: Path | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]] | None]:
+    """Rows of ``repo`` and, with ``ref``, of that checkout, run interleaved (A, B, A, B...)
+    so that both see the same minutes of a shared machine's load."""
     rows: list[dict[str, Any]] = []
+    ref_rows: list[dict[str, Any]] | None = [] if ref is not None else None
     for name, template, legacy in COMMANDS:
-        if ref and legacy is None:
-            rows.append({"command": name})
-            continue
-        args = [a.format(db=db) for a in (legacy if ref and legacy else template)]
+        args = [a.format(db=db) for a in template]
+        ref_args = ([a.format(db=db) for a in legacy] if legacy is not None else None)
         run_once(repo, args)  # warm-up: page cache, numba/pyc caches
-        samples = [run_once(repo, args) for _ in range(runs)]
-        wall = statistics.median(s[0] for s in samples)
-        rows.append({"command": name, "wall_median_s": wall,
-                     "wall_min_s": min(s[0] for s in samples),
-                     "cpu_median_s": statistics.median(s[1] for s in samples),
-                     "import_s": import_total_s(repo, args), "met": wall <= TARGET_S})
-    return rows
+        if ref is not None and ref_args is not None:
+            run_once(ref, ref_args)
+        samples, ref_samples = [], []
+        for _ in range(runs):
+            samples.append(run_once(repo, args))
+            if ref is not None and ref_args is not None:
+                ref_samples.append(run_once(ref, ref_args))
+        rows.append(_row(name, samples, import_total_s(repo, args)))
+        if ref_rows is not None:
+            assert ref is not None
+            ref_rows.append(_row(name, ref_samples, import_total_s(ref, ref_args))
+                            if ref_args is not None else {"command": name})
+    return rows, ref_rows
 
 
 def main() -> None:
@@ -122,8 +138,7 @@ def main() -> None:
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         db = make_db(Path(tmp))
-        rows = measure(REPO, db, a.runs)
-        ref_rows = measure(a.ref.resolve(), db, a.runs, ref=True) if a.ref else None
+        rows, ref_rows = measure(REPO, db, a.runs, a.ref.resolve() if a.ref else None)
     if ref_rows is not None:
         for r, b in zip(rows, ref_rows, strict=True):
             r.update(before_wall_s=b.get("wall_median_s"), before_cpu_s=b.get("cpu_median_s"),
