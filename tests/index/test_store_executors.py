@@ -240,25 +240,36 @@ import numpy as np
 import shapelib
 from index import ShapeDB
 print("ran", flush=True)
-for i in range(4):
+for i in range(8):
     np.save(f"{sys.argv[1]}/g{i}.npy", shapelib.generate(
-        "superquadric", size=(1.0, 0.8 - 0.1 * i, 0.5), eps=(0.6, 1.2), n=300, seed=i))
-with ShapeDB(sys.argv[2]) as db:
-    rep = db.ingest([sys.argv[1]], jobs=2)
-print("done", rep["stored"], rep["failed"], flush=True)
+        "superquadric", size=(1.0, 0.8 - 0.05 * i, 0.5), eps=(0.4 + 0.1 * i, 1.2), n=1500,
+        seed=i))
+np.save(f"{sys.argv[3]}/w.npy", shapelib.generate("superquadric", n=300, seed=99))
+fits = {}
+for jobs in (2, 1):
+    with ShapeDB(f"{sys.argv[2]}/j{jobs}.db") as db:
+        db.ingest([sys.argv[3]], jobs=jobs)  # with jobs=2 the forkserver is up from here on
+        rep = db.ingest([sys.argv[1]], jobs=jobs)
+        print("done", jobs, rep["stored"], rep["failed"], flush=True)
+        fits[jobs] = [(db.get_fit(i)["params"], db.get_fit(i)["signature"])
+                      for i in rep["fit_ids"]]
+print("same" if fits[1] == fits[2] else "DIFFERENT", flush=True)
 """
 
 
 @pytest.mark.slow
 def test_an_unguarded_script_ingests_generated_specimens_with_the_core(
         tmp_path: Path) -> None:
-    (tmp_path / "in").mkdir()
+    # the real core from a script without the guard; jobs=1 and jobs=2 store the same fits
+    # bit for bit (one BLAS thread in workers and here)
+    for d in ("in", "db", "warm"):
+        (tmp_path / d).mkdir()
     script = tmp_path / "real.py"
     script.write_text(REAL_CORE)
-    proc = _popen([str(script), str(tmp_path / "in"), str(tmp_path / "r.db")])
-    out, err = proc.communicate(timeout=600)
+    proc = _popen([str(script), *(str(tmp_path / d) for d in ("in", "db", "warm"))])
+    out, err = proc.communicate(timeout=900)
     assert proc.returncode == 0, err
-    assert out.splitlines() == ["ran", "done 4 0"], out + err
+    assert out.splitlines() == ["ran", "done 2 8 0", "done 1 8 0", "same"], out + err
     assert "Traceback" not in err, err
 
 
