@@ -2,7 +2,7 @@
 
 Usage (from the repository root)::
 
-    python tests/bench/bench_cli.py [--runs 9] [--ref /path/to/other/checkout]
+    python tests/bench/bench_cli.py [--runs 9] [--ref /path/to/other/checkout [--same-args]]
 
 A small database (six synthetic specimens, real core) is made in a temporary directory first;
 then each command of :data:`COMMANDS` runs ``--runs`` times (after one warm-up run) as a fresh
@@ -103,15 +103,17 @@ def _row(name: str, samples: list[tuple[float, float]], import_s: float) -> dict
             "met": wall <= TARGET_S}
 
 
-def measure(repo: Path, db: Path, runs: int,
-            ref: Path | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]] | None]:
+def measure(repo: Path, db: Path, runs: int, ref: Path | None = None, *,
+            same_args: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]] | None]:
     """Rows of ``repo`` and, with ``ref``, of that checkout, run interleaved (A, B, A, B...)
-    so that both see the same minutes of a shared machine's load."""
+    so that both see the same minutes of a shared machine's load; ``same_args``: the ref
+    takes this checkout's arguments (it is from issue 15 or later), not the legacy ones."""
     rows: list[dict[str, Any]] = []
     ref_rows: list[dict[str, Any]] | None = [] if ref is not None else None
     for name, template, legacy in COMMANDS:
         args = [a.format(db=db) for a in template]
-        ref_args = ([a.format(db=db) for a in legacy] if legacy is not None else None)
+        ref_tpl = template if same_args else legacy
+        ref_args = [a.format(db=db) for a in ref_tpl] if ref_tpl is not None else None
         run_once(repo, args)  # warm-up: page cache, numba/pyc caches
         if ref is not None and ref_args is not None:
             run_once(ref, ref_args)
@@ -133,12 +135,15 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=9, help="Timed runs per command.")
     ap.add_argument("--ref", type=Path, default=None,
                     help="Another checkout measured the same way (the 'before').")
+    ap.add_argument("--same-args", action="store_true",
+                    help="The --ref checkout takes this one's arguments (issue 15 or later).")
     a = ap.parse_args()
     pinned = pin_one_core()
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         db = make_db(Path(tmp))
-        rows, ref_rows = measure(REPO, db, a.runs, a.ref.resolve() if a.ref else None)
+        rows, ref_rows = measure(REPO, db, a.runs, a.ref.resolve() if a.ref else None,
+                                 same_args=a.same_args)
     if ref_rows is not None:
         for r, b in zip(rows, ref_rows, strict=True):
             r.update(before_wall_s=b.get("wall_median_s"), before_cpu_s=b.get("cpu_median_s"),
@@ -152,7 +157,8 @@ def main() -> None:
     print(table(rows, cols))
     path = write_json("cli", {
         "config": {"runs": a.runs, "target_s": TARGET_S, "pinned_one_core": pinned,
-                   "ref": str(a.ref) if a.ref else None, "argv": sys.argv[1:],
+                   "ref": str(a.ref) if a.ref else None, "same_args": a.same_args,
+                   "argv": sys.argv[1:],
                    "load_average": [load_before[0], os.getloadavg()[0]]},
         "rows": rows})
     print(f"wrote {path}")
