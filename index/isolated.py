@@ -4,7 +4,9 @@ The server fits uploads here rather than in its own threads, for three reasons: 
 runs past its limit can be stopped (a thread cannot be), fits on several cores run in
 parallel (threads share one interpreter lock), and a fit that exhausts memory takes down a
 child, not the server.  Children start from the ``forkserver`` of :mod:`index.executors`
-(preloaded with the worker's modules, so a start costs milliseconds, not an import), run
+(preloaded with the worker's modules, so a start costs milliseconds, not an import; they
+import only the package, never the main script of the process serving, see
+:mod:`index.processes`), run
 :func:`index.worker.prepare` with one BLAS thread, send the picklable
 :class:`~index.worker.Prepared` back through a pipe and exit; they exit too when the
 parent dies (``kill -9``), through the pool workers' parent watcher.
