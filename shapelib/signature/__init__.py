@@ -36,6 +36,11 @@ Each space's vector is a sequence of levels, each a leading part of the next
     ``result.metrics["residual_profile"]``; a bare parameter set has residual zero (the model
     *is* the surface) and the model's own area fractions.
 
+``exponent`` and ``curve`` (``extended-2d-v2``)
+    Computed from the fitted parameters only (:mod:`.outline`): the log radius change the
+    exponent function makes off the axes, and the normalised elliptic Fourier descriptors of
+    the model's own curve.
+
 ``data`` (``superquadric-3d-v2``) and ``combined`` (``combined-3d-v1``, the 3D default)
     Fixed linear projections calibrated without labels on PSB training models: v2's of the
     41 cloud descriptors of :mod:`shapelib.descriptors`; the combined level's of everything
@@ -53,7 +58,8 @@ labels used).  The fine block has weight 1 in 3D and 0.5 in 2D.
 Modules
 -------
 :mod:`.spaces` the registry (:class:`SignatureSpace`, :func:`get_space`,
-:func:`signature_spaces`, :data:`DEFAULT_SPACES`, :func:`space_for`); :mod:`.constants` the
+:func:`signature_spaces`, :data:`DEFAULT_SPACES`, :func:`space_for`); :mod:`.outline` the
+``extended-2d-v2`` levels; :mod:`.constants` the
 names and standardisation constants of every space version; :mod:`.moments` the coarse level;
 :mod:`.residuals` the fine level (:func:`residual_profile`); :mod:`.model` the dispatch on
 fits and parameter sets and the extended model level (:func:`representative`).  This module
@@ -151,6 +157,10 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     rep = representative(params)
     dim = rep.dim
     coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
+    if spec.name == "extended-2d-v2":  # parameters only: the model's own curve
+        from .outline import outline_raw
+
+        return _finish(spec, np.concatenate([coarse, outline_raw(params)]), obj)
     if spec.projection == "combined-3d-v1":
         prof = _fine_raw(rep, res, points, need=len(_fine_names(dim)))
         raw = np.concatenate([coarse, _combined_level(_combined_input(coarse, prof))])

@@ -125,6 +125,10 @@ def _build_spaces() -> dict[str, SignatureSpace]:
         spaces[ext.name] = ext
     for extra in (_build_v2(), _build_combined(), _build_parts(3), _build_parts(2)):
         spaces[extra.name] = extra
+    from .outline import build_space  # extended-2d-v2: the fitted curve's own descriptors
+
+    v2d = build_space(SignatureSpace, _COARSE_NAMES[2], _COARSE_OFFSET[2], _COARSE_SPREAD[2])
+    spaces[v2d.name] = v2d
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
             arr.setflags(write=False)

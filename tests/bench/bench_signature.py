@@ -38,8 +38,13 @@ molars
     every 3D space (plain spaces on the default fit, extended spaces on ``model="extended"``
     fits) next to D2 (L1) in the same run.
 outlines
-    The Momocs outlines (``../shared/data/outlines/*.jsonl``): the same scores against
-    normalised elliptic Fourier descriptors (pyefd, 10 harmonics).
+    The Momocs outlines (``../shared/data/outlines/*.jsonl``): the same scores (plain spaces
+    on the default fit, extended spaces on ``model="extended"`` fits) against normalised
+    elliptic Fourier descriptors of the data (pyefd, 10 harmonics); ``summary``: per
+    parameter-only space (:data:`PARAMETER_ONLY_2D`) the files where its first tier beats
+    EFD's (target: >= 5 of 7); ``stability_2d``: two resampled, posed copies at 1 % noise of
+    every fourth outline (:func:`outline_stability`), the other copy's rank and the
+    within/between variance ratio of every level of every 2D space.
 
 Sections that need ``../shared/data`` are skipped with a message when it is absent.  Results
 are printed as a table and written to ``tests/bench/results/signature.json``.  ``--quick``
@@ -320,7 +325,7 @@ def efd_descriptor(outline: np.ndarray, order: int = 10) -> np.ndarray:
 # ---------------------------------------------------------------------------- sections
 def _spaces_for(dim: int) -> list[str]:
     return [n for n, s in signature_spaces().items()
-            if s["spatial_dim"] == dim and s["model"] != "extended"]
+            if s["spatial_dim"] == dim and s["model"] not in ("extended", "parts")]
 
 
 def levels_table(results: Sequence[Any], labels: Sequence[Any], dim: int
@@ -549,30 +554,159 @@ def bench_molars(jobs: int) -> dict[str, Any]:
             "scores": table}
 
 
+def _extended_2d_spaces() -> list[str]:
+    return [n for n, s in signature_spaces().items()
+            if s["spatial_dim"] == 2 and s["model"] == "extended"]
+
+
+#: 2D spaces computed from the fitted parameters only (no data points), and their levels.
+PARAMETER_ONLY_2D = ("extended-2d-v2", "superellipse-2d-v1 [coarse]")
+
+
 def bench_outlines(jobs: int, quick: bool) -> dict[str, Any]:
-    folder = DATA / "outlines"
-    if not folder.exists():
-        return {"skipped": f"{folder} not found"}
+    """Retrieval on every Momocs file (plain spaces on plain fits, extended spaces on extended
+    fits, EFD of the data), the parameter-only spaces' first-tier wins against EFD, and the
+    2D stability figures (:func:`outline_stability`)."""
+    if not (DATA / "outlines").exists():
+        return {"skipped": f"{DATA / 'outlines'} not found"}
     out: dict[str, Any] = {}
-    files = sorted(folder.glob("*.jsonl"))
-    if quick:
-        files = [f for f in files if f.stem in ("bot", "hearts", "apodemus")]
-    for f in files:
-        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
-        outl = [np.asarray(r["points"], float) for r in rows]
-        lab = [r["label"] for r in rows]
-        results = fit_all(outl, jobs)
-        good = _ok(results)
-        crashes = _crashes(results)
-        results = [results[i] for i in good]
-        outl = [outl[i] for i in good]
-        lab = [lab[i] for i in good]
+    sets = load_outlines(quick)
+    for stem, outl_all, lab_all in sets:
+        plain_all = fit_all(outl_all, jobs)
+        ext_all = fit_all(outl_all, jobs, model="extended")
+        good = np.array([i for i in range(len(outl_all)) if not isinstance(plain_all[i], str)
+                         and not isinstance(ext_all[i], str)], dtype=int)
+        results = [plain_all[i] for i in good]
+        ext = [ext_all[i] for i in good]
+        outl = [outl_all[i] for i in good]
+        lab = [lab_all[i] for i in good]
         table = levels_table(results, lab, 2)
+        for name in _extended_2d_spaces():
+            sig = np.stack([signature(r, space=name) for r in ext])
+            table[name] = retrieval_scores(pairwise(sig), lab)
         efd = np.stack([efd_descriptor(o) for o in outl])
         table["EFD (10 harmonics)"] = retrieval_scores(pairwise(efd), lab)
-        out[f.stem] = {"n": len(lab), "n_classes": len(set(lab)), "fit_crashes": crashes,
-                       "scores": table}
+        out[stem] = {"n": len(lab), "n_classes": len(set(lab)),
+                     "fit_crashes": _crashes(plain_all) + _crashes(ext_all), "scores": table}
+    out["summary"] = _outline_summary(dict(out))
+    out["stability_2d"] = outline_stability(sets, jobs)
     return out
+
+
+def _outline_summary(files: dict[str, Any]) -> dict[str, Any]:
+    """First tier of each parameter-only 2D space against EFD per file, and files won."""
+    out: dict[str, Any] = {}
+    for name in PARAMETER_ONLY_2D:
+        ft = {k: v["scores"][name]["ft"] for k, v in files.items() if name in v["scores"]}
+        efd = {k: files[k]["scores"]["EFD (10 harmonics)"]["ft"] for k in ft}
+        won = sorted(k for k in ft if ft[k] > efd[k])
+        out[name] = {"ft": ft, "efd_ft": efd, "files_won": won, "n_won": len(won),
+                     "n_files": len(ft), "target_met": len(won) >= 5}
+    return out
+
+
+def outline_stability(sets: Sequence[tuple[str, list[np.ndarray], list[Any]]], jobs: int
+                      ) -> dict[str, Any]:
+    """Two resampled copies (:func:`resample_outline`) of every STABILITY_STEP-th outline of
+    each file, each fitted with ``model="extended"``: for every 2D space, the other copy's
+    rank among all copies (``bench_real.rank_figures``) and per level the within/between
+    ratio (mean over components of the pair-difference variance / 2, divided by the
+    variance over every outline's fit; pooled over the files)."""
+    from bench_real import rank_figures
+
+    sig_a: dict[str, list[np.ndarray]] = {}
+    sig_b: dict[str, list[np.ndarray]] = {}
+    ref: dict[str, list[np.ndarray]] = {}
+    crashes: list[str] = []
+    names = [n for n, s in signature_spaces().items()
+             if s["spatial_dim"] == 2 and s["model"] != "parts"]
+    n_pairs = 0
+    for _stem, outl, _lab in sets:
+        full = [r for r in fit_all(outl, jobs, model="extended") if not isinstance(r, str)]
+        _, clouds = resampling_pairs(outl, STABILITY_SEED, STABILITY_STEP, STABILITY_OFFSET)
+        res = fit_all(clouds, jobs, model="extended")
+        crashes += _crashes(res)
+        ok = [k for k in range(0, len(res), 2)
+              if not isinstance(res[k], str) and not isinstance(res[k + 1], str)]
+        n_pairs += len(ok)
+        for name in names:
+            sig_a.setdefault(name, []).append(np.stack([signature(res[k], name) for k in ok]))
+            sig_b.setdefault(name, []).append(np.stack([signature(res[k + 1], name)
+                                                        for k in ok]))
+            ref.setdefault(name, []).append(np.stack([signature(r, name) for r in full]))
+    out: dict[str, Any] = {"n_pairs": n_pairs, "seed": STABILITY_SEED, "step": STABILITY_STEP,
+                           "offset": STABILITY_OFFSET, "fit_crashes": crashes, "spaces": {}}
+    for name in names:
+        a, b, x = (np.concatenate(v[name]) for v in (sig_a, sig_b, ref))
+        fig = rank_figures(a, b)
+        within = np.mean((a - b) ** 2, axis=0) / 2
+        between = np.var(x, axis=0)
+        lv: dict[str, float] = {}
+        start = 0
+        for level, end in signature_spaces()[name]["levels"].items():
+            sl = slice(start, end)
+            keep = between[sl] > 0
+            lv[level] = float(np.mean(within[sl][keep] / between[sl][keep])) if keep.any() \
+                else float("nan")
+            start = end
+        fig["within_between"] = lv
+        out["spaces"][name] = fig
+    return out
+
+
+# ---------------------------------------------------------------------------- outlines
+#: Outline pairs for the 2D stability figures: every STABILITY_STEP-th outline of each file,
+#: from STABILITY_OFFSET (tests/bench/calibrate_outline.py uses offset 0 and another seed, so
+#: the stability figures are measured on outlines the calibration never saw).
+STABILITY_STEP, STABILITY_OFFSET, STABILITY_SEED = 4, 2, 2026
+
+
+def load_outlines(quick: bool = False) -> list[tuple[str, list[np.ndarray], list[Any]]]:
+    """(file stem, outlines (n_i, 2), labels) of every Momocs file, sorted by name."""
+    files = sorted((DATA / "outlines").glob("*.jsonl"))
+    if quick:
+        files = [f for f in files if f.stem in ("bot", "hearts", "apodemus")]
+    out = []
+    for f in files:
+        rows = [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+        out.append((f.stem, [np.asarray(r["points"], float) for r in rows],
+                    [r["label"] for r in rows]))
+    return out
+
+
+def resample_outline(outline: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One resampled, posed, noisy copy of a closed outline (n, 2) -> (n, 2).
+
+    As many points as the outline, equally spaced in arc length from a random phase along
+    its polygon, 1 % Gaussian noise (of the RMS distance to the centroid), a random rotation,
+    scale 0.1-10 and shift, and a random cyclic start.
+    """
+    from shapelib.rotation import rot2d
+
+    x = np.asarray(outline, float)
+    closed = np.vstack([x, x[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    n = len(x)
+    t = (np.arange(n) + rng.uniform()) * s[-1] / n
+    pts = np.stack([np.interp(t, s, closed[:, k]) for k in range(2)], axis=1)
+    c = pts.mean(axis=0)
+    rms = float(np.sqrt(np.mean(np.sum((pts - c) ** 2, axis=1))))
+    pts = pts + rng.normal(0.0, 0.01 * rms, pts.shape)
+    scale = float(np.exp(rng.uniform(np.log(0.1), np.log(10.0))))
+    pts = scale * (pts - c) @ rot2d(rng.uniform(-np.pi, np.pi)).T + rng.normal(
+        0.0, 10.0 * scale * rms, 2)
+    return np.roll(pts, int(rng.integers(n)), axis=0)
+
+
+def resampling_pairs(outlines: Sequence[np.ndarray], seed: int, step: int, offset: int
+                     ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Indices ``offset::step`` and two resampled copies of each (a0, b0, a1, b1, ...)."""
+    idx = np.arange(offset, len(outlines), step)
+    clouds: list[np.ndarray] = []
+    for i in idx:
+        rng = np.random.default_rng([seed, int(i)])
+        clouds.extend([resample_outline(outlines[i], rng), resample_outline(outlines[i], rng)])
+    return idx, clouds
 
 
 # ---------------------------------------------------------------------------- report
@@ -718,7 +852,22 @@ def _report(rep: dict[str, Any]) -> None:
             print(f"\nOutlines: skipped ({o['skipped']})")
         else:
             for k, v in o.items():
-                _print_scores(f"Outlines {k} ({v['n']}, {v['n_classes']} classes)", v["scores"])
+                if isinstance(v, dict) and "scores" in v:
+                    _print_scores(f"Outlines {k} ({v['n']}, {v['n_classes']} classes)",
+                                  v["scores"])
+            for name, sm in o.get("summary", {}).items():
+                print(f"\n  {name}: first tier above EFD in {sm['n_won']} of {sm['n_files']} "
+                      f"files (target 5): {', '.join(sm['files_won']) or 'none'}")
+                for k, ft in sm["ft"].items():
+                    print(f"    {k:9s} {ft:.3f} vs EFD {sm['efd_ft'][k]:.3f}")
+            st2 = o.get("stability_2d")
+            if st2:
+                print(f"\n  2D stability ({st2['n_pairs']} resampled pairs, extended fits): "
+                      "other copy in the top 1 %, rank 1, within/between per level")
+                for name, f in st2["spaces"].items():
+                    lv = ", ".join(f"{k} {v:.3f}" for k, v in f["within_between"].items())
+                    print(f"    {name:22s} top1% {f['top1pct_fraction']:.3f} rank1 "
+                          f"{f['rank1_fraction']:.3f}  {lv}")
 
 
 if __name__ == "__main__":
