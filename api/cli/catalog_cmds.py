@@ -21,6 +21,9 @@ SPACE_USE = {
     "superellipse-2d-v1": "2D outlines, default of plain fits",
     "extended-3d-v1": "3D extended fits (spline exponent functions): finer shape detail",
     "extended-2d-v1": "2D extended fits (spline exponent function): finer outline detail",
+    "extended-2d-v2": "2D extended fits, parameters only: the fitted curve's own Fourier "
+                      "descriptors and a stable exponent level (best outline retrieval of "
+                      "the parameter-only spaces; choose it with --space)",
 }
 
 
