@@ -5,7 +5,8 @@ Usage (from the repository root, after ``bench_signature.py`` has written its JS
     python tests/bench/render_signature_docs.py
 
 Tables: PSB train retrieval, the primate molars, the two-halves stability per space and the
-Momocs outlines, whichever sections the JSON holds.
+Momocs outlines (the parameter-only spaces' first-tier wins against EFD, the outline stability
+per space and level, and every file's scores), whichever sections the JSON holds.
 """
 
 from __future__ import annotations
@@ -49,7 +50,30 @@ def render(rep: dict[str, Any]) -> str:
                   f"{v['median_rank']:.0f} | {v['worst_rank']} | {'yes' if v['met'] else 'NO'} |"
                   for k, v in st["spaces"].items()]
         lines.append("")
-    for name, o in rep.get("outlines", {}).items():
+    outl = rep.get("outlines", {})
+    for name, sm in outl.get("summary", {}).items():
+        lines += [f"### Outlines, parameter-only: `{name}` against EFD of the data (first tier; "
+                  f"target: above EFD in >= 5 of 7 files)", "",
+                  f"Above EFD in {sm['n_won']} of {sm['n_files']} files "
+                  f"({', '.join(sm['files_won']) or 'none'}): target "
+                  f"{'met' if sm['target_met'] else 'NOT met'}.", "",
+                  "| file | FT | EFD FT |", "| --- | --- | --- |"]
+        lines += [f"| {k} | {v:.3f} | {sm['efd_ft'][k]:.3f} |" for k, v in sm["ft"].items()]
+        lines.append("")
+    st2 = outl.get("stability_2d", {})
+    if "spaces" in st2:
+        lines += [f"### Outline stability ({st2['n_pairs']} pairs: every {st2['step']}th outline "
+                  f"from {st2['offset']}, two resampled copies at 1 % noise in random poses, "
+                  f"seed {st2['seed']}, extended fits)", "",
+                  "Other copy in the top 1 % and first; per level the within/between variance "
+                  "ratio (mean over the level's components; 1 is noise).", "",
+                  "| space | top 1 % | rank 1 | within/between per level |",
+                  "| --- | --- | --- | --- |"]
+        lines += [f"| {k} | {v['top1pct_fraction']:.3f} | {v['rank1_fraction']:.3f} | "
+                  + ", ".join(f"{lv} {r:.3f}" for lv, r in v["within_between"].items()) + " |"
+                  for k, v in st2["spaces"].items()]
+        lines.append("")
+    for name, o in outl.items():
         if isinstance(o, dict) and "scores" in o:
             lines += _scores(f"Outlines: {name} ({o['n']}, {o['n_classes']} classes)",
                              o["scores"])
