@@ -30,8 +30,8 @@ stability
     disjoint halves, each randomly rotated, rescaled 0.1-10 and given 1 % noise
     (``bench_real.make_halves``, seed 2026); for each model the rank of the other half among
     all other-half vectors (L2, both directions).  Target: the other half in the top 1 % for
-    >= 95 % of the models (plain spaces on the default fit, extended ones on extended fits;
-    ``--quick``: the 244-model subset, plain spaces only).
+    >= 95 % of the models (plain spaces on the default fit, extended ones on extended fits
+    unless ``--extended none``; ``--quick``: the 244-model subset).
 molars
     The 59 real primate molars (``../shared/data/specimens/primate-molars/points.npz``, 4,000
     points each, 4 genera): leave-one-out genus nearest neighbour, first and second tier, for
@@ -319,8 +319,15 @@ def efd_descriptor(outline: np.ndarray, order: int = 10) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- sections
 def _spaces_for(dim: int) -> list[str]:
+    """The plain-fit spaces of ``dim`` (not the extended ones, nor the multi-part ones,
+    which describe decompositions: ``bench_parts_signature.py``)."""
     return [n for n, s in signature_spaces().items()
-            if s["spatial_dim"] == dim and s["model"] != "extended"]
+            if s["spatial_dim"] == dim and s["model"] not in ("extended", "parts")]
+
+
+def _extended_spaces(dim: int) -> list[str]:
+    return [n for n, s in signature_spaces().items()
+            if s["spatial_dim"] == dim and s["model"] == "extended"]
 
 
 def levels_table(results: Sequence[Any], labels: Sequence[Any], dim: int
@@ -476,7 +483,7 @@ def psb_extended(pts: np.ndarray, labels: np.ndarray, idx: np.ndarray, jobs: int
     res = [results[i] for i in good]
     lab = labels[idx[good]]
     table: dict[str, dict[str, float]] = {}
-    for name in [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3]:
+    for name in _spaces_for(3) + _extended_spaces(3):
         sig = np.stack([signature(r, space=name) for r in res])
         table[name + " (extended fit)"] = retrieval_scores(pairwise(sig), lab)
     plain = fit_all([pts[i].astype(float) for i in idx[good]], jobs)
@@ -502,13 +509,12 @@ def bench_stability(jobs: int, quick: bool, extended: str = "quick",
     clouds: list[np.ndarray] = []
     for i in idx:
         clouds.extend(make_halves(pts[i].astype(float), seed, int(i)))
-    models = ["superquadric"] + ([] if quick or extended == "none" else ["extended"])
+    models = ["superquadric"] + ([] if extended == "none" else ["extended"])
     out: dict[str, Any] = {"n_models": len(idx), "seed": seed, "target_top1pct": 0.95,
                            "spaces": {}}
     for model in models:
         results = fit_all(clouds, jobs, model=model)
-        names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
-                 and (s["model"] == "extended") == (model == "extended")]
+        names = _extended_spaces(3) if model == "extended" else _spaces_for(3)
         for name in names:
             nan = np.full(signature_spaces()[name]["dim"], np.nan)
             sig = np.stack([nan if isinstance(r, str) else signature(r, space=name)
@@ -534,8 +540,7 @@ def bench_molars(jobs: int) -> dict[str, Any]:
         good = _ok(results)
         crashes[model] = _crashes(results)
         res = [results[i] for i in good]
-        names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
-                 and (s["model"] == "extended") == (model == "extended")]
+        names = _extended_spaces(3) if model == "extended" else _spaces_for(3)
         for name in names:
             sig = np.stack([signature(r, space=name) for r in res])
             table[name] = retrieval_scores(pairwise(sig), labels[good])
