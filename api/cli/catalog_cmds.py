@@ -21,6 +21,8 @@ SPACE_USE = {
     "superellipse-2d-v1": "2D outlines, default of plain fits",
     "extended-3d-v1": "3D extended fits (spline exponent functions): finer shape detail",
     "extended-2d-v1": "2D extended fits (spline exponent function): finer outline detail",
+    "extended-3d-v2": "3D extended fits, from the fitted parameters only: descriptors of the "
+                      "fitted surface, the part that is reproducible between samplings",
 }
 
 

@@ -44,6 +44,12 @@ Each space's vector is a sequence of levels, each a leading part of the next
     different shapes from two fitted, posed, noisy halves of one shape
     (``tests/bench/calibrate_combined.py``).
 
+``surface`` (``extended-3d-v2``)
+    From the fitted parameters only: the cloud descriptors and distance moments of an
+    area-weighted quadrature of the fitted model's own surface and the exponent functions at
+    fixed angles, projected on the directions that are reproducible between extended fits of
+    two halves of one shape (:mod:`.surface`, ``tests/bench/calibrate_extended3d.py``).
+
 Standardisation: every component is ``weight * (raw - offset) / spread`` with constants of the
 space version: coarse offsets and spreads are the mean and standard deviation over random
 shapes (semi-axes log-uniform over a 4:1 range, exponents uniform in [0.1, 1.9]); fine ones
@@ -130,7 +136,8 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
         The data the model was fitted to; the ``fine`` level (residual profile) is computed
         from them.  Without them a FitResult's stored ``metrics["residual_profile"]`` (see
         :func:`attach_residuals`) is used, and failing that the model's own surface (zero
-        residual).
+        residual).  ``extended-3d-v2`` is a function of the parameters alone and does not
+        read them.
 
     Returns
     -------
@@ -151,6 +158,11 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     rep = representative(params)
     dim = rep.dim
     coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
+    if spec.projection == "extended-3d-v2":  # the fitted surface only: points are not read
+        from .surface import surface_level, surface_raw
+
+        raw = np.concatenate([coarse, surface_level(surface_raw(params))])
+        return _finish(spec, raw, obj)
     if spec.projection == "combined-3d-v1":
         prof = _fine_raw(rep, res, points, need=len(_fine_names(dim)))
         raw = np.concatenate([coarse, _combined_level(_combined_input(coarse, prof))])

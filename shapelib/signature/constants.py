@@ -127,3 +127,7 @@ _N_DATA = 25
 #: Weight of the ``parts`` level of the ``superquadric-parts`` spaces (against the model
 #: level's DATA_WEIGHT): the part set is coarser information than the model's shape.
 PARTS_WEIGHT = 0.5
+
+#: Weight of the coarse level of ``extended-3d-v2`` against its calibrated surface level
+#: (whose components have unit within-shape variance over fitted halves).
+EXTENDED_V2_COARSE_WEIGHT = 1.0

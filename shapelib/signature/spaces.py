@@ -22,6 +22,7 @@ from .constants import (
     _OMEGA_SAMPLES,
     _THETA_SAMPLES,
     DATA_WEIGHT,
+    EXTENDED_V2_COARSE_WEIGHT,
     PARTS_WEIGHT,
     _fine_names,
 )
@@ -123,7 +124,8 @@ def _build_spaces() -> dict[str, SignatureSpace]:
                                    spr[k0:]]),
             weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
         spaces[ext.name] = ext
-    for extra in (_build_v2(), _build_combined(), _build_parts(3), _build_parts(2)):
+    for extra in (_build_v2(), _build_combined(), _build_parts(3), _build_parts(2),
+                  _build_extended_v2()):
         spaces[extra.name] = extra
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
@@ -155,6 +157,33 @@ def _build_v2() -> SignatureSpace:
         spread=np.concatenate([_COARSE_SPREAD[3], np.ones(_N_DATA)]),
         weight=np.concatenate([np.ones(k0), np.full(_N_DATA, DATA_WEIGHT)]),
         projection="superquadric-3d-v2")
+
+
+def _build_extended_v2() -> SignatureSpace:
+    """``extended-3d-v2``: the v1 coarse level, then the fitted surface's projected
+    descriptors (:mod:`.surface`)."""
+    from .. import _signature_extended3d as c
+
+    cn = _COARSE_NAMES[3]
+    k0, ks = len(cn), int(c.PROJECTION.shape[1])
+    return SignatureSpace(
+        name="extended-3d-v2", version=2, model="extended", spatial_dim=3,
+        components=tuple(cn + [f"surface_{k:02d}" for k in range(ks)]),
+        description=(
+            "Extended superquadric (3D), from the fitted parameters only. coarse: the "
+            f"{k0} rotation invariants of the representative superquadric, as "
+            "extended-3d-v1; surface: "
+            f"{ks} linear combinations of {c.PROJECTION.shape[0]} raw entries (the 41 cloud "
+            "descriptors and 5 distance moments of an area-weighted quadrature of the fitted "
+            "model's own surface, and the exponent functions at fixed folded angles; "
+            "shapelib.signature.surface), standardised and projected on the directions that "
+            "best separate different PSB models from extended fits of two posed, noisy "
+            "halves of one model (no labels used; tests/bench/calibrate_extended3d.py)."),
+        levels={"coarse": k0, "surface": k0 + ks},
+        offset=np.concatenate([_COARSE_OFFSET[3], np.zeros(ks)]),
+        spread=np.concatenate([_COARSE_SPREAD[3], np.ones(ks)]),
+        weight=np.concatenate([np.full(k0, EXTENDED_V2_COARSE_WEIGHT), np.ones(ks)]),
+        projection="extended-3d-v2")
 
 
 def _build_parts(dim: int) -> SignatureSpace:

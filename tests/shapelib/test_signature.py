@@ -30,7 +30,8 @@ from shapelib.signature import (
 FIT_SETTINGS = settings(max_examples=4, deadline=None, derandomize=True, database=None,
                         suppress_health_check=[HealthCheck.too_slow])
 FAST_SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
-NAMES = ["combined-3d-v1", "extended-2d-v1", "extended-3d-v1", "superellipse-2d-v1",
+NAMES = ["combined-3d-v1", "extended-2d-v1", "extended-3d-v1", "extended-3d-v2",
+         "superellipse-2d-v1",
          "superquadric-3d-v1", "superquadric-3d-v2", "superquadric-parts-2d-v1",
          "superquadric-parts-3d-v1"]
 
