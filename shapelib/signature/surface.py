@@ -104,4 +104,5 @@ def surface_level(raw: np.ndarray) -> np.ndarray:
     return (((np.asarray(raw, float) - c.MEAN) / c.SPREAD) @ c.PROJECTION) * c.WEIGHT
 
 
-__all__ = ["DISTANCE_RESOLUTION", "SURFACE_RESOLUTION", "surface_level", "surface_quadrature", "surface_raw"]
+__all__ = ["DISTANCE_RESOLUTION", "SURFACE_RESOLUTION", "surface_level", "surface_quadrature",
+           "surface_raw"]
