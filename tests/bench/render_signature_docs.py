@@ -5,7 +5,9 @@ Usage (from the repository root, after ``bench_signature.py`` has written its JS
     python tests/bench/render_signature_docs.py
 
 Tables: PSB train retrieval, the primate molars, the two-halves stability per space and the
-Momocs outlines, whichever sections the JSON holds.
+Momocs outlines, whichever sections the JSON holds; then, when
+``tests/bench/results/surface_signature.json`` exists (``bench_surface_signature.py``), the
+parameter-only extended-fit tables.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "tests" / "bench" / "results" / "signature.json"
+SURFACE = ROOT / "tests" / "bench" / "results" / "surface_signature.json"
 OUT = ROOT / "docs" / "benchmarks-signature.md"
 
 
@@ -56,8 +59,39 @@ def render(rep: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def render_surface(rep: dict[str, Any]) -> str:
+    """The tables of ``bench_surface_signature.py``'s JSON."""
+    lines = ["## Parameter-only retrieval from one extended fit", "",
+             "Generated from `tests/bench/results/surface_signature.json` (written by "
+             f"`tests/bench/bench_surface_signature.py`; {rep['n']} PSB train models, the "
+             "subset of `bench_signature --quick`).", ""]
+    if "distance" in rep:
+        lines += ["### Two-sided surface distance to the data (median, over the box diagonal)",
+                  "", "| measure | median |", "| --- | --- |"]
+        lines += [f"| {k} | {v:.4f} |" for k, v in rep["distance"]["median"].items()]
+        lines.append("")
+    lines += _scores("PSB train, parameter-only vectors next to D2 and the data's descriptors",
+                     rep["scores"])
+    st = rep["stability"]
+    lines += ["### Two halves, extended fits (seed 2026; target: the other half in the top "
+              "1 % for >= 95 %)", "", "| space | top 1 % | rank 1 | median rank | worst rank "
+              "| met |", "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {k} | {v['top1pct_fraction']:.3f} | {v['rank1_fraction']:.3f} | "
+              f"{v['median_rank']:.0f} | {v['worst_rank']} | {'yes' if v['met'] else 'NO'} |"
+              for k, v in st.items() if k != "crashes"]
+    lines.append("")
+    mol = rep.get("molars", {})
+    if "skipped" not in mol:
+        lines += _scores("Primate molars, extended fits (59, genus, leave-one-out)",
+                         {k: v for k, v in mol.items() if k != "crashes"})
+    return "\n".join(lines)
+
+
 def main() -> None:
-    OUT.write_text(render(json.loads(SRC.read_text())))
+    text = render(json.loads(SRC.read_text()))
+    if SURFACE.exists():
+        text += "\n" + render_surface(json.loads(SURFACE.read_text()))
+    OUT.write_text(text)
     print(f"wrote {OUT.relative_to(ROOT)}")
 
 
