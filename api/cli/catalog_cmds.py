@@ -24,6 +24,8 @@ SPACE_USE = {
     "extended-2d-v2": "2D extended fits, parameters only: the fitted curve's own Fourier "
                       "descriptors and a stable exponent level (best outline retrieval of "
                       "the parameter-only spaces; choose it with --space)",
+    "extended-3d-v2": "3D extended fits, from the fitted parameters only: descriptors of the "
+                      "fitted surface, the part that is reproducible between samplings",
 }
 
 
