@@ -27,6 +27,7 @@ tested against finite differences.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -35,10 +36,12 @@ from .extended import EPS_FLOOR
 from .spline import longitude_spline, positive
 
 #: Curve vertices of the foot search (equally spaced in the scaled polar angle).  With the
-#: Gauss-Newton refinement the feet are exact to rounding; 512 only has to put the start in the
-#: right basin of the nearest curve point (measured: 256 and 1024 give the same fits on the
-#: Momocs outlines).
-FOOT_GRID = 512
+#: Newton refinement the feet are exact to rounding; the grid only has to put the start in the
+#: right basin of the nearest curve point.  Measured on the quick benchmark's 21 Momocs
+#: outlines: 256 gives the contour errors of 512 at p = 1, 2, 10 (0.0607 instead of 0.0608 at
+#: p = 6; the feet of the fitted models differ by at most 6e-8 of the RMS radius) at a tenth
+#: less time per evaluation; 128 moves feet by up to 2e-7.
+FOOT_GRID = 256
 
 #: Gauss-Newton steps refining each foot from its grid vertex.
 FOOT_STEPS = 3
@@ -115,6 +118,19 @@ def curve_points(size: np.ndarray, controls: np.ndarray, t: np.ndarray,
     return CurvePoints(s=s, ds_dt=ds_dt, dlng_de=dlng_de, de_dc=de_dc)
 
 
+@lru_cache(maxsize=8)
+def grid_table(grid: int) -> np.ndarray:
+    """``cos``, ``sin`` and their logs (clamped at ``TOL.tiny``) at the foot search's grid
+    angles ``-pi + 2 pi k / grid``, (4, grid) float, read-only: the part of the curve
+    vertices that does not depend on the model, so the compiled search need not redo it."""
+    tg = np.linspace(-np.pi, np.pi, int(grid), endpoint=False)
+    cos, sin = np.cos(tg), np.sin(tg)
+    out = np.ascontiguousarray(np.stack([cos, sin, np.log(np.maximum(np.abs(cos), TOL.tiny)),
+                                         np.log(np.maximum(np.abs(sin), TOL.tiny))]))
+    out.setflags(write=False)
+    return out
+
+
 def foot_angles(size: np.ndarray, controls: np.ndarray, p: np.ndarray,
                 grid: int = FOOT_GRID, steps: int = FOOT_STEPS) -> np.ndarray:
     """Scaled polar angles (N,) of the curve points nearest to object-frame points ``p``.
@@ -132,12 +148,13 @@ def foot_angles(size: np.ndarray, controls: np.ndarray, p: np.ndarray,
     lo, hi = t - h, t + h
     n, dt = len(t), 1e-5
     for _ in range(int(steps)):
-        # Newton on g(t) = (s - p) . s' with s'' by a central difference (one call for the
-        # three angle sets); Gauss-Newton (s'' dropped) where the curvature term would make
+        # Newton on g(t) = (s - p) . s' with s'' by a forward difference (one call for the
+        # two angle sets; its O(dt) error only slows the convergence from quadratic by a
+        # 1e-5 linear term); Gauss-Newton (s'' dropped) where the curvature term would make
         # the step go uphill
-        cp = curve_points(size, controls, np.concatenate([t, t + dt, t - dt]))
+        cp = curve_points(size, controls, np.concatenate([t, t + dt]))
         s, ds = cp.s[:n], cp.ds_dt[:n]
-        s2 = (cp.ds_dt[n:2 * n] - cp.ds_dt[2 * n:]) / (2.0 * dt)
+        s2 = (cp.ds_dt[n:] - ds) / dt
         d = s - p
         num = np.sum(d * ds, axis=1)
         gn = np.sum(ds**2, axis=1)
@@ -193,4 +210,4 @@ def orthogonal_residuals(p: np.ndarray, size: np.ndarray, controls: np.ndarray,
 
 
 __all__ = ["FOOT_GRID", "FOOT_STEPS", "CurvePoints", "OrthogonalResiduals", "curve_points",
-           "foot_angles", "orthogonal_residuals"]
+           "foot_angles", "grid_table", "orthogonal_residuals"]

@@ -289,6 +289,13 @@ class ExtendedDefaults:
     lm_rtol : float
         The compiled level polish stops when an accepted step lowers the EOF by less than this
         fraction (the ``ftol`` of the scipy path it replaces).
+    level_rtol_2d : float
+        2D: ``lm_rtol`` of the levels ``p >= 2`` (level 1 keeps ``lm_rtol``).  Measured on the
+        quick benchmark's 21 Momocs outlines to p = 10: a quarter fewer evaluations, the mean
+        contour errors at p = 1, 6, 10 no higher (p = 2 higher by 2e-5 of 0.0985), while
+        1e-5 raised p = 10 from 0.0510 to 0.0512, and polishing the chosen level on to
+        ``lm_rtol`` raised p = 6 and 10 by 1e-4 and 2e-5 (a lower weighted EOF, not a lower
+        contour error).  3D levels keep ``lm_rtol`` (not measured).
     """
 
     control_points: tuple[int, int] = (1, 10)
@@ -303,6 +310,7 @@ class ExtendedDefaults:
     frame_levels: int = 2
     size_max: float = 4.0
     lm_rtol: float = 1e-8
+    level_rtol_2d: float = 1e-6
 
 
 EXT = ExtendedDefaults()

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from . import _kernels
-from .contour import FOOT_GRID, FOOT_STEPS, orthogonal_residuals
+from .contour import FOOT_GRID, FOOT_STEPS, grid_table, orthogonal_residuals
 from .defaults import EXT, TOL
 from .eof import EOF_NAMES, KernelArrays, check_eof, eof3_scale
 from .errors import InvalidParameterError
@@ -31,7 +31,7 @@ from .spline import latitude_spline, longitude_spline
 #: Messages of the compiled polish by its status (see :func:`shapelib._kernels.lm`).
 _POLISH_MESSAGES = {
     0: "iteration budget (max_nfev) reached before convergence",
-    1: "converged: relative EOF decrease below EXT.lm_rtol, or parameters settled",
+    1: "converged: relative EOF decrease below rtol, or parameters settled",
     2: "converged: no damped step lowers the EOF further",
 }
 
@@ -111,7 +111,7 @@ class ExtendedProblem(KernelArrays):
     @cached_property
     def kernel_spec(self) -> tuple:
         """The ``ext`` tuple of :mod:`shapelib._kernels.extended`: spline maps, exponent floor,
-        foot-search grid and steps."""
+        foot-search grid table and steps."""
         splines = ([latitude_spline(self.counts[0]), longitude_spline(self.counts[1])]
                    if self.dim == 3 else [longitude_spline(self.counts[0])])
         # writable copies (the cached maps are read-only): one kernel signature
@@ -120,7 +120,9 @@ class ExtendedProblem(KernelArrays):
                 for s in splines]
         if len(maps) == 1:
             maps.append(np.zeros((1, 1)))
-        return (maps[0], maps[1], float(EPS_FLOOR), int(FOOT_GRID), int(FOOT_STEPS))
+        table = (np.array(grid_table(FOOT_GRID)) if self.eof == "orthogonal"
+                 else np.zeros((4, 1)))
+        return (maps[0], maps[1], float(EPS_FLOOR), table, int(FOOT_STEPS))
 
     @property
     def n(self) -> int:
@@ -264,22 +266,31 @@ class ExtendedProblem(KernelArrays):
         return jac if scale is None else scale[:, None] * jac
 
 
-def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
-               ) -> tuple[np.ndarray, int, bool, str]:
+def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
+               rtol: float = EXT.lm_rtol) -> tuple[np.ndarray, int, bool, str]:
     """Bounded LM from ``theta0``; returns theta, nfev, success, message.
 
     With the compiled kernels: the projected Marquardt loop of the plain fit, until an accepted
-    step lowers the EOF by less than ``EXT.lm_rtol`` or no damped step lowers it (at most
-    ``max_nfev`` steps).  Without them: :func:`scipy.optimize.least_squares` (``trf``).
+    step lowers the EOF by less than ``rtol`` (relative; default ``EXT.lm_rtol``) or no damped
+    step lowers it (at most ``max_nfev`` steps).  Without them:
+    :func:`scipy.optimize.least_squares` (``trf``, ``ftol=rtol``).
     """
+    th, _, nfev, ok, msg = polish_ext_cost(prob, theta0, max_nfev, rtol)
+    return th, nfev, ok, msg
+
+
+def polish_ext_cost(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int,
+                    rtol: float = EXT.lm_rtol) -> tuple[np.ndarray, float, int, bool, str]:
+    """:func:`polish_ext` that also returns the cost ``sum r^2`` at the returned theta:
+    ``(theta, cost, nfev, success, message)``."""
     lo, hi = prob.bounds()
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     if _kernels.enabled() and len(prob.x) > prob.n:
-        th, _, nfev, status = _kernels.lm_ext(
+        th, cost, nfev, status = _kernels.lm_ext(
             prob.xt, prob.sw, np.ascontiguousarray(theta0), prob.r0, prob.code,
             prob.kernel_spec, np.where(np.isfinite(lo), lo, -1e6),
-            np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, EXT.lm_rtol)
-        return th, int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
+            np.where(np.isfinite(hi), hi, 1e6), int(max_nfev), 1e-3, float(rtol))
+        return th, float(cost), int(nfev), bool(status > 0), _POLISH_MESSAGES[int(status)]
     cache: dict[str, np.ndarray] = {}
 
     def fun(t: np.ndarray) -> np.ndarray:
@@ -293,9 +304,10 @@ def polish_ext(prob: ExtendedProblem, theta0: np.ndarray, max_nfev: int
         return prob.evaluate(t)[1]
 
     sol = least_squares(fun, theta0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-                        ftol=1e-8, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
-    return sol.x, int(sol.nfev), bool(sol.status > 0), str(sol.message)
+                        ftol=float(rtol), xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+    return (sol.x, float(2.0 * sol.cost), int(sol.nfev), bool(sol.status > 0),
+            str(sol.message))
 
 
-__all__ = ["EXT_EOF_NAMES", "ExtendedProblem", "check_ext_eof", "polish_ext",
+__all__ = ["EXT_EOF_NAMES", "ExtendedProblem", "check_ext_eof", "polish_ext", "polish_ext_cost",
            "pose_derivatives"]

@@ -37,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from ._threads import single_threaded_blas
-from .contour import orthogonal_residuals
 from .defaults import EXT, TOL, ExtendedDefaults
 from .errors import InvalidParameterError
 from .extended import ExtendedParams
@@ -46,6 +45,7 @@ from .extended_problem import (
     ExtendedProblem,
     check_ext_eof,
     polish_ext,
+    polish_ext_cost,
     pose_derivatives,
 )
 from .extended_result import ExtendedFitResult, result_from_dict
@@ -211,7 +211,9 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         use_weights, weights = False, np.ones(len(x))
     plain_n = _to_norm(ExtendedParams.from_plain(plain.params), centre, scale)
     nfev = int(plain.nfev)
-    lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev,
+    # 2D levels (every point) stop at a looser relative decrease (EXT.level_rtol_2d)
+    level_rtol = EXT.level_rtol_2d if dim == 2 else EXT.lm_rtol
+    lm_opts = {"opt": opt, "seed": int(seed), "max_nfev": level_nfev, "rtol": level_rtol,
                "ga_pop": int(population) if population is not None else EXT.ga_population,
                "ga_gen": int(generations) if generations is not None else EXT.ga_generations,
                "centre": centre, "scale": scale}
@@ -219,21 +221,31 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     def world(pn: ExtendedParams) -> ExtendedParams:
         return _to_world(pn, centre, scale)
 
-    def world_eof(pn: ExtendedParams, w: np.ndarray) -> tuple[float, float]:
-        pw = world(pn)
-        rad = pw.radial_distance(x)
+    def world_eof(pn: ExtendedParams, w: np.ndarray, cost: float | None = None
+                  ) -> tuple[float, float]:
+        """World-frame EOF and RMS radial distance of a normalised-frame model; ``cost``, if
+        given, is its unweighted orthogonal cost on every normalised point (distances scale
+        with the frame, so the EOF is ``scale^2 cost``)."""
+        rad = pn.radial_distance(xn) * scale
         inl = w >= TOL.robust_min_weight
         rms = float(np.sqrt(np.mean(rad[inl] ** 2))) if inl.any() else float("nan")
-        return ext_eof_value(pw, x, eof_name, w), rms
+        if cost is not None:
+            return cost * scale**2, rms
+        return ext_eof_value(world(pn), x, eof_name, w), rms
 
     work = _subset(n, EXT.level_points, rng)
+    # a level's own polish cost is its world EOF (up to the frame's scale) when it fitted
+    # every point unweighted in the orthogonal distance
+    lm_opts["cost_is_eof"] = (eof_name == "orthogonal" and len(work) == n and not use_weights
+                              and bool(np.all(weights == 1.0)))
     plain_time, plain_nfev = plain.runtime_s, int(plain.nfev)
     if eof_name == "orthogonal":  # level 1 (still a plain superellipse) in the final metric
         tl = time.perf_counter()
         sw = np.sqrt(weights[work]) if use_weights else None
         with single_threaded_blas():
-            ref, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
-                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev})
+            ref, _, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
+                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev,
+                                       "rtol": EXT.lm_rtol})
         if use_weights:
             weights = _em_weights(ref, xn, weights, eof_name)
         plain_n, plain_nfev = ref, plain_nfev + k
@@ -254,8 +266,8 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         if p_best > 1 and len(work) < n:  # final polish of the chosen level on every point
             tl = time.perf_counter()
             sw = np.sqrt(weights) if use_weights else None
-            pol, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
-                                         {**lm_opts, "opt": "lm"})
+            pol, _, k, ok, msg = _fit_level(best_n, xn, sw, eof_name, p_best,
+                                         {**lm_opts, "opt": "lm", "rtol": EXT.lm_rtol})
             nfev += k
             success, message = ok, msg
             if use_weights:
@@ -290,8 +302,7 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "residual_profile_version": 1,
     }
     if dim == 2:  # RMS distance to the nearest curve point, world units
-        od = orthogonal_residuals(best.to_object(x), best.size, best.controls,
-                                  derivatives=False).r
+        od = _orthogonal_distances(best, x)
         metrics["rms_orthogonal"] = (float(np.sqrt(np.mean(od[inl] ** 2))) if inl.any()
                                      else float("nan"))
     w_ro = np.array(weights, copy=True)
@@ -326,11 +337,11 @@ class _Run:
              world_eof) -> None:
         tl = time.perf_counter()
         sw = np.sqrt(self.weights[work]) if use_weights else None
-        new, k, self.ok, self.msg = _fit_level(self.cur, xn[work], sw, eof, p, o)
+        new, cost, k, self.ok, self.msg = _fit_level(self.cur, xn[work], sw, eof, p, o)
         self.nfev += k
         if use_weights:
             self.weights = _em_weights(new, xn, self.weights, eof)
-        ew, rms = world_eof(new, self.weights)
+        ew, rms = world_eof(new, self.weights, cost if o["cost_is_eof"] else None)
         improved = (self.best_eof - ew) / max(self.best_eof, 1e-300) >= rel_tol
         self.history.append(_level_record(_scaled(new, o), p, ew, rms, k,
                                           time.perf_counter() - tl, improved))
@@ -388,21 +399,31 @@ def _subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def _fit_level(start: ExtendedParams, x: np.ndarray, sqrt_w: np.ndarray | None, eof: str,
-               p: int, o: dict[str, Any]) -> tuple[ExtendedParams, int, bool, str]:
-    """One level: resample ``start`` to ``p`` controls and refit by LM, GA or both."""
+               p: int, o: dict[str, Any]
+               ) -> tuple[ExtendedParams, float | None, int, bool, str]:
+    """One level: resample ``start`` to ``p`` controls and refit by LM, GA or both.  Returns
+    the model, the LM's final cost ``sum w r^2`` (None after GA alone), the evaluations, the
+    success flag and the message."""
     start = start.with_controls(p)
     counts = (p, p) if start.dim == 3 else (p,)
     prob = ExtendedProblem(x=x, eof=eof, counts=counts,
                            r0=start.rotation if start.dim == 3 else np.eye(3), sqrt_w=sqrt_w)
     th = prob.pack(start)
-    k, ok, msg = 0, True, ""
+    k, ok, msg, cost = 0, True, "", None
     if o["opt"] in ("ga", "hybrid"):
         th, k, ok, msg = _ga_level(prob, th, o["seed"] + p, o["ga_pop"], o["ga_gen"],
                                    EXT.ga_points)
     if o["opt"] in ("lm", "hybrid"):
-        th, k2, ok, msg = polish_ext(prob, th, o["max_nfev"])
+        th, cost, k2, ok, msg = polish_ext_cost(prob, th, o["max_nfev"], o["rtol"])
         k += k2
-    return prob.unpack(th), k, ok, msg
+    return prob.unpack(th), cost, k, ok, msg
+
+
+def _orthogonal_distances(model: ExtendedParams, x: np.ndarray) -> np.ndarray:
+    """Signed distances (N,) of points ``x`` (N, 2) to the nearest point of a 2D model, by
+    the compiled foot search when the kernels are enabled (else :mod:`shapelib.contour`)."""
+    prob = ExtendedProblem(x=x, eof="orthogonal", counts=(len(model.controls),))
+    return prob.residuals(prob.pack(model))
 
 
 def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
@@ -412,8 +433,7 @@ def _em_weights(model: ExtendedParams, xn: np.ndarray, weights: np.ndarray,
     from .fit_em import mixture_weights
 
     if eof == "orthogonal":
-        d = orthogonal_residuals(model.to_object(xn), model.size, model.controls,
-                                 derivatives=False).r
+        d = _orthogonal_distances(model, xn)
     else:
         d = model.radial_distance(xn)
     sigma = max(float(np.sqrt((weights @ d**2) / max(weights.sum(), 1e-12))), 1e-4)

@@ -200,10 +200,22 @@ class AngleSpline:
         exactly; the least-squares projection is a closer warm start for the next level of a
         progressive fit than interpolating the curve at the new knots.
         """
-        new = AngleSpline(p_new, self.kind, self.lo, self.hi)
-        t = np.linspace(self.lo, self.hi, samples, endpoint=not self.periodic)
-        b, _ = new.basis(t, derivative=False)
-        return np.linalg.lstsq(b, self(c, t), rcond=None)[0]
+        m = _resample_map(self.p, self.kind, self.lo, self.hi, int(p_new), int(samples))
+        return m @ np.asarray(c, float)
+
+
+@lru_cache(maxsize=256)
+def _resample_map(p: int, kind: str, lo: float, hi: float, p_new: int, samples: int
+                  ) -> np.ndarray:
+    """Read-only (p_new, p) matrix of :meth:`AngleSpline.resample` (the projection is linear
+    in the control values, and a progressive fit resamples the same sizes over and over)."""
+    old, new = AngleSpline(p, kind, lo, hi), AngleSpline(p_new, kind, lo, hi)
+    t = np.linspace(lo, hi, samples, endpoint=not old.periodic)
+    b_new, _ = new.basis(t, derivative=False)
+    b_old, _ = old.basis(t, derivative=False)
+    m = np.linalg.lstsq(b_new, b_old, rcond=None)[0]
+    m.setflags(write=False)
+    return m
 
 
 def positive(s: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:

@@ -3,9 +3,11 @@
 The mathematics of :func:`shapelib.contour.orthogonal_residuals` with the pose derivatives of
 :meth:`shapelib.fit_extended.ExtendedProblem.evaluate_numpy`: the nearest of ``grid`` curve
 vertices, ``steps`` Newton steps on the foot angle, then the signed distance along the normal
-at the foot.  The nearest vertex is found exactly without visiting every vertex: walking the
-closed polyline, the vertices within polyline length ``d - best`` of one at distance ``d`` are
-no nearer than ``best`` (the chord is never longer than the path), so the walk skips them.
+at the foot.  The nearest vertex is found exactly without visiting every vertex: the
+vertices come in runs of ``_BLOCK`` behind bounding circles, and only the runs whose circle
+comes nearer than the best vertex so far are scanned (one or two besides the run on the
+point's own ray, which sets the first bound).  The model-free part of the vertices (the grid
+angles' ``cos``, ``sin`` and logs) is tabled once per problem.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ from ._jit import TINY, inline, jit
 from .spline_eof import basis_into, spline_frame2, spline_value
 from .vecmath import logaddexp_libm
 
-#: Angle step of the central difference giving ``d^2 s / dt^2`` (as :mod:`shapelib.contour`).
+#: Angle step of the forward difference giving ``d^2 s / dt^2`` (as :mod:`shapelib.contour`).
 _DT = 1e-5
+#: Consecutive curve vertices per bounding circle of the nearest-vertex search.
+_BLOCK = 16
 
 
 @inline
@@ -35,11 +39,11 @@ def _curve(t, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
     lg, sx = logaddexp_libm(ca, cb)
     sy = 1.0 - sx
     dlng_de = 0.5 * (sx * ca + sy * cb - lg)
-    sgc = 1.0 if cs > 0 else (-1.0 if cs < 0 else 0.0)
-    sgs = 1.0 if sn > 0 else (-1.0 if sn < 0 else 0.0)
-    # sx tan t and sy cot t without dividing by a vanishing cosine or sine (2 / e > 1)
-    sx_tan = math.exp(ca - lg - lc) * sgc * sn
-    sy_cot = math.exp(cb - lg - ls) * sgs * cs
+    # sx tan t and sy cot t: sx = |cos|^(2/e) / (...) vanishes faster than the cosine
+    # (2 / e > 1), so dividing by the cosine clamped like its log is exact and finite
+    # (two divisions instead of the two exponentials of shapelib.contour)
+    sx_tan = sx * sn / (cs if abs(cs) > TINY else math.copysign(TINY, cs))
+    sy_cot = sy * cs / (sn if abs(sn) > TINY else math.copysign(TINY, sn))
     dlng_dt = sx_tan - sy_cot + dlng_de * e_t
     g = math.exp(-0.5 * e * lg)
     s0 = a0 * cs * g
@@ -50,48 +54,93 @@ def _curve(t, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
 
 
 @inline
-def _nearest(px, py, vx, vy, seg_max, k0):  # type: ignore[no-untyped-def]
-    """Index of the vertex nearest to ``(px, py)``: a walk once round the polyline from
-    ``k0`` that jumps over vertices that cannot be nearer (see the module docstring).
+def _vertex(t, cs, sn, lc, ls, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
+    """Object-frame curve point ``s(t)`` from the angle's tabled ``cos``, ``sin`` and their
+    clamped logs (the first two outputs of :func:`_curve`)."""
+    e = spline_value(t, c, m, True, floor)[0]
+    lg = logaddexp_libm(2.0 * lc / e, 2.0 * ls / e)[0]
+    g = math.exp(-0.5 * e * lg)
+    return a0 * cs * g, a1 * sn * g
 
-    From a vertex at distance ``d`` with ``best`` the nearest so far, the next
-    ``(d - best) / seg_max`` vertices lie within path length ``d - best`` (``seg_max`` the
-    longest polyline segment), so they are skipped.
+
+@inline
+def _blocks(vx, vy, cx, cy, rad):  # type: ignore[no-untyped-def]
+    """Bounding circles of runs of ``_BLOCK`` consecutive vertices: centres ``(cx, cy)`` (the
+    middle of each run's bounding box) and radii ``rad`` (nb,)."""
+    nv = vx.shape[0]
+    for b in range(cx.shape[0]):
+        lo = b * _BLOCK
+        hi = min(lo + _BLOCK, nv)
+        x0, x1, y0, y1 = vx[lo], vx[lo], vy[lo], vy[lo]
+        for k in range(lo + 1, hi):
+            x0, x1 = min(x0, vx[k]), max(x1, vx[k])
+            y0, y1 = min(y0, vy[k]), max(y1, vy[k])
+        cx[b], cy[b] = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        r2 = 0.0
+        for k in range(lo, hi):
+            r2 = max(r2, (vx[k] - cx[b]) ** 2 + (vy[k] - cy[b]) ** 2)
+        rad[b] = math.sqrt(r2)
+
+
+@inline
+def _nearest(px, py, vx, vy, cx, cy, rad, lb, k0):  # type: ignore[no-untyped-def]
+    """Index of the vertex nearest to ``(px, py)`` (the lowest on a tie): every run of
+    vertices whose bounding circle comes closer than the best distance so far, in order.
+
+    The bound starts at the nearest vertex of the run holding ``k0`` (the vertex on the
+    point's own ray, usually next to the foot), so few other runs qualify.
     """
     nv = vx.shape[0]
-    best = math.inf
+    nb = cx.shape[0]
+    for b in range(nb):  # lower bounds of the runs' distances (independent: vectorised)
+        lb[b] = math.sqrt((cx[b] - px) ** 2 + (cy[b] - py) ** 2) - rad[b]
+    b0 = k0 // _BLOCK
+    best2 = math.inf
+    for k in range(b0 * _BLOCK, min(b0 * _BLOCK + _BLOCK, nv)):
+        best2 = min(best2, (vx[k] - px) ** 2 + (vy[k] - py) ** 2)
+    # the scan below compares squared distances; a run is skipped only when its bound is
+    # clearly above the best distance (rounding of the bound cannot hide a nearer vertex)
+    best = math.sqrt(best2) * (1.0 + 1e-12)
+    best2 = math.inf
     kb = k0
-    j = k0
-    end = k0 + nv
-    while j < end:
-        jj = j - nv if j >= nv else j
-        dj = math.sqrt((vx[jj] - px) ** 2 + (vy[jj] - py) ** 2)
-        if dj < best or (dj == best and jj < kb):
-            best = dj
-            kb = jj
-        j += max(1, int((dj - best) / seg_max))
+    for b in range(nb):
+        if lb[b] > best:
+            continue
+        for k in range(b * _BLOCK, min(b * _BLOCK + _BLOCK, nv)):
+            dk = (vx[k] - px) ** 2 + (vy[k] - py) ** 2
+            if dk < best2:
+                best2 = dk
+                kb = k
+        best = min(best, math.sqrt(best2) * (1.0 + 1e-12))
     return kb
 
 
 @jit
-def orthogonal2(xt, theta, smap, grid, steps, want, floor, r, jc):  # type: ignore[no-untyped-def]
-    """Unweighted signed orthogonal distances (N,) and Jacobian columns (5 + p, N)."""
+def orthogonal2(xt, theta, smap, table, steps, want, floor, r, jc):  # type: ignore[no-untyped-def]
+    """Unweighted signed orthogonal distances (N,) and Jacobian columns (5 + p, N).
+
+    ``table`` (4, grid) holds ``cos``, ``sin``, ``log max(|cos|, TINY)`` and ``log max(|sin|,
+    TINY)`` of the grid angles ``-pi + 2 pi k / grid`` (:func:`shapelib.contour.grid_table`).
+    """
     n_pts = xt.shape[1]
     p, n, c, m, rot, drot = spline_frame2(theta, smap)
     r00, r01, r10, r11 = rot[0, 0], rot[0, 1], rot[1, 0], rot[1, 1]
     d00, d01, d10, d11 = drot[0, 0], drot[0, 1], drot[1, 0], drot[1, 1]
     a0, a1 = math.exp(theta[0]), math.exp(theta[1])
     t0, t1 = theta[n - 2], theta[n - 1]
+    grid = table.shape[1]
     hg = 2.0 * math.pi / grid
     vx = np.empty(grid)
     vy = np.empty(grid)
     for k in range(grid):
-        cv = _curve(-math.pi + k * hg, a0, a1, c, m, floor)
-        vx[k], vy[k] = cv[0], cv[1]
-    seg_max = 1e-300
-    for k in range(grid):
-        k1 = k + 1 if k + 1 < grid else 0
-        seg_max = max(seg_max, math.sqrt((vx[k1] - vx[k]) ** 2 + (vy[k1] - vy[k]) ** 2))
+        vx[k], vy[k] = _vertex(-math.pi + k * hg, table[0, k], table[1, k], table[2, k],
+                               table[3, k], a0, a1, c, m, floor)
+    nb = (grid + _BLOCK - 1) // _BLOCK
+    cx = np.empty(nb)
+    cy = np.empty(nb)
+    rad = np.empty(nb)
+    lb = np.empty(nb)
+    _blocks(vx, vy, cx, cy, rad)
     # one pass per stage over all points: the foot updates of different points are
     # independent, so the CPU overlaps them (a point's own steps form one dependency chain)
     px = np.empty(n_pts)
@@ -105,18 +154,17 @@ def orthogonal2(xt, theta, smap, grid, steps, want, floor, r, jc):  # type: igno
         px[i], py[i] = p0, p1
         # start the walk at the vertex on the point's own ray (usually the nearest)
         k0 = int(math.floor((math.atan2(p1 / a1, p0 / a0) + math.pi) / hg + 0.5)) % grid
-        ft[i] = -math.pi + _nearest(p0, p1, vx, vy, seg_max, k0) * hg
+        ft[i] = -math.pi + _nearest(p0, p1, vx, vy, cx, cy, rad, lb, k0) * hg
     t_grid = ft.copy()
     for _ in range(steps):
         for i in range(n_pts):
             t = ft[i]
             s0, s1, ds0, ds1 = _curve(t, a0, a1, c, m, floor)[:4]
             dp0, dp1 = _curve(t + _DT, a0, a1, c, m, floor)[2:4]
-            dm0, dm1 = _curve(t - _DT, a0, a1, c, m, floor)[2:4]
             e0, e1 = s0 - px[i], s1 - py[i]
             num = e0 * ds0 + e1 * ds1
             gn = ds0 * ds0 + ds1 * ds1
-            den = gn + (e0 * (dp0 - dm0) + e1 * (dp1 - dm1)) / (2.0 * _DT)
+            den = gn + (e0 * (dp0 - ds0) + e1 * (dp1 - ds1)) / _DT
             if not den > 0.1 * gn:  # Gauss-Newton where the curvature term goes uphill
                 den = gn
             # each step stays within one grid spacing of the vertex

@@ -2,9 +2,9 @@
 
 ``code`` is an EOF code of :data:`.eof_columns.EOF_CODES`, or :data:`ORTHOGONAL` (2D only:
 the signed distance to the nearest curve point).  ``ext`` is the tuple ``(sme, smo, floor,
-grid, steps)``: the splines' maps (see :mod:`.spline_eof`; in 2D ``smo`` is unused), the
-exponent floor (:data:`shapelib.extended.EPS_FLOOR`) and the foot search's grid and Newton
-steps (:mod:`shapelib.contour`).
+table, steps)``: the splines' maps (see :mod:`.spline_eof`; in 2D ``smo`` is unused), the
+exponent floor (:data:`shapelib.extended.EPS_FLOOR`) and the foot search's grid table and
+Newton steps (:func:`shapelib.contour.grid_table`, :mod:`shapelib.contour`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ ORTHOGONAL = 4
 
 @jit
 def _ext_columns(xt, theta, r0, code, ext, want, r, jc):  # type: ignore[no-untyped-def]
-    sme, smo, floor, grid, steps = ext
+    sme, smo, floor, table, steps = ext
     if code == ORTHOGONAL:
-        orthogonal2(xt, theta, sme, grid, steps, want, floor, r, jc)
+        orthogonal2(xt, theta, sme, table, steps, want, floor, r, jc)
     elif xt.shape[0] == 3:
         _ext3(xt, theta, r0, code, sme, smo, want, floor, r, jc)
     else:

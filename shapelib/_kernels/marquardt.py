@@ -227,7 +227,7 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
 
 
 # Plain Python over the compiled loop: one compiled loop serves every model.
-_NO_EXT = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, 0, 0)
+_NO_EXT = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, np.zeros((4, 1)), 0)
 
 
 def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]

@@ -25,6 +25,8 @@ def warmup() -> float:
     t0 = time.perf_counter()
     if not HAVE_NUMBA:
         return 0.0
+    from ..contour import grid_table  # the 2D foot search's table (a numpy helper)
+
     rng = np.random.default_rng(0)
     for d, n in ((3, 11), (2, 6)):
         xt = np.ascontiguousarray(rng.normal(size=(d, 16)))
@@ -45,7 +47,8 @@ def warmup() -> float:
         n = (9 if d == 3 else 5) + pe + po
         theta = np.zeros(n)
         theta[d:d + pe + po] = 1.0
-        spec = (np.eye(pe), np.eye(po) if d == 3 else np.zeros((1, 1)), 0.05, 16, 1)
+        spec = (np.eye(pe), np.eye(po) if d == 3 else np.zeros((1, 1)), 0.05,
+                np.array(grid_table(16)), 1)
         lo, hi = np.full(n, -1e6), np.full(n, 1e6)
         for code in codes:
             for sw in (np.empty(0), np.ones(16)):

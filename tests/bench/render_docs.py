@@ -4,8 +4,9 @@ Usage (from the repository root, after the benchmarks have written their JSON)::
 
     python tests/bench/render_docs.py
 
-Reads ``tests/bench/results/{real_baseline,real,fit,fit_baseline,extended_quick}.json``; a
-missing file is named in the page instead of its table.
+Reads ``tests/bench/results/{real_baseline,real,fit,fit_baseline,extended_quick,
+extended_quick_baseline}.json``; a missing file is named in the page instead of its table (a
+missing baseline leaves its column empty).
 """
 
 from __future__ import annotations
@@ -89,21 +90,30 @@ def fit_section(d: dict[str, Any] | None) -> list[str]:
     return out + [""]
 
 
-def extended_section(d: dict[str, Any] | None) -> list[str]:
+def extended_section(d: dict[str, Any] | None, base: dict[str, Any] | None) -> list[str]:
     out = ["## Extended superquadrics, quick set (`tests/bench/bench_extended.py --quick`)", ""]
     if d is None:
         return out + ["`extended_quick.json` not found.", ""]
     s3 = d.get("3d", {}).get("summary", {})
+    b3 = (base or {}).get("3d", {}).get("summary", {})
+    before = (f" (before: {_fmt(b3.get('median_cpu_s'))} s, "
+              f"{_fmt(b3.get('mean_ext_rel'))})" if b3 else "")
     out += [f"3D (4,000 points, to p = 10): median CPU {_fmt(s3.get('median_cpu_s'))} s "
             "(target <= 0.3 s), mean surface error "
-            f"{_fmt(s3.get('mean_ext_rel'))} of the largest semi-axis.", ""]
+            f"{_fmt(s3.get('mean_ext_rel'))} of the largest semi-axis{before}.", ""]
     lv = d.get("2d", {}).get("levels", {})
+    blv = (base or {}).get("2d", {}).get("levels", {})
     if lv:
-        out += ["| p | extended contour error | EFD (equal parameters) | median CPU s |",
-                "| --- | --- | --- | --- |"]
+        if blv:
+            out += ["Before: `extended_quick_baseline.json`, the code before the 2D kernel work, "
+                    "run in the same minutes on the same machine.", ""]
+        out += ["| p | extended contour error | before | EFD (equal parameters) | "
+                "median CPU s | before |", "| --- | --- | --- | --- | --- | --- |"]
         for p, r in lv.items():
-            out.append(f"| {p} | {_fmt(r['ext_rel'])} | {_fmt(r['efd_rel'])} | "
-                       f"{_fmt(r['median_cpu_s'])} |")
+            b = blv.get(p, {})
+            out.append(f"| {p} | {_fmt(r['ext_rel'])} | {_fmt(b.get('ext_rel'))} | "
+                       f"{_fmt(r['efd_rel'])} | {_fmt(r['median_cpu_s'])} | "
+                       f"{_fmt(b.get('median_cpu_s'))} |")
         out.append("")
         out.append("Target: 2D outline to p = 10 in <= 0.1 s CPU median.")
     return out + [""]
@@ -116,7 +126,7 @@ def render() -> str:
              "read CPU time rather than wall time.", ""]
     lines += real_section(_load("real_baseline"), _load("real"))
     lines += fit_section(_load("fit"))
-    lines += extended_section(_load("extended_quick"))
+    lines += extended_section(_load("extended_quick"), _load("extended_quick_baseline"))
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -85,6 +85,12 @@ def test_orthogonal_fit_recovers_a_synthetic_outline():
     back = _contour_rms(res.params.polyline(4000), truth.polyline(4000))
     assert max(fwd, back) < 0.01
     assert res.metrics["rms_orthogonal"] < 0.006
+    # the chosen level's recorded EOF (taken from its polish cost in the normalised frame)
+    # is the result's own world-frame EOF
+    chosen = next(h for h in res.history if h["control_points"] == res.metrics["control_points"])
+    assert np.all(res.weights == 1.0)
+    assert chosen["eof"] == pytest.approx(res.eof, rel=1e-9)
+    assert res.eof == pytest.approx(ext_eof_value(res.params, pts, "orthogonal"), rel=1e-12)
 
 
 def test_orthogonal_fit_beats_the_ray_eof_on_the_contour():

@@ -333,3 +333,29 @@ def test_switching_kernels_off_gives_the_same_extended_fit(monkeypatch):
     np.testing.assert_allclose(a.params.radial_distance(pts), b.params.radial_distance(pts),
                                atol=1e-4)
 
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), grid=st.sampled_from([16, 40, 512]))
+def test_blocked_nearest_vertex_search_is_the_brute_force_argmin(seed, grid):
+    # the 2D foot search's first stage: runs of vertices behind bounding circles must find
+    # exactly the nearest grid vertex (the lowest index on a tie), whatever the shape
+    from shapelib._kernels.contour import _BLOCK, _blocks, _nearest
+    from shapelib.contour import curve_points
+
+    rng = np.random.default_rng(seed)
+    size = rng.uniform(0.05, 2.0, 2)
+    ctrl = rng.uniform(0.1, 1.9, rng.integers(1, 8))
+    tg = np.linspace(-np.pi, np.pi, grid, endpoint=False)
+    v = curve_points(size, ctrl, tg).s
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+    nb = -(-grid // _BLOCK)
+    cx, cy, rad, lb = (np.empty(nb) for _ in range(4))
+    _blocks(vx, vy, cx, cy, rad)
+    # points near the curve, far from it, at the centre and on vertices (ties of neighbours)
+    p = np.vstack([v[rng.integers(0, grid, 30)] + rng.normal(0, 0.05, (30, 2)),
+                   rng.normal(0, 3.0, (30, 2)), [[0.0, 0.0]], v[rng.integers(0, grid, 5)]])
+    for px, py in p:
+        d2 = (vx - px) ** 2 + (vy - py) ** 2
+        k0 = int(rng.integers(0, grid))  # any starting vertex: it only sets the first bound
+        assert _nearest(px, py, vx, vy, cx, cy, rad, lb, k0) == int(np.argmin(d2))
