@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -18,6 +19,67 @@ except ImportError:  # pragma: no cover - exercised only where numba is absent
     HAVE_NUMBA = False
 
 TINY = TOL.tiny
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+#: Stamp of the kernel sources whose machine code the in-tree numba cache holds.
+_STAMP = "shapelib-kernels.sha256"
+
+
+def sources_digest() -> str:
+    """SHA-256 of every kernel module's source and of :mod:`shapelib.defaults` (whose
+    constants the kernels compile in)."""
+    h = hashlib.sha256()
+    names = sorted(f for f in os.listdir(_HERE) if f.endswith(".py"))
+    for path in [os.path.join(_HERE, f) for f in names] + [
+            os.path.join(os.path.dirname(_HERE), "defaults.py")]:
+        h.update(os.path.basename(path).encode())
+        with open(path, "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
+def drop_stale_cache(cache_dir: str | None = None) -> bool:
+    """Delete the kernels' cached machine code when any kernel source changed since it was
+    written; True if it did.
+
+    numba checks a cached function against its own file only: an entry point keeps the
+    machine code of helpers it inlined from other modules after those change (a merge or a
+    checkout that edits ``contour.py`` but not ``extended.py`` left ``ext_residuals_jacobian``
+    running the old foot search, next to a numpy reference running the new one).  One digest
+    over all kernel sources closes that gap.  Best effort: an unwritable cache is left alone.
+    """
+    cache_dir = cache_dir or os.path.join(_HERE, "__pycache__")
+    stamp = os.path.join(cache_dir, _STAMP)
+    digest = sources_digest()
+    try:
+        with open(stamp) as fh:
+            if fh.read().strip() == digest:
+                return False
+    except OSError:
+        pass
+    try:
+        os.makedirs(cache_dir, exist_ok=True)
+        names = os.listdir(cache_dir)
+    except OSError:
+        return False
+    dropped = False
+    for f in names:
+        if f.endswith((".nbi", ".nbc")):
+            try:
+                os.remove(os.path.join(cache_dir, f))
+                dropped = True
+            except OSError:
+                pass
+    try:
+        with open(stamp, "w") as fh:
+            fh.write(digest + "\n")
+    except OSError:
+        pass
+    return dropped
+
+
+if HAVE_NUMBA:
+    drop_stale_cache()
 
 
 #: Kernels chosen for the current call (:func:`use`); ``None``: ``SHAPELIB_KERNELS`` decides.

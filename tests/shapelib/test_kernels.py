@@ -359,3 +359,24 @@ def test_blocked_nearest_vertex_search_is_the_brute_force_argmin(seed, grid):
         d2 = (vx - px) ** 2 + (vy - py) ** 2
         k0 = int(rng.integers(0, grid))  # any starting vertex: it only sets the first bound
         assert _nearest(px, py, vx, vy, cx, cy, rad, lb, k0) == int(np.argmin(d2))
+
+
+def test_stale_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path):
+    # numba checks a cached entry point against its own file only; the digest over every
+    # kernel source drops machine code compiled from another version of a helper module
+    from shapelib._kernels._jit import _STAMP, drop_stale_cache, sources_digest
+
+    cached = [tmp_path / "extended.ext_residuals_jacobian-32.py311.nbi",
+              tmp_path / "extended.ext_residuals_jacobian-32.py311.1.nbc"]
+    for f in cached:
+        f.write_bytes(b"old machine code")
+    (tmp_path / "contour.cpython-311.pyc").write_bytes(b"bytecode")
+    (tmp_path / _STAMP).write_text("digest of other kernel sources\n")
+    assert drop_stale_cache(str(tmp_path))
+    assert not any(f.exists() for f in cached)
+    assert (tmp_path / "contour.cpython-311.pyc").exists()  # only numba's files go
+    assert (tmp_path / _STAMP).read_text().strip() == sources_digest()
+    # up to date: the cache is kept
+    cached[0].write_bytes(b"new machine code")
+    assert not drop_stale_cache(str(tmp_path))
+    assert cached[0].exists()
