@@ -2,8 +2,8 @@
 
 The mathematics of :func:`shapelib.contour.orthogonal_residuals` with the pose derivatives of
 :meth:`shapelib.fit_extended.ExtendedProblem.evaluate_numpy`: the nearest of ``grid`` curve
-vertices, ``steps`` Newton steps on the foot angle, then the signed distance along the normal
-at the foot.  The nearest vertex is found exactly without visiting every vertex: the
+vertices, at most ``steps`` safeguarded Newton steps on the foot angle, then the signed
+distance to the foot.  The nearest vertex is found exactly without visiting every vertex: the
 vertices come in runs of ``_BLOCK`` behind bounding circles, and only the runs whose circle
 comes nearer than the best vertex so far are scanned (one or two besides the run on the
 point's own ray, which sets the first bound).  The model-free part of the vertices (the grid
@@ -24,6 +24,8 @@ from .vecmath import logaddexp_libm
 _DT = 1e-5
 #: Consecutive curve vertices per bounding circle of the nearest-vertex search.
 _BLOCK = 16
+#: The foot search stops when its last step was at most this long (radians of the angle).
+FOOT_TOL = 1e-12
 
 
 @inline
@@ -115,6 +117,34 @@ def _nearest(px, py, vx, vy, cx, cy, rad, lb, k0):  # type: ignore[no-untyped-de
     return kb
 
 
+@inline
+def _step(t, lo, hi, last, px, py, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
+    """One safeguarded Newton step of the foot search of ``(px, py)`` from angle ``t`` (see
+    :func:`shapelib.contour.foot_angles`): ``(t_next, lo, hi, den, up)``, with the bracket
+    ``[lo, hi]`` moved by the sign of ``g(t)`` (``up``: ``g >= 0``) and ``den = g'(t)``."""
+    s0, s1, ds0, ds1 = _curve(t, a0, a1, c, m, floor)[:4]
+    dp0, dp1 = _curve(t + _DT, a0, a1, c, m, floor)[2:4]
+    e0, e1 = s0 - px, s1 - py
+    num = e0 * ds0 + e1 * ds1
+    den = ds0 * ds0 + ds1 * ds1 + (e0 * (dp0 - ds0) + e1 * (dp1 - ds1)) / _DT
+    up = num >= 0.0
+    if up:
+        hi = t
+    else:
+        lo = t
+    tn = t - num / den if den > 0.0 else lo - 1.0
+    if not (lo <= tn <= hi and abs(tn - t) <= 0.5 * last):
+        tn = 0.5 * (lo + hi)
+    return tn, lo, hi, den, up
+
+
+@inline
+def _dist2(t, px, py, a0, a1, c, m, floor):  # type: ignore[no-untyped-def]
+    """Squared distance from ``(px, py)`` to the curve point at angle ``t``."""
+    s0, s1 = _curve(t, a0, a1, c, m, floor)[:2]
+    return (s0 - px) ** 2 + (s1 - py) ** 2
+
+
 @jit
 def orthogonal2(xt, theta, smap, table, steps, want, floor, r, jc):  # type: ignore[no-untyped-def]
     """Unweighted signed orthogonal distances (N,) and Jacobian columns (5 + p, N).
@@ -155,20 +185,52 @@ def orthogonal2(xt, theta, smap, table, steps, want, floor, r, jc):  # type: ign
         # start the walk at the vertex on the point's own ray (usually the nearest)
         k0 = int(math.floor((math.atan2(p1 / a1, p0 / a0) + math.pi) / hg + 0.5)) % grid
         ft[i] = -math.pi + _nearest(p0, p1, vx, vy, cx, cy, rad, lb, k0) * hg
+    # safeguarded Newton on g(t) = (s - p) . s' (see shapelib.contour.foot_angles): the
+    # nearest vertex brackets a local minimum within one grid spacing; every step moves the
+    # bracket's end that the sign of g excludes, and a step is a bisection unless Newton's
+    # (where the distance is convex) stays in the bracket and halves the last step
     t_grid = ft.copy()
-    for _ in range(steps):
+    lo = ft - hg
+    hi = ft + hg
+    last = 2.0 * (hi - lo)
+    live = np.ones(n_pts, dtype=np.bool_)
+    both = np.zeros(n_pts, dtype=np.bool_)
+    left = np.zeros(n_pts, dtype=np.bool_)
+    for it in range(steps):
+        n_live = 0
         for i in range(n_pts):
+            if not live[i]:
+                continue
             t = ft[i]
-            s0, s1, ds0, ds1 = _curve(t, a0, a1, c, m, floor)[:4]
-            dp0, dp1 = _curve(t + _DT, a0, a1, c, m, floor)[2:4]
-            e0, e1 = s0 - px[i], s1 - py[i]
-            num = e0 * ds0 + e1 * ds1
-            gn = ds0 * ds0 + ds1 * ds1
-            den = gn + (e0 * (dp0 - ds0) + e1 * (dp1 - ds1)) / _DT
-            if not den > 0.1 * gn:  # Gauss-Newton where the curvature term goes uphill
-                den = gn
-            # each step stays within one grid spacing of the vertex
-            ft[i] = min(max(t - num / max(den, 1e-300), t_grid[i] - hg), t_grid[i] + hg)
+            tn, lo[i], hi[i], den, up = _step(t, lo[i], hi[i], last[i], px[i], py[i], a0, a1,
+                                              c, m, floor)
+            if it == 0:  # a concave start: a minimum may lie on either side
+                both[i] = not den > 0.0
+                left[i] = up
+            last[i] = abs(tn - t)
+            ft[i] = tn
+            if last[i] <= FOOT_TOL:
+                live[i] = False
+            else:
+                n_live += 1
+        if n_live == 0:
+            break
+    for i in range(n_pts):  # the other side of a concave start; the nearer foot wins
+        if not both[i]:
+            continue
+        g0 = t_grid[i]
+        l2, h2 = (g0, g0 + hg) if left[i] else (g0 - hg, g0)
+        t = 0.5 * (l2 + h2)
+        step = 2.0 * (h2 - l2)
+        for _ in range(steps):
+            tn, l2, h2, den, up = _step(t, l2, h2, step, px[i], py[i], a0, a1, c, m, floor)
+            step = abs(tn - t)
+            t = tn
+            if step <= FOOT_TOL:
+                break
+        if (_dist2(t, px[i], py[i], a0, a1, c, m, floor)
+                < _dist2(ft[i], px[i], py[i], a0, a1, c, m, floor)):
+            ft[i] = t
     for i in range(n_pts):
         p0, p1 = px[i], py[i]
         y0 = xt[0, i] - t0
@@ -178,7 +240,14 @@ def orthogonal2(xt, theta, smap, table, steps, want, floor, r, jc):  # type: ign
         # outward normal of a counter-clockwise curve: the tangent turned clockwise
         nl = max(math.sqrt(ds0 * ds0 + ds1 * ds1), 1e-300)
         n0, n1 = ds1 / nl, -ds0 / nl
-        r[i] = n0 * (p0 - s0) + n1 * (p1 - s1)
+        # the signed distance |p - s|, and its direction as the normal: exact at a foot
+        # next to an axis point, where the computed tangent is not (shapelib.contour)
+        w0, w1 = p0 - s0, p1 - s1
+        dw = math.sqrt(w0 * w0 + w1 * w1)
+        sg = 1.0 if n0 * w0 + n1 * w1 >= 0.0 else -1.0
+        if dw > 0.0:
+            n0, n1 = sg * w0 / dw, sg * w1 / dw
+        r[i] = sg * dw
         if not want:
             continue
         jc[0, i] = -n0 * s0

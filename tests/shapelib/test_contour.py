@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 import shapelib
@@ -19,6 +21,31 @@ from shapelib.fit_extended import check_ext_eof, ext_eof_value
 OUTLINES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "outlines"
 SIZE = np.array([1.3, 0.6])
 CTRL = np.array([0.3, 1.5, 0.8, 1.2, 0.2])
+
+
+def brute_distance(size: np.ndarray, controls: np.ndarray, p: np.ndarray,
+                   dense: int = 200_000) -> np.ndarray:
+    """Distances (N,) from object-frame points ``p`` (N, 2) to the curve by brute force: the
+    nearest of ``dense`` vertices equally spaced in the angle, then golden-section search of
+    ``|p - s(t)|`` between its two neighbours (all points at once, to rounding)."""
+    t = np.linspace(-np.pi, np.pi, dense, endpoint=False)
+    d, k = cKDTree(curve_points(size, controls, t).s).query(p)
+    h = 2.0 * np.pi / dense
+
+    def dist(tt: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(curve_points(size, controls, tt).s - p, axis=1)
+
+    lo, hi = t[k] - h, t[k] + h
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = dist(x1), dist(x2)
+    for _ in range(90):
+        left = f1 < f2  # the minimum lies in [lo, x2]
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x1, x2 = np.where(left, hi - g * (hi - lo), x2), np.where(left, x1, lo + g * (hi - lo))
+        f1, f2 = dist(x1), dist(x2)
+    return np.minimum(np.minimum(f1, f2), d)
 
 
 @pytest.fixture(scope="module")
@@ -51,12 +78,59 @@ def test_orthogonal_distance_is_the_nearest_curve_distance(model):
     # signed like the radial distance: positive outside, negative inside
     far = np.abs(o.r) > 1e-3
     assert np.all(np.sign(o.r[far]) == np.sign(model.radial_distance(p[far])))
-    # points on the curve are at distance 0 and their feet (nearly) at their own angles: the
-    # residual is second order in a foot's error, and Newton slows down next to the axis
-    # points, where an exponent near 2 makes the curvature unbounded
-    np.testing.assert_allclose(orthogonal_residuals(on, SIZE, CTRL, False).r, 0, atol=1e-9)
+    # points on the curve are at distance 0 and their feet at their own angles
+    np.testing.assert_allclose(orthogonal_residuals(on, SIZE, CTRL, False).r, 0, atol=1e-12)
     t_on = foot_angles(SIZE, CTRL, on)
-    np.testing.assert_allclose(model.surface_points(t_on), on, atol=1e-4)
+    np.testing.assert_allclose(model.surface_points(t_on), on, atol=1e-9)
+
+
+def _kernel_residuals(size: np.ndarray, ctrl: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The compiled kernel's residuals of object-frame points (identity pose)."""
+    from shapelib.fit_extended import ExtendedProblem
+
+    prob = ExtendedProblem(x=p, eof="orthogonal", counts=(len(ctrl),))
+    return prob.evaluate(prob.pack(ExtendedParams(size=size, controls=ctrl)))[0]
+
+
+@pytest.mark.parametrize("e_axis", [1.2, 1.6, 1.9])
+def test_feet_next_to_axis_points_of_unbounded_curvature(e_axis):
+    # an exponent above 1 at an axis angle makes the curvature unbounded there (locally
+    # |x|^(2/e) with 2/e < 2): Newton alone overshoots the feet of points near the axes, and
+    # the tangent computed at a foot exact to rounding is still off; both sides of the seam
+    # at +-pi included
+    size = np.array([0.9, 0.6])
+    ctrl = np.tile([e_axis, 0.7], 4)  # knots -pi + k pi/4: the axis knots get e_axis
+    axes = np.array([-np.pi, -np.pi / 2, 0.0, np.pi / 2, np.pi])
+    dt = np.array([0.0, 1e-9, -1e-9, 1e-6, -1e-6, 1e-4, -1e-4, 1e-2, -1e-2])
+    t = (axes[:, None] + dt[None, :]).ravel()
+    on = curve_points(size, ctrl, t).s
+    p = np.vstack([on * f for f in (0.8, 0.97, 1.03, 1.3)])
+    o = orthogonal_residuals(p, size, ctrl, derivatives=False)
+    d = brute_distance(size, ctrl, p)
+    np.testing.assert_allclose(np.abs(o.r), d, rtol=0, atol=1e-11)
+    np.testing.assert_array_equal(np.sign(o.r), np.repeat([-1.0, -1.0, 1.0, 1.0], len(t)))
+    np.testing.assert_allclose(_kernel_residuals(size, ctrl, p), o.r, rtol=1e-12, atol=1e-15)
+    # the feet are the nearest curve points
+    np.testing.assert_allclose(np.linalg.norm(curve_points(size, ctrl, o.t).s - p, axis=1), d,
+                               rtol=0, atol=1e-11)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), p=st.integers(1, 8))
+def test_orthogonal_residual_is_the_brute_force_distance(seed, p):
+    # random models with exponents over the whole box (corners and unbounded curvature),
+    # noisy points: reference and kernel both give the distance to the nearest curve point
+    rng = np.random.default_rng(seed)
+    size = rng.uniform(0.3, 1.0, 2)
+    ctrl = rng.uniform(0.1, 1.9, p)
+    m = ExtendedParams(size=size, controls=ctrl)
+    pts = m.sample_surface(120, seed=seed % 1000)
+    pts = pts + rng.normal(0, 0.03 * size.max(), pts.shape)
+    o = orthogonal_residuals(pts, size, ctrl, derivatives=False)
+    d = brute_distance(size, ctrl, pts)
+    np.testing.assert_allclose(np.abs(o.r), d, rtol=0, atol=1e-9 * size.max())
+    np.testing.assert_allclose(_kernel_residuals(size, ctrl, pts), o.r, rtol=1e-11,
+                               atol=1e-13 * size.max())
 
 
 def test_check_ext_eof():
