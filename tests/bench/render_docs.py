@@ -25,11 +25,11 @@ def _load(name: str) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: Any, digits: int = 3) -> str:
     if isinstance(v, bool):
         return "yes" if v else "NO"
     if isinstance(v, float):
-        return f"{v:.3g}"
+        return f"{v:.{digits}g}"
     return "" if v is None else str(v)
 
 
@@ -105,13 +105,15 @@ def extended_section(d: dict[str, Any] | None, base: dict[str, Any] | None) -> l
     blv = (base or {}).get("2d", {}).get("levels", {})
     if lv:
         if blv:
-            out += ["Before: `extended_quick_baseline.json`, the code before the 2D kernel work, "
-                    "run in the same minutes on the same machine.", ""]
+            of = (base or {}).get("baseline_of", "the code before the 2D kernel work")
+            out += [f"Before: `extended_quick_baseline.json`, {of}, run in the same minutes on "
+                    "the same machine.", ""]
         out += ["| p | extended contour error | before | EFD (equal parameters) | "
                 "median CPU s | before |", "| --- | --- | --- | --- | --- | --- |"]
         for p, r in lv.items():
             b = blv.get(p, {})
-            out.append(f"| {p} | {_fmt(r['ext_rel'])} | {_fmt(b.get('ext_rel'))} | "
+            # contour errors to 5 digits: "no worse than before" is read from this table
+            out.append(f"| {p} | {_fmt(r['ext_rel'], 5)} | {_fmt(b.get('ext_rel'), 5)} | "
                        f"{_fmt(r['efd_rel'])} | {_fmt(r['median_cpu_s'])} | "
                        f"{_fmt(b.get('median_cpu_s'))} |")
         out.append("")
