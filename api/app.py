@@ -42,14 +42,20 @@ at [/ui](/ui)."""
 def build_services(settings: ApiSettings) -> Services:
     """Open the store and the job table, start the job threads (resuming unfinished jobs)."""
     library = Library(settings)
+    jobs_file = settings.jobs_file(library.index_dir)
+    if jobs_file is not None and library.read_only and not settings.jobs_path:
+        # next to a read-only database the index folder is read-only too (or should stay
+        # untouched): keep the jobs (previews; uploads are refused with 507) in memory
+        log.warning("the database is read-only: serving reads only, jobs kept in memory")
+        jobs_file = None
     try:
-        store = JobStore(settings.jobs_file(library.index_dir))
+        store = JobStore(jobs_file)
     except Exception:
         library.close()
         raise
 
     def fit_job(points: Any, req: dict[str, Any], report: Any) -> dict[str, Any]:
-        return fitting.preview(points, req, report, settings.preview_points)
+        return fitting.preview(points, req, report, settings.preview_points, library)
 
     def ingest_job(points: Any, req: dict[str, Any], report: Any) -> dict[str, Any]:
         return fitting.ingest(library, points, req, report)

@@ -18,7 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from index.errors import StoreError
+from index.errors import ReadOnlyStorage, ShuttingDown, StorageFull, StoreError
 from shapelib.errors import ShapelibError
 
 log = logging.getLogger("shapelib.api")
@@ -134,7 +134,9 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(StoreError)
     async def _store(_: Request, exc: StoreError) -> JSONResponse:
         status = int(getattr(exc, "status", 500))
-        if status >= 500:
+        if isinstance(exc, StorageFull | ReadOnlyStorage | ShuttingDown):
+            log.warning("store error: %s", _first_line(exc))  # a condition, not a bug
+        elif status >= 500:
             log.error("store error: %s", exc, exc_info=exc)
         return error_response(status, _first_line(exc), _snake(type(exc).__name__))
 

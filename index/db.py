@@ -13,9 +13,13 @@ bumped with ``seq = seq + n``, which is atomic under row locks.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
@@ -26,16 +30,67 @@ from sqlalchemy.pool import StaticPool
 IMMEDIATE = "shapelib_begin_immediate"
 
 
-def make_engine(url: str, *, busy_timeout_s: float = 60.0) -> Engine:
-    """Create the engine for ``url``; SQLite connections get WAL, foreign keys, busy timeout."""
+@dataclass(frozen=True)
+class FileAccess:
+    """How this process may open a SQLite file (see :func:`file_access`).
+
+    Attributes
+    ----------
+    read_only : bool
+        The file, or the folder its WAL side files live in, cannot be written.
+    immutable : bool
+        Read-only and no ``-wal`` file: no writer is active (a WAL writer keeps one), so
+        SQLite reads the file as it is, without creating side files (it could not create
+        them in a read-only folder, and side files it created next to a read-only database
+        would be read-only too and break the writer that comes after a ``chmod``).
+    """
+
+    read_only: bool
+    immutable: bool
+
+    def uri(self, path: Path) -> str:
+        """The ``file:`` URI that opens ``path`` read-only (``mode=ro``, ``immutable=1``)."""
+        return f"file:{quote(str(path))}?mode=ro" + ("&immutable=1" if self.immutable else "")
+
+
+def file_access(path: Path) -> FileAccess:
+    """Can this process write the existing SQLite file ``path``?
+
+    A WAL database is written through ``<file>-wal`` and ``<file>-shm`` next to it, so it is
+    read-only when the file is, when a side file is there but read-only, and when one is
+    missing and the folder cannot be written (a read-only mount, a folder without write
+    permission).
+    ``os.access`` asks the kernel, so permissions, read-only mounts and dropped capabilities
+    all count.
+    """
+    sides = [path.with_name(path.name + s) for s in ("-wal", "-shm")]
+    present = [p for p in sides if p.exists()]
+    read_only = (not os.access(path, os.W_OK)
+                 or any(not os.access(p, os.W_OK) for p in present)
+                 or (len(present) < len(sides) and not os.access(path.parent, os.W_OK)))
+    return FileAccess(read_only=read_only, immutable=read_only and not sides[0].exists())
+
+
+def make_engine(url: str, *, busy_timeout_s: float = 60.0,
+                access: FileAccess | None = None) -> Engine:
+    """Create the engine for ``url``; SQLite connections get WAL, foreign keys, busy timeout.
+
+    ``access`` (of a SQLite file, from :func:`file_access`) with ``read_only``: every
+    connection opens the file read-only (``mode=ro``), and a write fails with SQLite's
+    "attempt to write a readonly database".
+    """
     u = make_url(url)
     if u.get_backend_name() != "sqlite":
         # pre-ping: a pooled connection the server closed (restart, idle timeout) is replaced
         return create_engine(url, pool_pre_ping=True)
     memory = not u.database or u.database == ":memory:"
+    read_only = access is not None and access.read_only and not memory
     kwargs: dict[str, Any] = {"connect_args": {"timeout": busy_timeout_s}}
     if memory:
         kwargs.update(poolclass=StaticPool, connect_args={"check_same_thread": False})
+    if read_only:
+        assert access is not None and u.database is not None
+        url = "sqlite:///" + access.uri(Path(u.database)) + "&uri=true"
     engine = create_engine(url, **kwargs)
     ms = int(busy_timeout_s * 1000)
 
@@ -45,7 +100,9 @@ def make_engine(url: str, *, busy_timeout_s: float = 60.0) -> Engine:
         cur = dbapi_conn.cursor()
         cur.execute(f"PRAGMA busy_timeout = {ms}")
         cur.execute("PRAGMA foreign_keys = ON")
-        if not memory:
+        if read_only:
+            cur.execute("PRAGMA query_only = ON")
+        elif not memory:
             cur.execute("PRAGMA journal_mode = WAL")
             # NORMAL in WAL mode: a commit survives the process being killed (the WAL is in
             # the OS cache) but not a power cut; FULL fsyncs every commit and halved the

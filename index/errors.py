@@ -57,9 +57,11 @@ class StorageFull(StoreError):
 
 
 class ReadOnlyStorage(StoreError):
-    """The database cannot be written (a read-only file or folder); reads still work."""
+    """The database cannot be written (a read-only file, folder or mount); reads still work.
 
-    status = 503
+    507 as a full disk: the server cannot store anything, however the request is repeated."""
+
+    status = 507
 
 
 class ShuttingDown(StoreError):

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from .db import FileAccess
+
 
 class Summary(NamedTuple):
     """The summary row of a fit, as a search result reports it (field names are its keys)."""
@@ -66,12 +68,15 @@ class FastReads:
     ----------
     path : path
         The SQLite database file (already created and migrated).
+    immutable : bool
+        Open it with ``immutable=1`` (a read-only file in a read-only folder, see
+        :class:`index.db.FileAccess`).
 
     Each statement sees the latest committed state (WAL readers never wait for writers).
     """
 
-    def __init__(self, path: str | Path) -> None:
-        self.uri = f"file:{Path(path)}?mode=ro"
+    def __init__(self, path: str | Path, *, immutable: bool = False) -> None:
+        self.uri = FileAccess(read_only=True, immutable=immutable).uri(Path(path))
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._lock = threading.Lock()

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from sqlalchemy import Connection, Engine, inspect, text
 
 from .db import writer
-from .errors import SchemaOutdated
+from .errors import BadRequest, SchemaOutdated
 from .models import Base
 
 if TYPE_CHECKING:
@@ -69,7 +69,8 @@ def current_revision(engine: Engine) -> str | None:
         return MigrationContext.configure(conn).get_current_revision()
 
 
-def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
+def ensure_schema(engine: Engine, *, upgrade: bool | None = None, create: bool = True,
+                  read_only: bool = False) -> str:
     """Bring the schema to head when allowed; return the revision the database is at.
 
     Parameters
@@ -77,9 +78,22 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
     upgrade : bool or None
         ``None`` (default): migrate a new database only, refuse an outdated one.
         ``True``: always migrate to head.  ``False``: never migrate; refuse anything not at head.
+    create : bool
+        ``False`` (read commands): a database without shapelib's tables is refused
+        (:class:`~index.errors.BadRequest`), never given a new schema.
+    read_only : bool
+        The database cannot be written: anything not at head is refused, with the reason.
     """
-    if _stored_revision(engine) == HEAD_REVISION:
+    stored = _stored_revision(engine)
+    if stored == HEAD_REVISION:
         return HEAD_REVISION
+    if stored is None and (not create or read_only) and _is_fresh(engine):
+        raise BadRequest(f"{_where(engine)} is not a shapelib database (it has no shapelib "
+                         "tables)")
+    if read_only:
+        raise SchemaOutdated(f"database schema is at {stored or 'no revision'}, this shapelib "
+                             f"needs {HEAD_REVISION}, and the database is read-only here; run "
+                             "`shapelib db upgrade` where it can be written")
     from alembic import command
     from alembic.runtime.migration import MigrationContext
 
@@ -100,6 +114,17 @@ def ensure_schema(engine: Engine, *, upgrade: bool | None = None) -> str:
         cfg.attributes["connection"] = conn
         command.upgrade(cfg, "head")
     return head
+
+
+def _is_fresh(engine: Engine) -> bool:
+    """No tables but (maybe) Alembic's: a new database."""
+    with engine.connect() as conn:
+        return not (set(inspect(conn).get_table_names()) - {"alembic_version"})
+
+
+def _where(engine: Engine) -> str:
+    db = engine.url.database
+    return str(db).split("?")[0].removeprefix("file:") if db else str(engine.url)
 
 
 def _stored_revision(engine: Engine) -> str | None:

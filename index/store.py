@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session
 
 from . import catalog, query
 from .codec import POINTS_CODEC, compress_points
-from .db import make_engine, write_session
+from .db import file_access, make_engine, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, Conflict, NotFound, ReadOnlyStorage, StorageFull, StoreError
 from .fastread import FastReads, Memo, RowCache
@@ -117,21 +117,38 @@ class ShapeDB:
             raise BadRequest(f"directory of database {path} does not exist")
         if path is not None and not create and not path.is_file():
             raise NotFound(f"no database at {path}")
+        if path is not None and path.is_file() and path.stat().st_size == 0:
+            # SQLite would take it for a new database; it is more often what is left of a
+            # failed copy or a full disk, and a new schema written into it would hide that
+            raise BadRequest(f"{path} is an empty file (0 bytes), not a shapelib database; "
+                             "remove it to start a new database there")
         self.core = core or self.settings.core
+        access = file_access(path) if path is not None and path.is_file() else None
+        #: The database cannot be written here (a read-only file, folder or mount): reads
+        #: work, every write raises :class:`~index.errors.ReadOnlyStorage`, and the index
+        #: files are read but never written (indexes catch up in memory).
+        self.read_only = access is not None and access.read_only
         try:
             self.engine = make_engine(self.settings.url,
-                                      busy_timeout_s=self.settings.busy_timeout_s)
+                                      busy_timeout_s=self.settings.busy_timeout_s,
+                                      access=access)
         except ArgumentError as exc:  # an unknown dialect or driver
             raise BadRequest(f"invalid database {self.settings.url!r}: {exc}") from None
         try:
-            self.revision = ensure_schema(self.engine, upgrade=upgrade)
+            self.revision = ensure_schema(self.engine, upgrade=upgrade, create=create,
+                                          read_only=self.read_only)
         except (OperationalError, DatabaseError) as exc:
             self.engine.dispose()
             raise BadRequest(f"cannot open database {self.settings.url}: "
                              f"{str(exc.orig).splitlines()[0]}") from None
-        files = IndexFiles(self.settings.index_dir) if self.settings.index_dir else None
+        except StoreError:
+            self.engine.dispose()
+            raise
+        files = (IndexFiles(self.settings.index_dir, read_only=self.read_only)
+                 if self.settings.index_dir else None)
         #: Fixed-SQL reads of the query path (SQLite files only; ``None`` elsewhere).
-        self.fast = FastReads(path) if path is not None else None
+        self.fast = (FastReads(path, immutable=access is not None and access.immutable)
+                     if path is not None else None)
         #: Summary rows of search hits, kept per space epoch (see :mod:`index.fastread`).
         self.rows = RowCache(DEFAULTS.row_cache)
         #: Aggregates of the query path (reference fit config, fits per space) by state.
@@ -153,6 +170,14 @@ class ShapeDB:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def check_writable(self) -> None:
+        """Raise :class:`~index.errors.ReadOnlyStorage` when the database is :attr:`read_only`
+        (before any work, so a refused write changes nothing)."""
+        if self.read_only:
+            raise ReadOnlyStorage(f"the database {self.settings.sqlite_path} is read-only here "
+                                  "(file, folder or mount); it was opened for reading and "
+                                  "nothing was written")
 
     def __repr__(self) -> str:
         return f"ShapeDB({self.settings.url!r})"
@@ -215,6 +240,7 @@ class ShapeDB:
         """
         from . import executors  # on use, as the other services the read commands never need
 
+        self.check_writable()
         self._check_fit_args(models=models, seed=seed, n_samples=n_samples, jobs=jobs)
         executors.check_executor(executor, scheduler)
         if executor == "local":
@@ -254,6 +280,7 @@ class ShapeDB:
         BadRequest
             The points cannot be fitted (nothing is stored).
         """
+        self.check_writable()
         name, label = check_name(name), check_label(label)
         prep = self.prepare_points(points, models=models, seed=seed, options=options,
                                    source=source, info=info, space=space)
@@ -289,6 +316,7 @@ class ShapeDB:
         BadRequest
             ``prep`` failed, or ``name`` is empty (nothing is stored).
         """
+        self.check_writable()
         name, label, meta = check_name(name), check_label(label), check_meta(meta)
         rep = self._run_prepared(iter([(prep, name)]), labels=[label], metas=[meta],
                                  save_every=1, progress=None)
@@ -459,6 +487,7 @@ class ShapeDB:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun`."""
         from . import maintenance
 
+        self.check_writable()
         return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
@@ -472,6 +501,7 @@ class ShapeDB:
         """Rebuild indexes from SQL (optionally switching type); reports recall vs exact."""
         from . import maintenance
 
+        self.check_writable()
         return maintenance.reindex(self, space=space, index_type=index_type, options=options)
 
     def set_label(self, *, label: str | None, specimen_id: int | None = None,
@@ -479,6 +509,7 @@ class ShapeDB:
         """Relabel a specimen (by id or name); see :func:`index.labels.set_label`."""
         from . import labels
 
+        self.check_writable()
         return labels.set_label(self, label=label, specimen_id=specimen_id, name=name)
 
     def find_specimen(self, key: str | int) -> int:
@@ -492,6 +523,7 @@ class ShapeDB:
         """Delete one fit (with its reruns) and its vector; the specimen and scan stay."""
         from . import maintenance
 
+        self.check_writable()
         return maintenance.delete_fit(self, fit_id=fit_id)
 
     def delete_specimen(self, *, specimen_id: int | None = None,
@@ -499,6 +531,7 @@ class ShapeDB:
         """Delete a specimen with its scans, fits and vectors."""
         from . import maintenance
 
+        self.check_writable()
         return maintenance.delete_specimen(self, specimen_id=specimen_id, name=name)
 
     def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
@@ -565,12 +598,13 @@ class ShapeDB:
         """Read an export; all lines are validated before anything is written."""
         from . import exchange
 
+        self.check_writable()
         return exchange.import_(self, path=path)
 
 
 def storage_error(exc: OperationalError) -> StoreError:
     """The store's error for a failed write: a full disk or a read-only database get their
-    own class (507 / 503); anything else is re-raised as it is."""
+    own class (507 both over HTTP); anything else is re-raised as it is."""
     msg = str(exc.orig).splitlines()[0] if exc.orig is not None else str(exc)
     low = msg.lower()
     if "disk is full" in low or "database or disk is full" in low or "no space" in low:

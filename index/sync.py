@@ -270,8 +270,16 @@ class IndexManager:
         raised: the files are a cache, the database already holds the change, and the
         previous pair of files stays intact (see :mod:`index.vectors`), so the next open
         loads it and catches up.  The space stays dirty and is written at the next save.
+        Read-only index files (:attr:`IndexFiles.read_only`) are never written: the indexes
+        stay in memory, caught up from SQL.
         """
         if self.files is None:
+            return []
+        if self.files.read_only:  # a cache that cannot be written: kept in memory only
+            msg = (f"index directory {self.files.dir} is read-only: the indexes are kept in "
+                   "memory (caught up from the database), not saved")
+            if self._dirty and msg not in self.errors:
+                self.errors.append(msg)
             return []
         with self._lock:
             written = []

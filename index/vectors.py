@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .defaults import AUTO, DEFAULTS, INDEX_CHOICES, INDEX_TYPES
-from .errors import BadRequest, IndexCorrupt
+from .errors import BadRequest, IndexCorrupt, ReadOnlyStorage
 
 
 def _faiss() -> Any:
@@ -296,6 +296,15 @@ class VectorIndex:
         return vi
 
 
+def _writable_dir(d: Path) -> bool:
+    """Can this process create files in ``d`` (or create ``d``, when its nearest existing
+    ancestor is a writable directory)?"""
+    p = d
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p.is_dir() and os.access(p, os.W_OK | os.X_OK)
+
+
 def _safe(space: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", space)
 
@@ -344,19 +353,39 @@ _SIDECAR_KEYS = ("file", "sha256", "dim", "index_type", "index_options", "state_
 class IndexFiles:
     """The index directory: one ``<space>.json`` sidecar and one index file per space."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, *, read_only: bool = False) -> None:
         self.dir = Path(directory)
+        #: The files are read, never written: the database is read-only (``read_only``), or
+        #: the directory (or, when it does not exist, its parent) cannot be written.
+        self.read_only = read_only or not _writable_dir(self.dir)
 
     @contextlib.contextmanager
     def _lock(self, exclusive: bool) -> Iterator[None]:
         if self.dir.exists() and not self.dir.is_dir():
             raise BadRequest(f"index directory {self.dir} is a file, not a directory; move it "
                              "away (the indexes are rebuilt from the database)")
+        if self.read_only:
+            if exclusive:
+                raise ReadOnlyStorage(f"index directory {self.dir} is read-only")
+            lock = self.dir / ".lock"
+            if fcntl is None or not lock.is_file():  # no writer can exist: nothing to lock
+                yield
+                return
+            with open(lock, "rb") as f:  # a shared flock needs no write access
+                fcntl.flock(f.fileno(), fcntl.LOCK_SH)
+                try:
+                    yield
+                finally:
+                    fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+            return
         self.dir.mkdir(parents=True, exist_ok=True)
         if fcntl is None:  # pragma: no cover
             yield
             return
-        with open(self.dir / ".lock", "a+b") as f:
+        lock = self.dir / ".lock"
+        # flock takes either kind of lock on a file opened for reading: a lock file left
+        # read-only (copied from a read-only place) must not stop a writable folder
+        with open(lock, "rb" if lock.exists() else "a+b") as f:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
             try:
                 yield
