@@ -14,6 +14,7 @@ import numpy as np
 
 import shapelib
 from index.records import params_dict
+from index.worker import fit_points
 from shapelib.errors import InvalidParameterError
 
 from . import geometry
@@ -186,14 +187,17 @@ def load_upload(data: bytes, filename: str | None, *, n_samples: int, seed: int,
                                       max_bytes=max_bytes)
 
 
-def run_fit(points: np.ndarray, req: dict[str, Any], report: Report | None = None) -> Any:
-    """:func:`shapelib.fit` with the request's model and options.
+def run_fit(points: np.ndarray, req: dict[str, Any], report: Report | None = None,
+            library: Library | None = None) -> Any:
+    """:func:`shapelib.fit` with the request's model and options; with ``library``, in a
+    time-limited child as uploads are (:meth:`api.storage.Library.isolated`).
 
     When the extended fit accepts a ``progress`` callable it is given one that reports each
     level (EOF, control points, evaluations) as it completes.
     """
     model = req.get("model") or "superquadric"
-    kwargs = dict(req.get("options") or {})
+    kwargs = {**(req.get("options") or {}), "model": model, "seed": int(req.get("seed", 0))}
+    on_level = None
     if model == "extended" and report is not None:
         fe = _extended_fit()
         if fe is not None and "progress" in inspect.signature(fe).parameters:
@@ -205,10 +209,11 @@ def run_fit(points: np.ndarray, req: dict[str, Any], report: Report | None = Non
                 report({"stage": "fitting", "control_points": rec.get("control_points"),
                         "levels": levels})
 
-            kwargs["progress"] = on_level
     if report is not None:
         report({"stage": "fitting", "model": model, "n_points": int(len(points))})
-    return shapelib.fit(points, model=model, seed=int(req.get("seed", 0)), **kwargs)
+    if library is None:
+        return fit_points("shapelib", points, kwargs, on_level)
+    return library.isolated(fit_points, library.core, points, kwargs, report=on_level)
 
 
 def history_levels(res: Any) -> list[dict[str, Any]]:
@@ -223,9 +228,10 @@ def history_levels(res: Any) -> list[dict[str, Any]]:
 
 
 def preview(points: np.ndarray, req: dict[str, Any], report: Report,
-            preview_points: int = 2000) -> dict[str, Any]:
-    """Job handler ``fit``: fit without storing; the result has what the UI draws."""
-    res = run_fit(points, req, report)
+            preview_points: int = 2000, library: Library | None = None) -> dict[str, Any]:
+    """Job handler ``fit``: fit without storing (in ``library``'s time-limited children
+    when given); the result has what the UI draws."""
+    res = run_fit(points, req, report, library)
     report({"stage": "drawing", "levels": history_levels(res)})
     d = res.to_dict()
     params = params_dict(res, d)

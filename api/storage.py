@@ -21,9 +21,9 @@ both and writes take the exclusive lock.
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -36,6 +36,8 @@ from index.vectors import id_selector
 from index.worker import prepare
 
 from .settings import ApiSettings
+
+T = TypeVar("T")
 
 #: Largest ``k`` answered on the event loop (more hits cost more describe and JSON work).
 INLINE_MAX_K = 100
@@ -120,6 +122,8 @@ class Library:
         self.writer = self.reader if self.shared_instance else ShapeDB(settings=store)
         self.index_dir = store.index_dir
         self.url = store.url
+        #: Every write is refused (507): the database is read-only here.
+        self.read_only = self.writer.read_only
         self._rw = RWLock()
         self._write = threading.Lock()
         self._subsets: dict[tuple[Any, ...], tuple[np.ndarray, Any]] = {}
@@ -164,13 +168,24 @@ class Library:
         before the fit and again under the lock: ``ingest_points`` reports every failure
         as ``BadRequest``.  A fit over the time limit raises :class:`index.errors.FitTimeLimit`.
         """
-        name, label = check_name(name), check_label(label)  # before the fit
+        self.writer.check_writable()  # before the fit, as the checks below
+        name, label = check_name(name), check_label(label)
         self._check_label(name, label)
         task = self.writer.points_task(points, **kwargs)
         prep = self.fits.prepare(task) if self.fits is not None else prepare(task)
         with self.writing() as db:
             self._check_label(name, label, db=db)
             return db.store_prepared(prep, name=name, label=label, meta=meta)
+
+    def isolated(self, fn: Callable[..., T], *args: Any,
+                 report: Callable[[Any], None] | None = None) -> T:
+        """``fn(*args)`` (a fit) in a time-limited child as uploads are fitted
+        (:class:`~index.isolated.IsolatedFits`; in this thread when ``fit_processes`` is 0):
+        previews and query fits get the same limit and the same errors
+        (:class:`~index.errors.FitTimeLimit` past it)."""
+        if self.fits is None:
+            return fn(*args, report=report) if report is not None else fn(*args)
+        return self.fits.run(fn, *args, core=self.core, report=report)
 
     def _check_label(self, name: str | None, label: str | None, *,
                      db: ShapeDB | None = None) -> None:
@@ -189,8 +204,20 @@ class Library:
             return db.set_label(specimen_id=specimen_id, label=label)
 
     def rerun(self, fit_id: int) -> list[dict[str, Any]]:
-        with self.writing() as db:
-            return db.rerun(fit_id=fit_id)
+        """:meth:`index.ShapeDB.rerun` of one fit with the fit outside the write lock, in a
+        time-limited child as an upload's (:class:`~index.errors.FitTimeLimit` past it):
+        read the stored recipe, fit, then one short write transaction."""
+        from index import maintenance
+
+        self.writer.check_writable()
+        rows = []
+        for task in maintenance.rerun_tasks(self.reader, fit_id=fit_id):
+            rec = (self.fits.run(maintenance.rerun_fit, task, core=task.core)
+                   if self.fits is not None else maintenance.rerun_fit(task))
+            with self.writing() as db:
+                rows.append(maintenance.store_rerun(db, task, rec))
+                db.index.save()
+        return rows
 
     # -- reads ------------------------------------------------------------------------------
     def get_fit(self, fit_id: int) -> dict[str, Any]:

@@ -14,12 +14,16 @@ from __future__ import annotations
 
 import os
 import threading
+import time
+from collections.abc import Callable
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import FitTimeLimit, ShuttingDown, StoreError
 from .executors import worker_context
 from .worker import FileTask, Prepared, init_pool_worker, prepare
+
+T = TypeVar("T")
 
 #: Seconds a killed child gets to exit before it is reaped regardless.
 _REAP_S = 5.0
@@ -28,12 +32,23 @@ _REAP_S = 5.0
 FIT_NICE = 10
 
 
-def _child(conn: Connection, task: FileTask) -> None:
-    """Entry point of a child: fit, send the result, exit."""
+def _child(conn: Connection, fn: Callable[..., Any], args: tuple[Any, ...],
+           reports: bool) -> None:
+    """Entry point of a child: ``fn(*args)`` (with ``report=`` a sender of ``(None, payload)``
+    progress messages when ``reports``), send ``(True, result)`` or ``(False, error)``,
+    exit."""
     os.nice(FIT_NICE)
     init_pool_worker()
     try:
-        conn.send(prepare(task))
+        kw: dict[str, Any] = {"report": lambda d: conn.send((None, d))} if reports else {}
+        try:
+            out: tuple[bool | None, Any] = (True, fn(*args, **kw))
+        except Exception as exc:  # sent back and raised in the parent
+            out = (False, exc)
+        try:
+            conn.send(out)
+        except Exception as exc:  # an unpicklable error
+            conn.send((False, StoreError(f"{type(exc).__name__}: {exc}")))
     finally:
         conn.close()
 
@@ -65,6 +80,21 @@ class IsolatedFits:
 
         Raises
         ------
+        FitTimeLimit, ShuttingDown, StoreError
+            As :meth:`run`.
+        """
+        out: Prepared = self.run(prepare, task, core=task.core)
+        return out
+
+    def run(self, fn: Callable[..., T], *args: Any, core: str,
+            report: Callable[[Any], None] | None = None) -> T:
+        """``fn(*args)`` in a child (``fn`` and ``args`` picklable; ``core`` is the module
+        the forkserver preloads); an exception of ``fn`` is raised here.  With ``report``,
+        ``fn`` is called with ``report=`` too, and what it reports (picklable) reaches
+        ``report`` here, in this thread, as it comes.
+
+        Raises
+        ------
         FitTimeLimit
             The fit ran longer than ``timeout_s`` (the child is killed).
         ShuttingDown
@@ -75,10 +105,10 @@ class IsolatedFits:
         with self._slots:
             if self._closed:
                 raise ShuttingDown("the server is shutting down; no new fits")
-            ctx: Any = worker_context(task.core)  # Process and Pipe of its start method
+            ctx: Any = worker_context(core)  # Process and Pipe of its start method
             recv, send = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child, args=(send, task), name="shapelib-fit",
-                               daemon=True)
+            proc = ctx.Process(target=_child, args=(send, fn, args, report is not None),
+                               name="shapelib-fit", daemon=True)
             with self._lock:
                 self._live.add(proc)
             try:
@@ -86,19 +116,29 @@ class IsolatedFits:
                 send.close()
                 if self._closed:  # close() ran while the child was starting
                     raise ShuttingDown("the server is shutting down; no new fits")
-                if not recv.poll(self.timeout_s):  # True on an answer or on the child's exit
-                    raise FitTimeLimit(
-                        f"the fit ran past the time limit of {self.timeout_s:g} s and was "
-                        "stopped; nothing was stored (ask for fewer evaluations, generations "
-                        "or control points)")
-                try:
-                    return recv.recv()
-                except (EOFError, OSError):
-                    if self._closed:
-                        raise ShuttingDown("the server is shutting down; the fit was stopped "
-                                           "and nothing was stored") from None
-                    raise StoreError(f"the fit process exited without an answer (exit code "
-                                     f"{proc.exitcode}; killed or out of memory)") from None
+                deadline = time.monotonic() + self.timeout_s
+                ok: bool | None = None
+                while ok is None:  # progress messages until the answer
+                    # True on a message or on the child's exit
+                    if not recv.poll(max(0.0, deadline - time.monotonic())):
+                        raise FitTimeLimit(
+                            f"the fit ran past the time limit of {self.timeout_s:g} s and was "
+                            "stopped; nothing was stored (ask for fewer evaluations, "
+                            "generations or control points)")
+                    try:
+                        ok, value = recv.recv()
+                    except (EOFError, OSError):
+                        if self._closed:
+                            raise ShuttingDown("the server is shutting down; the fit was "
+                                               "stopped and nothing was stored") from None
+                        raise StoreError(f"the fit process exited without an answer (exit "
+                                         f"code {proc.exitcode}; killed or out of memory)"
+                                         ) from None
+                    if ok is None and report is not None:
+                        report(value)
+                if not ok:
+                    raise value
+                return value  # type: ignore[no-any-return]
             finally:
                 recv.close()
                 if proc.is_alive():

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -15,7 +17,7 @@ from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
 from .migrate import current_revision, head_revision, schema_diff
 from .models import Experiment, IndexState, Scan, Specimen
-from .records import load_core, replay_kwargs, run_fit
+from .records import FitRecord, load_core, replay_kwargs, run_fit
 from .sync import bump_state
 from .vectors import VectorIndex
 
@@ -55,25 +57,23 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, bool]:
     return float(d.max()), ok
 
 
-def rerun(
-    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
-) -> list[dict[str, Any]]:
-    """Re-execute stored experiments from the stored points and resolved recipe.
+@dataclass(frozen=True)
+class RerunTask:
+    """What one rerun needs, read from the store (stage 1 of :func:`rerun`; picklable, so
+    the fit may run in another process)."""
 
-    The rerun calls ``core.fit(points, **config)`` with the stored ``config`` (the resolved
-    recipe, see :func:`index.records.replay_kwargs`), so every choice the original fit's
-    pipeline made is replayed.  Each rerun is stored as a new experiment with ``rerun_of``
-    set and its report in ``metrics["rerun"]``.
+    fit_id: int
+    scan_id: int
+    space: str
+    points: np.ndarray
+    kwargs: dict[str, Any]
+    old: dict[str, Any]
+    core: str
 
-    Returns
-    -------
-    list of dict
-        Per rerun: ``fit_id``, ``new_fit_id``, ``match`` (every parameter and signature
-        entry within ``DEFAULTS.rerun_atol + DEFAULTS.rerun_rtol * |value|``), ``identical``
-        (bit for bit), ``max_param_diff``, ``max_signature_diff``, ``eof_diff`` and
-        ``differences``: what differs, in words (values, provenance such as versions or
-        kernels), empty for an identical rerun.
-    """
+
+def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
+                all_fits: bool = False) -> Iterator[RerunTask]:
+    """The reruns :func:`rerun` executes, each read in its own short read transaction."""
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
     with read_session(db.engine) as s:
@@ -84,8 +84,6 @@ def rerun(
         else:
             ids = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
                                  .order_by(Experiment.id)))
-    core = load_core(db.core)
-    out = []
     for i in ids:
         with read_session(db.engine) as s:
             e = s.get(Experiment, i)
@@ -94,22 +92,65 @@ def rerun(
             scan = s.get(Scan, e.scan_id)
             assert scan is not None
             pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
-            kwargs = replay_kwargs(e.config, e.fit_kwargs)
-            old = {"params": e.params, "signature": signature_array(e.signature),
-                   "eof": e.eof, "versions": dict(e.versions or {})}
-            scan_id, old_space = scan.id, e.signature_space
-        rec = run_fit(core, pts, kwargs=kwargs, key=None, space=old_space)
-        report = compare_rerun(old, rec)
-        rec.metrics["rerun"] = {"of": i, **report}
-        with write_session(db.engine) as s:
-            new = rec.to_experiment(scan_id=scan_id, rerun_of=i)
-            s.add(new)
-            bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
-                       version=rec.signature_version)
-            s.flush()
-            new_id = new.id
-        db.index.touch([rec.signature_space])
-        out.append({"fit_id": i, "new_fit_id": new_id, **report})
+            yield RerunTask(
+                fit_id=i, scan_id=scan.id, space=e.signature_space, points=pts,
+                kwargs=replay_kwargs(e.config, e.fit_kwargs),
+                old={"params": e.params, "signature": signature_array(e.signature),
+                     "eof": e.eof, "versions": dict(e.versions or {})}, core=db.core)
+
+
+def rerun_fit(task: RerunTask) -> FitRecord:
+    """Stage 2: the fit itself (no database; may run in a child process)."""
+    return run_fit(load_core(task.core), task.points, kwargs=task.kwargs, key=None,
+                   space=task.space)
+
+
+def store_rerun(db: ShapeDB, task: RerunTask, rec: FitRecord) -> dict[str, Any]:
+    """Stage 3: compare ``rec`` with the original and store it in one short write
+    transaction (the caller saves the index files); returns the rerun's report row."""
+    report = compare_rerun(task.old, rec)
+    rec.metrics["rerun"] = {"of": task.fit_id, **report}
+    with write_session(db.engine) as s:
+        if s.get(Experiment, task.fit_id) is None:  # deleted while it was refitted
+            raise NotFound(f"no fit with id {task.fit_id} (deleted during its rerun)")
+        new = rec.to_experiment(scan_id=task.scan_id, rerun_of=task.fit_id)
+        s.add(new)
+        bump_state(s, space=rec.signature_space, dim=rec.signature_dim,
+                   version=rec.signature_version)
+        s.flush()
+        new_id = new.id
+    db.index.touch([rec.signature_space])
+    return {"fit_id": task.fit_id, "new_fit_id": new_id, **report}
+
+
+def rerun(
+    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
+) -> list[dict[str, Any]]:
+    """Re-execute stored experiments from the stored points and resolved recipe.
+
+    The rerun calls ``core.fit(points, **config)`` with the stored ``config`` (the resolved
+    recipe, see :func:`index.records.replay_kwargs`), so every choice the original fit's
+    pipeline made is replayed.  Each rerun is stored as a new experiment with ``rerun_of``
+    set and its report in ``metrics["rerun"]``.  Each fit runs outside any transaction
+    (:func:`rerun_tasks` reads, :func:`rerun_fit` fits, :func:`store_rerun` writes), so a
+    long rerun holds no database lock.
+
+    Returns
+    -------
+    list of dict
+        Per rerun: ``fit_id``, ``new_fit_id``, ``match`` (every parameter and signature
+        entry within ``DEFAULTS.rerun_atol + DEFAULTS.rerun_rtol * |value|``), ``identical``
+        (bit for bit), ``max_param_diff``, ``max_signature_diff``, ``eof_diff`` and
+        ``differences``: what differs, in words (values, provenance such as versions or
+        kernels), empty for an identical rerun.
+    """
+    out = []
+    for t in rerun_tasks(db, fit_id=fit_id, all_fits=all_fits):
+        try:
+            out.append(store_rerun(db, t, rerun_fit(t)))
+        except NotFound:
+            if not all_fits:
+                raise  # --all: a fit deleted meanwhile is skipped, as before it is read
     db.index.save()
     return out
 
@@ -333,7 +374,13 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
                 problems.append(f"index {sp}: vectors differ from stored signatures")
     db.index.mark_all_dirty()
     db.index.save()
-    if db.index.files is not None:
+    if db.index.files is not None and db.index.files.read_only:
+        for sp in sorted(states):  # unreadable files are problems; stale ones cannot be saved
+            try:
+                db.index.files.load(sp)
+            except IndexCorrupt as exc:
+                problems.append(f"index file {sp}: {exc}")
+    elif db.index.files is not None:
         for sp, st in sorted(states.items()):
             try:
                 disk = db.index.files.load(sp)
@@ -344,7 +391,9 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
                 problems.append(f"index file {sp}: not in step with SQL after saving")
         for orphan in sorted(set(db.index.files.spaces_on_disk()) - set(states)):
             problems.append(f"index file {orphan}: no such space in SQL (run reindex)")
-    return {"ok": not problems, "problems": problems, "repaired": repaired, "counts": counts}
+    return {"ok": not problems, "problems": problems, "repaired": repaired, "counts": counts,
+            "read_only": bool(db.read_only or (db.index.files is not None
+                                               and db.index.files.read_only))}
 
 
 def counts_of(db: ShapeDB, space: str) -> int:

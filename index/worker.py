@@ -23,7 +23,7 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from .codec import canonical_points, compress_points, points_sha256
 from .db import make_engine, snapshot_reader
 from .models import Experiment, Scan
-from .records import FitRecord, dedup_key, default_model, load_core, run_fit
+from .records import FitRecord, dedup_key, default_model, load_core, run_fit, signature_in
 from .settings import sqlite_file
 
 
@@ -159,3 +159,23 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
     except Exception as exc:  # a bad file must not stop the batch
         out.error = f"{type(exc).__name__}: {exc}"
     return out
+
+
+def fit_points(core: str, points: np.ndarray, kwargs: dict[str, Any],
+               report: Any = None) -> Any:
+    """``core.fit(points, **kwargs)``, the result as it is (a fit preview); ``report`` is
+    passed as the fit's ``progress`` callable when given.  Picklable by reference, for
+    :meth:`index.isolated.IsolatedFits.run`."""
+    extra = {"progress": report} if report is not None else {}
+    return load_core(core).fit(points, **kwargs, **extra)
+
+
+def query_signature(core: str, points: np.ndarray, kwargs: dict[str, Any],
+                    space: str) -> tuple[np.ndarray, Any]:
+    """Fit a query's points as the stored fits of ``space`` were; ``(signature (dim,)
+    float32 in space, the fit result)``.  Raises the core's error (or ``ValueError``) when
+    the fit cannot be described in ``space``."""
+    c = load_core(core)
+    res = c.fit(points, **kwargs)
+    sig, _ = signature_in(c, res, space)
+    return sig, res

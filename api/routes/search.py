@@ -9,7 +9,8 @@ from starlette.concurrency import run_in_threadpool
 
 import shapelib
 from index.errors import BadRequest
-from index.records import params_dict, signature_in
+from index.records import params_dict
+from index.worker import query_signature
 
 from .. import fitting
 from ..deps import (
@@ -81,9 +82,8 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             data, filename, max_bytes=limit,
             n_samples=int(samp.get("n_samples", svc.settings.mesh_samples)),
             seed=int(samp.get("seed", 0)))
-    res = shapelib.fit(pts, **ref["fit_kwargs"])
-    try:  # in the stored fits' space, which need not be the core's default
-        qsig, _ = signature_in(shapelib, res, chosen)
+    try:  # in a time-limited child; in the stored fits' space (maybe not the core's default)
+        qsig, res = lib.isolated(query_signature, lib.core, pts, ref["fit_kwargs"], chosen)
     except (shapelib.ShapelibError, ValueError) as exc:
         raise BadRequest(f"the query fit: {str(exc).splitlines()[0]}") from None
     results = lib.search(qsig, space=chosen, k=k, label=label, all_fits=all_fits)

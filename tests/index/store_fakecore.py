@@ -102,6 +102,10 @@ def fit(points: Any, model: str = "superquadric", seed: int = 0, **options: Any)
         raise ShapelibError("points contain NaN or inf")
     if options.get("delay"):
         time.sleep(float(options["delay"]))
+    progress = options.pop("progress", None)
+    for level in range(int(options.get("levels", 0))):  # what a progressive fit reports
+        if progress is not None:
+            progress({"control_points": level + 1, "eof": 1.0 / (level + 1), "nfev": 10})
     config_extra = {"pid": os.getpid()} if options.get("report_pid") else {}
     c = a.mean(axis=0)
     x = a - c
