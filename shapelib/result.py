@@ -99,9 +99,24 @@ class FitResult:
 
             raise InvalidParameterError("this result keeps no points and no stored "
                                         "residual_profile; pass the points to signature()")
+        return self.profile_of_points(self.params)
+
+    def profile_of_points(self, params: Any) -> np.ndarray:
+        """:func:`shapelib.signature.residual_profile` of ``params`` about :attr:`points`,
+        computed once per kernel choice for the fit's own ``params`` (``to_dict`` and the
+        signature both need it, and its distance moments cost most of a plain fit's
+        description); a fresh copy each call."""
+        from . import _kernels
         from .signature import residual_profile
 
-        return residual_profile(self.params, self.points)
+        if params is not self.params:
+            return residual_profile(params, self.points)
+        # a frozen result: the memo lives in the instance dict, as cached_property's do
+        memo: dict[str, np.ndarray] = self.__dict__.setdefault("_profile_memo", {})
+        key = _kernels.state()
+        if key not in memo:
+            memo[key] = residual_profile(params, self.points)
+        return memo[key].copy()
 
     # -------------------------------------------------------------- geometry
     @property

@@ -102,7 +102,9 @@ def _fine_raw(params: SuperquadricParams, res: Any | None, points: Any | None,
     if res is not None:
         stored = res.metrics.get("residual_profile") if isinstance(res.metrics, dict) else None
         if stored is None and getattr(res, "points", None) is not None:
-            return residual_profile(params, res.points)  # a plain fit keeps its points
+            # a plain fit keeps its points (and computes their profile once)
+            memo = getattr(res, "profile_of_points", None)
+            return memo(params) if memo is not None else residual_profile(params, res.points)
         if stored is not None:
             prof = np.asarray(stored, float)
             dim = params.dim
