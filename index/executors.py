@@ -66,7 +66,8 @@ SCHEDULER_KWARGS: dict[str, Any] = {"dashboard": False, "dashboard_address": "12
 WORKER_PRELOAD = ("index.worker",)
 #: Modules a core imports on first use, preloaded too when it is the core.
 CORE_PRELOAD = {"shapelib": ("shapelib.fit", "shapelib.io", "shapelib.signature",
-                             "shapelib.canonical", "trimesh", "index.forkserver_warmup")}
+                             "shapelib.canonical", "shapelib.orthogonal", "trimesh",
+                             "index.forkserver_warmup")}
 #: Prepared inputs this process may hold while it waits for an earlier one from a worker.
 LOCAL_AHEAD = 16
 

@@ -109,9 +109,10 @@ SLOW_GA = json.dumps({"optimizer": "ga", "population": 2000, "generations": 100}
 
 
 def test_fit_over_the_time_limit_is_stopped(h: Any, make_client: Any) -> None:
-    client = make_client(fit_timeout_s=2.0)
+    client = make_client()
     pts = h.cloud(5, n=600)
-    h.upload(client, "warm", h.cloud(6, n=300))  # starts the forkserver
+    h.upload(client, "warm", h.cloud(6, n=300))  # starts the forkserver and a fit worker
+    client.app.state.services.library.fits.timeout_s = 2.0  # (the warm-up is not timed)
     t0 = time.perf_counter()
     r = client.post("/specimens", files={"file": ("slow.xyz", h.xyz_bytes(pts))},
                     data={"options": SLOW_GA})
