@@ -21,6 +21,7 @@ both and writes take the exclusive lock.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
@@ -44,6 +45,8 @@ INLINE_MAX_K = 100
 #: Largest flat (exact) index searched on the event loop: ~0.1 ms per 10,000 vectors of one
 #: thread; HNSW and IVF indexes answer in well under 1 ms at any size the store builds.
 INLINE_MAX_FLAT = 50_000
+#: Longest interval, in seconds, between two saves of the writer's index files.
+INDEX_SAVE_S = 30.0
 #: (space, label, state) id sets kept for label-filtered searches.
 SUBSET_CACHE = 16
 
@@ -131,6 +134,7 @@ class Library:
         self._subset_fill = threading.Lock()
         self.fits = (IsolatedFits(slots=settings.fit_processes, timeout_s=settings.fit_timeout_s)
                      if settings.fit_processes > 0 else None)
+        self._saved_at = time.monotonic()
 
     def close(self) -> None:
         """Stop running fits, save the indexes and release both connections."""
@@ -175,7 +179,19 @@ class Library:
         prep = self.fits.prepare(task) if self.fits is not None else prepare(task)
         with self.writing() as db:
             self._check_label(name, label, db=db)
-            return db.store_prepared(prep, name=name, label=label, meta=meta)
+            item = db.store_prepared(prep, name=name, label=label, meta=meta, save=False)
+            self._save_now_and_then(db)
+            return item
+
+    def _save_now_and_then(self, db: ShapeDB) -> None:
+        """Write the writer's index files at most every :data:`INDEX_SAVE_S` seconds (and
+        at :meth:`close`), not after every write: a save syncs the index, writes it whole
+        and fsyncs twice (~45 ms under the write lock per upload on a busy disk), and the
+        files are only a cache that catches up from SQL when opened."""
+        now = time.monotonic()
+        if now - self._saved_at >= INDEX_SAVE_S:
+            db.index.save()
+            self._saved_at = now
 
     def isolated(self, fn: Callable[..., T], *args: Any,
                  report: Callable[[Any], None] | None = None) -> T:
@@ -216,7 +232,7 @@ class Library:
                    if self.fits is not None else maintenance.rerun_fit(task))
             with self.writing() as db:
                 rows.append(maintenance.store_rerun(db, task, rec))
-                db.index.save()
+                self._save_now_and_then(db)
         return rows
 
     # -- reads ------------------------------------------------------------------------------

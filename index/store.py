@@ -307,9 +307,12 @@ class ShapeDB:
         return prepare(self.points_task(points, **kwargs), self.engine)
 
     def store_prepared(self, prep: Prepared, *, name: str, label: str | None = None,
-                       meta: dict[str, Any] | None = None) -> dict[str, Any]:
+                       meta: dict[str, Any] | None = None, save: bool = True
+                       ) -> dict[str, Any]:
         """Store a prepared fit in one short write transaction (stage 2 of
-        :meth:`ingest_points`) and save the index files; returns the ingest item.
+        :meth:`ingest_points`) and save the index files (unless ``save`` is false: the
+        caller saves later, e.g. :meth:`close`; the files are a cache that catches up from
+        SQL when opened); returns the ingest item.
 
         Raises
         ------
@@ -319,7 +322,7 @@ class ShapeDB:
         self.check_writable()
         name, label, meta = check_name(name), check_label(label), check_meta(meta)
         rep = self._run_prepared(iter([(prep, name)]), labels=[label], metas=[meta],
-                                 save_every=1, progress=None)
+                                 save_every=1 if save else 0, progress=None)
         item = rep["items"][0]
         if item["status"] == "failed":
             raise BadRequest(item["error"])
@@ -374,12 +377,13 @@ class ShapeDB:
             items.append(item)
             if item["status"] == "stored":
                 since_save += 1
-                if since_save >= save_every:
+                if save_every and since_save >= save_every:
                     self.index.save()
                     since_save = 0
             if progress is not None:
                 progress(item)
-        self.index.save()
+        if save_every:  # 0: the caller saves
+            self.index.save()
         counts = {s: sum(i["status"] == s for i in items) for s in ("stored", "exists", "failed")}
         return {"items": items, **counts,
                 "fit_ids": [f for i in items for f in i["fit_ids"]],

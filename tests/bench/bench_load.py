@@ -1,20 +1,29 @@
-"""Load test of the HTTP API (issue 7): mixed reads and writes from many concurrent clients.
+"""Load test of the HTTP API (issues 7 and 17): mixed reads and writes from many clients.
 
 Run from the repository root::
 
-    python tests/bench/bench_load.py [--seconds 60] [--clients 32] [--max-requests 200000]
+    python tests/bench/bench_load.py [--seconds 60] [--clients 32] [--mix issue7|issue17]
+                                     [--workers N]
 
-A uvicorn server (one process, started here in a subprocess) on a free loopback port serves a
-temporary database seeded with ~200 synthetic specimens (really fitted, through the API).  Then
-``--clients`` asyncio clients (httpx, 127.0.0.1 only) loop for ``--seconds`` (and at most
-``--max-requests`` requests in all) over a mix of
+A server on a free loopback port (``shapelib serve --workers N`` in a subprocess) serves a
+temporary database seeded with ``--specimens`` specimens (really fitted, through the API).
+Then ``--clients`` asyncio clients (httpx, 127.0.0.1 only) loop for ``--seconds`` (and at
+most ``--max-requests`` requests in all) over a mix:
 
-* ``GET /search?fit_id=...`` (70 %),
-* ``POST /search`` with a small 500-point XYZ file (15 %),
-* ``POST /specimens`` with a fresh small synthetic cloud (15 %).
+``issue7`` (default; synthetic clouds, one server process)
+    ``GET /search?fit_id=...`` 70 %, ``POST /search`` with a 500-point XYZ file 15 %,
+    ``POST /specimens`` with a fresh 300-point synthetic cloud 15 %.
+``issue17`` (real scans; use ``--workers 2``)
+    ``GET /search?fit_id=...`` 65 %, ``POST /specimens`` of distinct real scans 25 %,
+    ``POST /search`` with a real scan 5 %, ``GET /specimens`` 5 %.  The scans are Princeton
+    Shape Benchmark training models (2,048 surface points each, ``../shared/data``), as XYZ
+    files: the seeded specimens, the query and every upload are different models.
 
 Afterwards every upload answered 201 is fetched back (``GET /specimens/{id}`` and its fit) to
-check nothing was lost.  Prints a table and writes ``tests/bench/results/load.json``.
+check nothing was lost.  The CPU seconds of the whole server process tree (workers, fit
+workers) over the load phase are divided by the requests answered, and the load average is
+recorded before and after.  Prints a table and writes ``tests/bench/results/load.json``
+(``load_issue17.json`` for that mix).
 """
 
 from __future__ import annotations
@@ -22,6 +31,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import io
+import os
 import subprocess
 import sys
 import tempfile
@@ -36,12 +46,61 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import httpx  # noqa: E402
-from _common import free_port, start_server, table, wait_up, write_json  # noqa: E402
+from _common import free_port, start_serve, table, wait_up, write_json  # noqa: E402
 
 import shapelib  # noqa: E402
 
 HOST = "127.0.0.1"  # loopback only
-MIX = (("GET /search", 0.70), ("POST /search", 0.15), ("POST /specimens", 0.15))
+MIXES = {
+    "issue7": (("GET /search", 0.70), ("POST /search", 0.15), ("POST /specimens", 0.15)),
+    "issue17": (("GET /search", 0.65), ("POST /specimens", 0.25), ("POST /search", 0.05),
+                ("GET /specimens", 0.05)),
+}
+PSB = REPO.parent / "shared" / "data" / "psb-train.npz"
+if not PSB.is_file():
+    PSB = Path("/work/shared/data/psb-train.npz")
+
+
+class Shapes:
+    """The files a mix uploads: synthetic clouds (``issue7``) or distinct real scans."""
+
+    def __init__(self, real: bool) -> None:
+        self.real = real
+        self.psb = np.load(PSB)["points"].astype(np.float64) if real else None
+        self.next = 0
+
+    def seed(self, i: int) -> bytes:
+        return xyz(self.psb[i]) if self.psb is not None else synthetic(10_000 + i, 400)
+
+    def query(self) -> bytes:
+        return xyz(self.psb[-1]) if self.psb is not None else synthetic(7, 500)
+
+    def upload(self, seq: int, first: int) -> bytes:
+        if self.psb is None:
+            return synthetic(1_000_000 + seq, 300)
+        k = first + seq
+        if k >= len(self.psb) - 1:
+            raise SystemExit(f"more uploads than real scans ({len(self.psb) - 1 - first})")
+        return xyz(self.psb[k])
+
+
+def tree_cpu_s(pid: int) -> float:
+    """CPU seconds of ``pid`` and every descendant (and of their reaped children)."""
+    import psutil
+
+    total = 0.0
+    try:
+        root = psutil.Process(pid)
+        procs = [root, *root.children(recursive=True)]
+    except psutil.Error:
+        return float("nan")
+    for p in procs:
+        try:
+            t = p.cpu_times()
+        except psutil.Error:
+            continue
+        total += t.user + t.system + t.children_user + t.children_system
+    return total
 
 
 def xyz(points: np.ndarray) -> bytes:
@@ -59,8 +118,8 @@ def synthetic(seed: int, n: int) -> bytes:
     return xyz(pts)
 
 
-async def seed_library(base: str, n: int, clients: int = 8) -> list[int]:
-    """Upload ``n`` synthetic specimens; return their fit ids."""
+async def seed_library(base: str, n: int, shapes: Shapes, clients: int = 8) -> list[int]:
+    """Upload ``n`` specimens; return their fit ids."""
     fit_ids: list[int] = []
     queue = list(range(n))
     async with httpx.AsyncClient(base_url=base, timeout=120) as c:
@@ -68,7 +127,7 @@ async def seed_library(base: str, n: int, clients: int = 8) -> list[int]:
             while queue:
                 i = queue.pop()
                 r = await c.post("/specimens", files={"file": (f"seed{i}.xyz",
-                                                               synthetic(10_000 + i, 400))},
+                                                               shapes.seed(i))},
                                  data={"label": "even" if i % 2 == 0 else "odd"})
                 if r.status_code not in (200, 201):
                     raise SystemExit(f"seeding failed: {r.status_code} {r.text[:200]}")
@@ -89,8 +148,11 @@ def summarise(route: str, lat: list[float], errors: int, codes: dict[int, int],
 
 
 async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: float,
-                   max_requests: int) -> dict[str, Any]:
-    query = synthetic(7, 500)
+                   max_requests: int, mix: tuple[tuple[str, float], ...], shapes: Shapes,
+                   server_pid: int) -> dict[str, Any]:
+    MIX = mix  # noqa: N806
+    query = shapes.query()
+    first_upload = len(fit_ids)
     lat: dict[str, list[float]] = {r: [] for r, _ in MIX}
     errors: dict[str, int] = {r: 0 for r, _ in MIX}
     codes: dict[str, dict[int, int]] = {r: {} for r, _ in MIX}
@@ -110,10 +172,12 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
             if route == "POST /search":
                 return await c.post("/search", files={"file": ("q.xyz", query)},
                                     data={"k": "10"})
+            if route == "GET /specimens":
+                return await c.get("/specimens", params={"limit": 50})
             upload_seq += 1
             seq = upload_seq
             r = await c.post("/specimens",
-                             files={"file": (f"load{seq}.xyz", synthetic(1_000_000 + seq, 300))},
+                             files={"file": (f"load{seq}.xyz", shapes.upload(seq, first_upload))},
                              data={"name": f"load-{seq}", "label": "load"})
             if r.status_code == 201:
                 body = r.json()
@@ -141,9 +205,11 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
                 else:
                     errors[route] += 1
 
+        load0, cpu0 = os.getloadavg(), tree_cpu_s(server_pid)
         t0 = time.perf_counter()
         await asyncio.gather(*(worker(w) for w in range(clients)))
         wall = time.perf_counter() - t0
+        cpu1, load1 = tree_cpu_s(server_pid), os.getloadavg()
 
         # nothing lost: every 201 upload is retrievable, with its name and its fit
         lost: list[dict[str, Any]] = []
@@ -168,6 +234,9 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
     rows = [summarise(r, lat[r], errors[r], codes[r], wall) for r in routes]
     total = sum(row["requests"] for row in rows)
     return {"wall_s": wall, "rows": rows, "total_requests": total,
+            "server_cpu_s": cpu1 - cpu0,
+            "server_cpu_ms_per_request": (cpu1 - cpu0) / max(1, total) * 1e3,
+            "loadavg_before": load0, "loadavg_after": load1,
             "total_ok": sum(row["ok"] for row in rows),
             "total_errors": sum(row["errors"] for row in rows), "rps": total / wall,
             "uploads_201": len(created), "uploads_listed": listed, "lost": lost}
@@ -180,20 +249,26 @@ def main() -> None:
     ap.add_argument("--max-requests", type=int, default=200_000,
                     help="stop after this many requests in all")
     ap.add_argument("--specimens", type=int, default=200, help="seeded before the load")
+    ap.add_argument("--mix", choices=sorted(MIXES), default="issue7")
+    ap.add_argument("--workers", type=int, default=1, help="server processes (serve --workers)")
     args = ap.parse_args()
+    mix = MIXES[args.mix]
+    shapes = Shapes(real=args.mix == "issue17")
     with tempfile.TemporaryDirectory(prefix="bench-load-") as t:
         db_path = Path(t) / "load.db"
         port = free_port()
         base = f"http://{HOST}:{port}"
-        proc = start_server(db_path, port)
+        proc = start_serve(db_path, port, workers=args.workers)
         try:
             wait_up(base, proc)
             t0 = time.perf_counter()
-            fit_ids = asyncio.run(seed_library(base, args.specimens))
+            fit_ids = asyncio.run(seed_library(base, args.specimens, shapes))
             seed_s = time.perf_counter() - t0
-            httpx.get(base + "/search", params={"fit_id": fit_ids[0]}, timeout=120)  # warm
+            for _ in range(2 * args.workers):  # every worker's index loaded
+                httpx.get(base + "/search", params={"fit_id": fit_ids[0]}, timeout=120)
             res = asyncio.run(run_load(base, fit_ids, clients=args.clients,
-                                       seconds=args.seconds, max_requests=args.max_requests))
+                                       seconds=args.seconds, max_requests=args.max_requests,
+                                       mix=mix, shapes=shapes, server_pid=proc.pid))
         finally:
             proc.terminate()
             try:
@@ -202,7 +277,8 @@ def main() -> None:
                 proc.kill()
     payload = {"config": {"clients": args.clients, "seconds": args.seconds,
                           "max_requests": args.max_requests, "specimens": args.specimens,
-                          "mix": dict(MIX), "host": HOST},
+                          "mix": dict(mix), "mix_name": args.mix, "workers": args.workers,
+                          "host": HOST, "server_nice": os.nice(0)},
                "seed_s": seed_s, **res}
     cols = ["route", "requests", "ok", "errors", "rps", "p50_ms", "p90_ms", "p99_ms", "max_ms"]
     print(table(res["rows"], cols))
@@ -210,9 +286,12 @@ def main() -> None:
           f"({res['rps']:.1f}/s), {res['total_errors']} errors; {res['uploads_201']} uploads "
           f"stored, {res['uploads_listed']} listed, {len(res['lost'])} lost "
           f"(seeding {args.specimens} specimens took {seed_s:.1f} s)")
+    print(f"server CPU {res['server_cpu_s']:.1f} s ({res['server_cpu_ms_per_request']:.1f} ms "
+          f"per request); load average {res['loadavg_before'][0]:.1f} before, "
+          f"{res['loadavg_after'][0]:.1f} after")
     for row in res["rows"]:
         print(f"  {row['route']}: status codes {row['status_codes']}")
-    path = write_json("load", payload)
+    path = write_json("load" if args.mix == "issue7" else "load_issue17", payload)
     print(f"wrote {path.relative_to(REPO)}")
     if res["lost"] or res["uploads_listed"] < res["uploads_201"]:
         raise SystemExit(f"LOST uploads: {res['lost'][:5]}")

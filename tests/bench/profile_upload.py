@@ -1,0 +1,167 @@
+"""Where the time of one upload goes (issue 17's load targets), stage by stage.
+
+Run from the repository root::
+
+    OMP_NUM_THREADS=1 python tests/bench/profile_upload.py [--n 20] [--seed-specimens 200]
+
+Uploads distinct real shapes (Princeton Shape Benchmark training models, 2,048 surface points
+each, from ``../shared/data/psb-train.npz``) as XYZ files into a temporary store, in this
+process, exactly as ``POST /specimens`` does (:class:`api.storage.Library` with its fit
+children), timing each stage with CPU time (``time.process_time``, this process) and wall time:
+
+* ``parse``: ``load_upload`` of the bytes (the server's thread);
+* ``fit_here``: the same fit in this process (:func:`index.worker.prepare`): its CPU is the
+  fit's own cost;
+* ``child``: the same fit in the server's fit worker (``IsolatedFits.prepare``, one slot):
+  CPU is the worker's own (psutil), so CPU minus ``fit_here`` CPU is the per-request
+  overhead of fitting in a worker;
+* ``child_noop``: a call that fits 8 points with the test fake (the round trip only; this
+  process's CPU);
+* ``store``: the write transaction (``store_prepared`` minus its index save);
+* ``index_save``: the FAISS catch-up and the atomic, fsynced index file write after it.
+
+Prints a table (median and p90 per stage) and writes ``results/profile_upload.json``.  The
+machine may be shared: CPU seconds are the comparable figures, wall seconds show waiting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(REPO / "tests" / "index"))  # the fake core of child_noop
+
+from _common import table, write_json  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data" / "psb-train.npz"
+if not DATA.is_file():
+    DATA = Path("/work/shared/data/psb-train.npz")
+
+
+def xyz(points: np.ndarray) -> bytes:
+    buf = io.StringIO()
+    np.savetxt(buf, points, fmt="%.7g")
+    return buf.getvalue().encode()
+
+
+class Clock:
+    """CPU and wall seconds of a block, appended to ``rows[stage]``."""
+
+    def __init__(self, rows: dict[str, list[tuple[float, float]]], stage: str) -> None:
+        self.rows, self.stage = rows, stage
+
+    def __enter__(self) -> Clock:
+        self.c, self.w = time.process_time(), time.perf_counter()
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.rows.setdefault(self.stage, []).append(
+            (time.process_time() - self.c, time.perf_counter() - self.w))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=20, help="uploads profiled")
+    ap.add_argument("--seed-specimens", type=int, default=200,
+                    help="specimens stored first (the index the uploads join)")
+    args = ap.parse_args()
+    if not DATA.is_file():
+        raise SystemExit(f"needs {DATA} (the shared real data)")
+    import psutil
+
+    from api import fitting
+    from api.settings import ApiSettings
+    from api.storage import Library
+    from index.worker import fit_points, prepare
+
+    psb = np.load(DATA)["points"].astype(np.float64)
+    rows: dict[str, list[tuple[float, float]]] = {}
+    with tempfile.TemporaryDirectory(prefix="profile-upload-") as t:
+        settings = ApiSettings(db=str(Path(t) / "p.db"))
+        lib = Library(settings.model_copy(update={"fit_processes": 1}))
+        try:
+            t0 = time.perf_counter()
+            for i in range(args.seed_specimens):  # seeded without the children
+                task = lib.writer.points_task(psb[i], seed=0)
+                lib.writer.store_prepared(prepare(task), name=f"seed{i}")
+            seed_s = time.perf_counter() - t0
+            assert lib.fits is not None
+            lib.fits.run(fit_points, "store_fakecore", psb[0][:8], {}, core=lib.core)
+            lib.fits.prepare(lib.writer.points_task(psb[0], seed=0))  # forkserver started
+            worker = psutil.Process(lib.fits._idle[-1].proc.pid)  # the one worker used
+
+            def worker_cpu() -> float:
+                t = worker.cpu_times()
+                return float(t.user + t.system)
+            for j in range(args.n):
+                k = args.seed_specimens + j
+                data = xyz(psb[k])
+                with Clock(rows, "parse"):
+                    pts, info = fitting.load_upload(data, f"m{k}.xyz", n_samples=4096, seed=0,
+                                                    max_bytes=settings.max_upload_bytes)
+                task = lib.writer.points_task(pts, seed=0, source=f"m{k}.xyz", info=info)
+                cpu_before = worker_cpu()
+                with Clock(rows, "fit_here"):
+                    prepare(task)
+                with Clock(rows, "child"):
+                    prep = lib.fits.prepare(task)
+                c, w = rows["child"][-1]  # CPU: the fit worker's own, not this process's
+                rows["child"][-1] = (worker_cpu() - cpu_before, w)
+                with Clock(rows, "child_noop"):
+                    lib.fits.run(fit_points, "store_fakecore", pts[:8], {},
+                                 core=lib.core)
+                db = lib.writer
+                real_save = db.index.save
+                saves: list[tuple[float, float]] = []
+
+                def timed_save(*a: Any, _real: Any = real_save,
+                               _saves: list[tuple[float, float]] = saves, **kw: Any) -> Any:
+                    c, w = time.process_time(), time.perf_counter()
+                    try:
+                        return _real(*a, **kw)
+                    finally:
+                        _saves.append((time.process_time() - c, time.perf_counter() - w))
+
+                db.index.save = timed_save  # type: ignore[method-assign]
+                try:
+                    with Clock(rows, "store+save"):
+                        with lib.writing() as w:
+                            w.store_prepared(prep, name=f"m{k}")
+                finally:
+                    db.index.save = real_save  # type: ignore[method-assign]
+                cs, ws = map(sum, zip(*saves, strict=True)) if saves else (0.0, 0.0)
+                rows.setdefault("index_save", []).append((cs, ws))
+                c, w = rows["store+save"].pop()
+                rows.setdefault("store", []).append((c - cs, w - ws))
+            del rows["store+save"]
+        finally:
+            lib.close()
+    out = []
+    for stage, vals in rows.items():
+        a = np.asarray(vals)
+        out.append({"stage": stage, "cpu_p50_ms": float(np.median(a[:, 0]) * 1e3),
+                    "cpu_p90_ms": float(np.percentile(a[:, 0], 90) * 1e3),
+                    "wall_p50_ms": float(np.median(a[:, 1]) * 1e3),
+                    "wall_p90_ms": float(np.percentile(a[:, 1], 90) * 1e3)})
+    print(table(out, ["stage", "cpu_p50_ms", "cpu_p90_ms", "wall_p50_ms", "wall_p90_ms"]))
+    load = os.getloadavg()
+    print(f"\n{args.n} uploads of PSB models into {args.seed_specimens} stored; load average "
+          f"{load[0]:.1f} (seeding took {seed_s:.1f} s)")
+    path = write_json("profile_upload", {"config": vars(args), "loadavg": load,
+                                         "stages": out})
+    print(f"wrote {path.relative_to(REPO)}")
+
+
+if __name__ == "__main__":
+    main()
