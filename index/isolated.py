@@ -147,13 +147,18 @@ class IsolatedFits:
 
     def _take(self, core: str) -> _Worker:
         """An idle worker of ``core``, or a new one (marked busy)."""
-        with self._lock:
-            while self._idle:
-                w = self._idle.pop()
-                if w.core == core and w.proc.is_alive():
-                    self._live.add(w.proc)
-                    return w
-                self._stop(w)
+        stale = []
+        try:
+            with self._lock:
+                while self._idle:
+                    w = self._idle.pop()
+                    if w.core == core and w.proc.is_alive():
+                        self._live.add(w.proc)
+                        return w
+                    stale.append(w)  # another core's, or dead: replaced
+        finally:
+            for old in stale:  # reaped outside the lock
+                self._stop(old)
         ctx: Any = worker_context(core)  # Process and Pipe of its start method
         here, there = ctx.Pipe(duplex=True)
         proc = ctx.Process(target=_serve, args=(there,), name="shapelib-fit", daemon=True)

@@ -242,6 +242,48 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
             "uploads_201": len(created), "uploads_listed": listed, "lost": lost}
 
 
+DOC = REPO / "docs" / "reliability.md"
+BEGIN, END = "<!-- load:begin (bench_load.py --mix issue17) -->", "<!-- load:end -->"
+
+
+def render(payload: dict[str, Any]) -> str:
+    """The markdown section of ``results/load_issue17.json`` (issue 17's targets beside)."""
+    cfg, m = payload["config"], payload.get("machine", {})
+    rows = {r["route"]: r for r in payload["rows"]}
+    search, up = rows["GET /search"], rows["POST /specimens"]
+    met = {"0 errors": payload["total_errors"] == 0,
+           "GET /search p99 <= 50 ms": search["p99_ms"] <= 50,
+           "upload p50 <= 2 s": up["p50_ms"] <= 2000}
+    out = [f"`python tests/bench/bench_load.py --mix issue17 --workers {cfg['workers']} "
+           f"--seconds {cfg['seconds']:g}` ({cfg['clients']} clients, {cfg['specimens']} "
+           f"specimens seeded; {m.get('cores', '?')} cores, {m.get('date', '?')}; load "
+           f"average {payload['loadavg_before'][0]:.1f} before and "
+           f"{payload['loadavg_after'][0]:.1f} after, the server at niceness "
+           f"{cfg.get('server_nice', 0)}, its fit workers at +10):", "",
+           "| route | requests | errors | p50 ms | p90 ms | p99 ms |",
+           "| --- | --- | --- | --- | --- | --- |"]
+    for r in payload["rows"]:
+        out.append(f"| {r['route']} | {r['requests']} | {r['errors']} | {r['p50_ms']:.0f} | "
+                   f"{r['p90_ms']:.0f} | {r['p99_ms']:.0f} |")
+    out += ["", f"{payload['uploads_201']} uploads stored, {len(payload['lost'])} lost; the "
+            f"server's processes used {payload['server_cpu_s']:.1f} s of CPU "
+            f"({payload['server_cpu_ms_per_request']:.0f} ms per request) in "
+            f"{payload['wall_s']:.0f} s, i.e. {payload['server_cpu_s'] / payload['wall_s']:.2f} "
+            f"of the {m.get('cores', '?')} cores.  Targets: "
+            + "; ".join(f"{k} **{'met' if v else 'not met'}**" for k, v in met.items()) + "."]
+    return "\n".join(out)
+
+
+def update_doc(payload: dict[str, Any]) -> None:
+    """Replace the generated load section of docs/reliability.md."""
+    text = DOC.read_text()
+    head, sep, rest = text.partition(BEGIN)
+    if not sep:
+        raise SystemExit(f"{DOC} has no {BEGIN} marker")
+    _, _, tail = rest.partition(END)
+    DOC.write_text(f"{head}{BEGIN}\n{render(payload)}\n{END}{tail}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="duration of the load phase")
@@ -251,7 +293,14 @@ def main() -> None:
     ap.add_argument("--specimens", type=int, default=200, help="seeded before the load")
     ap.add_argument("--mix", choices=sorted(MIXES), default="issue7")
     ap.add_argument("--workers", type=int, default=1, help="server processes (serve --workers)")
+    ap.add_argument("--render", action="store_true",
+                    help="only rewrite docs/reliability.md from results/load_issue17.json")
     args = ap.parse_args()
+    if args.render:
+        import json
+
+        update_doc(json.loads((REPO / "tests/bench/results/load_issue17.json").read_text()))
+        return
     mix = MIXES[args.mix]
     shapes = Shapes(real=args.mix == "issue17")
     with tempfile.TemporaryDirectory(prefix="bench-load-") as t:
@@ -293,6 +342,11 @@ def main() -> None:
         print(f"  {row['route']}: status codes {row['status_codes']}")
     path = write_json("load" if args.mix == "issue7" else "load_issue17", payload)
     print(f"wrote {path.relative_to(REPO)}")
+    if args.mix == "issue17":
+        import json
+
+        update_doc(json.loads(path.read_text()))
+        print(f"updated {DOC.relative_to(REPO)}")
     if res["lost"] or res["uploads_listed"] < res["uploads_201"]:
         raise SystemExit(f"LOST uploads: {res['lost'][:5]}")
 

@@ -283,6 +283,66 @@ def cli_rows(tmp: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def storage_rows(tmp: Path) -> list[dict[str, Any]]:
+    """A 0-byte database file, and a database whose file, index folder and folder are
+    read-only (for the commands: see ``process_trials.drop_write_override``)."""
+    import stat
+
+    from store_helpers import FAKE, cloud
+
+    from index import ShapeDB
+
+    def cli(*args: str) -> tuple[subprocess.CompletedProcess[str], float]:
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-c", pt.CLI, *args],
+                           env=pt._env(SHAPELIB_CORE=FAKE), capture_output=True, text=True,
+                           timeout=120, preexec_fn=pt.drop_write_override)
+        return r, round(time.perf_counter() - t0, 2)
+
+    def answer(r: subprocess.CompletedProcess[str]) -> str:
+        err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        return (f"exit {r.returncode}, {len(err)} error line(s)"
+                + (", traceback" if "Traceback" in r.stderr else ""))
+
+    def files(d: Path) -> dict[str, bytes]:
+        return {str(p): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+    rows = []
+    zero = tmp / "zero"
+    zero.mkdir()
+    (zero / "lib.db").write_bytes(b"")
+    for cmd in (["list"], ["ingest", str(tmp / "new.npy")]):
+        np.save(tmp / "new.npy", cloud(1))
+        r, sec = cli(*cmd, "--db", str(zero / "lib.db"))
+        rows.append({"what": f"shapelib {cmd[0]} on a 0-byte database file",
+                     "answer": answer(r), "seconds": sec, "peak_rss_mb": None,
+                     "stored": int(sorted(p.name for p in zero.iterdir()) != ["lib.db"]
+                                   or (zero / "lib.db").stat().st_size != 0)})
+    ro = tmp / "ro"
+    ro.mkdir()
+    with ShapeDB(ro / "lib.db", core=FAKE) as db:
+        for i in range(5):
+            db.ingest_points(cloud(i), name=f"s{i}")
+    paths = [*ro.rglob("*"), ro]
+    for p in paths:
+        p.chmod(p.stat().st_mode & ~(stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH))
+    try:
+        before = files(ro)
+        reads = [cli(*cmd, "--db", str(ro / "lib.db"))
+                 for cmd in (["list"], ["query", "--fit", "1"], ["show", "s1"], ["check"])]
+        rows.append({"what": "shapelib list, query, show, check on a read-only folder",
+                     "answer": "exit " + ",".join(str(r.returncode) for r, _ in reads),
+                     "seconds": max(s for _, s in reads), "peak_rss_mb": None,
+                     "stored": int(files(ro) != before)})
+        r, sec = cli("ingest", str(tmp / "new.npy"), "--db", str(ro / "lib.db"))
+        rows.append({"what": "shapelib ingest into a read-only folder", "answer": answer(r),
+                     "seconds": sec, "peak_rss_mb": None, "stored": int(files(ro) != before)})
+    finally:
+        for p in paths:
+            p.chmod(p.stat().st_mode | stat.S_IWUSR)
+    return rows
+
+
 def process_rows(tmp: Path, trials: int) -> list[dict[str, Any]]:
     rows = []
     for what, fn in (
@@ -308,6 +368,7 @@ def run(trials: int) -> list[dict[str, Any]]:
         tmp = Path(t)
         rows = server_rows(tmp / "srv")
         rows += cli_rows(tmp)
+        rows += storage_rows(tmp)
         rows += process_rows(tmp, trials)
     return rows
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
 import os
 import sys
 import tempfile
@@ -161,6 +162,29 @@ def main() -> None:
     path = write_json("profile_upload", {"config": vars(args), "loadavg": load,
                                          "stages": out})
     print(f"wrote {path.relative_to(REPO)}")
+    update_doc(json.loads(path.read_text()))
+
+
+DOC = REPO / "docs" / "reliability.md"
+BEGIN, END = "<!-- profile:begin (profile_upload.py) -->", "<!-- profile:end -->"
+
+
+def update_doc(payload: dict[str, Any]) -> None:
+    """Replace the generated profile table of docs/reliability.md."""
+    cfg, m = payload["config"], payload.get("machine", {})
+    lines = [f"`python tests/bench/profile_upload.py --n {cfg['n']} --seed-specimens "
+             f"{cfg['seed_specimens']}` ({m.get('cores', '?')} cores, {m.get('date', '?')}, "
+             f"load average {payload['loadavg'][0]:.1f}; milliseconds):", "",
+             "| stage | CPU p50 | CPU p90 | wall p50 | wall p90 |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['stage']} | {r['cpu_p50_ms']:.1f} | {r['cpu_p90_ms']:.1f} | "
+              f"{r['wall_p50_ms']:.1f} | {r['wall_p90_ms']:.1f} |" for r in payload["stages"]]
+    text = DOC.read_text()
+    head, sep, rest = text.partition(BEGIN)
+    if not sep:
+        raise SystemExit(f"{DOC} has no {BEGIN} marker")
+    _, _, tail = rest.partition(END)
+    DOC.write_text(f"{head}{BEGIN}\n" + "\n".join(lines) + f"\n{END}{tail}")
 
 
 if __name__ == "__main__":

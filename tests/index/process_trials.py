@@ -28,6 +28,21 @@ REPO = HERE.parents[1]
 CLI = "from api.cli import main; main()"
 
 
+PR_CAPBSET_DROP, CAP_DAC_OVERRIDE = 24, 1
+
+
+def drop_write_override() -> None:
+    """``preexec_fn`` of a child that file permissions must bind: as root (which ignores
+    them) drop ``CAP_DAC_OVERRIDE`` from the bounding set before the ``exec``, so that
+    ``chmod a-w`` means read-only for the child, as for any other user."""
+    if os.geteuid() == 0:
+        import ctypes
+
+        if ctypes.CDLL(None, use_errno=True).prctl(PR_CAPBSET_DROP, CAP_DAC_OVERRIDE,
+                                                   0, 0, 0) != 0:
+            os._exit(97)
+
+
 def _env(**extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(REPO), env.get("PYTHONPATH", "")])

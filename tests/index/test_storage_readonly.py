@@ -8,7 +8,6 @@ write the files (``chmod a-w``; as root, which ignores permission bits, the chil
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import json
 import os
@@ -22,19 +21,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from process_trials import drop_write_override
 from store_helpers import FAKE, HERE, REPO, cloud
 
 from index import ShapeDB
 
 CLI = "from api.cli import main; main()"
-PR_CAPBSET_DROP, CAP_DAC_OVERRIDE = 24, 1
-
-
-def _drop_override() -> None:  # runs in the child between fork and exec
-    if os.geteuid() == 0:
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(PR_CAPBSET_DROP, CAP_DAC_OVERRIDE, 0, 0, 0) != 0:
-            os._exit(97)
 
 
 def _env() -> dict[str, str]:
@@ -48,7 +40,7 @@ def _env() -> dict[str, str]:
 def run(*args: str, code: str = CLI) -> subprocess.CompletedProcess[str]:
     """Run the CLI (or ``code``) as a process that the file permissions bind."""
     return subprocess.run([sys.executable, "-c", code, *args], env=_env(), text=True,
-                          capture_output=True, timeout=120, preexec_fn=_drop_override)
+                          capture_output=True, timeout=120, preexec_fn=drop_write_override)
 
 
 def _state(root: Path) -> dict[str, str]:
@@ -166,7 +158,7 @@ def test_server_reads_work_and_writes_are_507(library: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-c", CLI, "serve", "--port", str(port), "--db",
                              str(library / "lib.db"), "--log-level", "warning"], env=_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_drop_override)
+                            preexec_fn=drop_write_override)
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 60
