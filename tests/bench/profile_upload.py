@@ -27,6 +27,7 @@ machine may be shared: CPU seconds are the comparable figures, wall seconds show
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import json
 import os
@@ -76,7 +77,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20, help="uploads profiled")
     ap.add_argument("--seed-specimens", type=int, default=200,
                     help="specimens stored first (the index the uploads join)")
+    ap.add_argument("--out", default="profile_upload",
+                    help="results/<out>.json; only the default updates the docs")
+    ap.add_argument("--render-ab", nargs=2, metavar=("BASE", "BRANCH"),
+                    help="only write the A/B table of docs/reliability.md from two results "
+                         "names (runs of this script on two commits in the same minutes)")
     args = ap.parse_args()
+    if args.render_ab:
+        update_ab(*args.render_ab)
+        return
     if not DATA.is_file():
         raise SystemExit(f"needs {DATA} (the shared real data)")
     import psutil
@@ -84,7 +93,12 @@ def main() -> None:
     from api import fitting
     from api.settings import ApiSettings
     from api.storage import Library
-    from index.worker import fit_points, prepare
+    from index.worker import prepare
+
+    try:
+        from index.worker import fit_points
+    except ImportError:  # older commits
+        fit_points = None
 
     psb = np.load(DATA)["points"].astype(np.float64)
     rows: dict[str, list[tuple[float, float]]] = {}
@@ -98,13 +112,22 @@ def main() -> None:
                 lib.writer.store_prepared(prepare(task), name=f"seed{i}")
             seed_s = time.perf_counter() - t0
             assert lib.fits is not None
-            lib.fits.run(fit_points, "store_fakecore", psb[0][:8], {}, core=lib.core)
             lib.fits.prepare(lib.writer.points_task(psb[0], seed=0))  # forkserver started
-            worker = psutil.Process(lib.fits._idle[-1].proc.pid)  # the one worker used
+            from multiprocessing import forkserver
+
+            server = psutil.Process(forkserver._forkserver._forkserver_pid)  # type: ignore[attr-defined]
 
             def worker_cpu() -> float:
-                t = worker.cpu_times()
-                return float(t.user + t.system)
+                """CPU of every fit process: the forkserver's live children and those it
+                reaped (a process per fit, as before the persistent workers, is counted
+                too: this script also runs on older commits)."""
+                t = server.cpu_times()
+                total = t.children_user + t.children_system
+                for kid in server.children():
+                    with contextlib.suppress(psutil.Error):
+                        k = kid.cpu_times()
+                        total += k.user + k.system
+                return float(total)
             for j in range(args.n):
                 k = args.seed_specimens + j
                 data = xyz(psb[k])
@@ -119,9 +142,10 @@ def main() -> None:
                     prep = lib.fits.prepare(task)
                 c, w = rows["child"][-1]  # CPU: the fit worker's own, not this process's
                 rows["child"][-1] = (worker_cpu() - cpu_before, w)
-                with Clock(rows, "child_noop"):
-                    lib.fits.run(fit_points, "store_fakecore", pts[:8], {},
-                                 core=lib.core)
+                if hasattr(lib.fits, "run"):  # (older commits have no run)
+                    with Clock(rows, "child_noop"):
+                        lib.fits.run(fit_points, "store_fakecore", pts[:8], {},
+                                     core=lib.core)
                 db = lib.writer
                 real_save = db.index.save
                 saves: list[tuple[float, float]] = []
@@ -159,10 +183,10 @@ def main() -> None:
     load = os.getloadavg()
     print(f"\n{args.n} uploads of PSB models into {args.seed_specimens} stored; load average "
           f"{load[0]:.1f} (seeding took {seed_s:.1f} s)")
-    path = write_json("profile_upload", {"config": vars(args), "loadavg": load,
-                                         "stages": out})
+    path = write_json(args.out, {"config": vars(args), "loadavg": load, "stages": out})
     print(f"wrote {path.relative_to(REPO)}")
-    update_doc(json.loads(path.read_text()))
+    if args.out == "profile_upload":
+        update_doc(json.loads(path.read_text()))
 
 
 DOC = REPO / "docs" / "reliability.md"
@@ -185,6 +209,31 @@ def update_doc(payload: dict[str, Any]) -> None:
         raise SystemExit(f"{DOC} has no {BEGIN} marker")
     _, _, tail = rest.partition(END)
     DOC.write_text(f"{head}{BEGIN}\n" + "\n".join(lines) + f"\n{END}{tail}")
+
+
+
+AB_BEGIN, AB_END = "<!-- profile-ab:begin (profile_upload.py --render-ab) -->", \
+    "<!-- profile-ab:end -->"
+
+
+def update_ab(base: str, branch: str) -> None:
+    """The fit stages of two runs side by side (CPU p50, ms) in docs/reliability.md."""
+    runs = [json.loads((REPO / "tests" / "bench" / "results" / f"{n}.json").read_text())
+            for n in (base, branch)]
+    stages = [{r["stage"]: r for r in run["stages"]} for run in runs]
+    lines = [f"Same-minutes A/B (`results/{base}.json` on main before this work, "
+             f"`results/{branch}.json` on this branch; load average "
+             f"{runs[0]['loadavg'][0]:.1f} and {runs[1]['loadavg'][0]:.1f}), CPU p50 in ms:",
+             "", f"| stage | {base} | {branch} |", "| --- | --- | --- |"]
+    for st in ("fit_here", "child", "store", "index_save"):
+        lines.append(f"| {st} | {stages[0][st]['cpu_p50_ms']:.0f} | "
+                     f"{stages[1][st]['cpu_p50_ms']:.0f} |")
+    text = DOC.read_text()
+    head, sep, rest = text.partition(AB_BEGIN)
+    if not sep:
+        raise SystemExit(f"{DOC} has no {AB_BEGIN} marker")
+    _, _, tail = rest.partition(AB_END)
+    DOC.write_text(f"{head}{AB_BEGIN}\n" + "\n".join(lines) + f"\n{AB_END}{tail}")
 
 
 if __name__ == "__main__":
