@@ -14,7 +14,9 @@ the forkserver's heap, library probes, lazy imports: about as much as the fit of
 2,000-point scan), so a worker now serves up to :data:`MAX_CALLS` calls and is then
 replaced (bounding what a long-lived heap can accumulate).  A worker whose call runs past the
 time limit, or that dies (out of memory), is killed and replaced on the next call; workers
-exit when the parent dies (``kill -9``), through the pool workers' parent watcher.
+exit when the parent dies (``kill -9``), through the pool workers' parent watcher.  They
+import only the package, never the main script of the process serving (see
+:mod:`index.processes`).
 """
 
 from __future__ import annotations

@@ -15,8 +15,9 @@ from .codec import decompress_points, points_sha256, signature_array
 from .db import read_session, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
-from .migrate import current_revision, head_revision, schema_diff
+from .migrate import HEAD_REVISION, schema_diff, stored_revision
 from .models import Experiment, IndexState, Scan, Specimen
+from .progress import ProgressArg, reporting, resolve
 from .records import FitRecord, load_core, replay_kwargs, run_fit
 from .sync import bump_state
 from .vectors import VectorIndex
@@ -71,19 +72,19 @@ class RerunTask:
     core: str
 
 
-def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
-                all_fits: bool = False) -> Iterator[RerunTask]:
-    """The reruns :func:`rerun` executes, each read in its own short read transaction."""
+def _rerun_ids(db: ShapeDB, *, fit_id: int | None, all_fits: bool) -> list[int]:
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
     with read_session(db.engine) as s:
         if fit_id is not None:
             if s.get(Experiment, int(fit_id)) is None:
                 raise NotFound(f"no fit with id {fit_id}")
-            ids = [int(fit_id)]
-        else:
-            ids = list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
-                                 .order_by(Experiment.id)))
+            return [int(fit_id)]
+        return list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
+                              .order_by(Experiment.id)))
+
+
+def _tasks(db: ShapeDB, ids: list[int]) -> Iterator[RerunTask]:
     for i in ids:
         with read_session(db.engine) as s:
             e = s.get(Experiment, i)
@@ -97,6 +98,12 @@ def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
                 kwargs=replay_kwargs(e.config, e.fit_kwargs),
                 old={"params": e.params, "signature": signature_array(e.signature),
                      "eof": e.eof, "versions": dict(e.versions or {})}, core=db.core)
+
+
+def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
+                all_fits: bool = False) -> Iterator[RerunTask]:
+    """The reruns :func:`rerun` executes, each read in its own short read transaction."""
+    yield from _tasks(db, _rerun_ids(db, fit_id=fit_id, all_fits=all_fits))
 
 
 def rerun_fit(task: RerunTask) -> FitRecord:
@@ -124,7 +131,8 @@ def store_rerun(db: ShapeDB, task: RerunTask, rec: FitRecord) -> dict[str, Any]:
 
 
 def rerun(
-    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False
+    db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False,
+    progress: ProgressArg = None,
 ) -> list[dict[str, Any]]:
     """Re-execute stored experiments from the stored points and resolved recipe.
 
@@ -135,6 +143,10 @@ def rerun(
     (:func:`rerun_tasks` reads, :func:`rerun_fit` fits, :func:`store_rerun` writes), so a
     long rerun holds no database lock.
 
+    ``progress`` is called as ``progress(done, total, report)`` after each rerun is stored
+    (``None``: a bar on an interactive standard error; ``True``, ``False``: a bar or
+    nothing; see :mod:`index.progress`).
+
     Returns
     -------
     list of dict
@@ -144,13 +156,21 @@ def rerun(
         ``differences``: what differs, in words (values, provenance such as versions or
         kernels), empty for an identical rerun.
     """
-    out = []
-    for t in rerun_tasks(db, fit_id=fit_id, all_fits=all_fits):
-        try:
-            out.append(store_rerun(db, t, rerun_fit(t)))
-        except NotFound:
-            if not all_fits:
-                raise  # --all: a fit deleted meanwhile is skipped, as before it is read
+    if (fit_id is None) == (not all_fits):
+        raise BadRequest("give either fit_id or all_fits=True")
+    report_fn = resolve(progress, "rerun")
+    ids = _rerun_ids(db, fit_id=fit_id, all_fits=all_fits)
+    out: list[dict[str, Any]] = []
+    with reporting(report_fn, len(ids)) as step:
+        for t in _tasks(db, ids):
+            try:
+                row = store_rerun(db, t, rerun_fit(t))
+            except NotFound:
+                if not all_fits:
+                    raise
+                continue  # --all: a fit deleted meanwhile is skipped
+            out.append(row)
+            step(row)
     db.index.save()
     return out
 
@@ -256,25 +276,25 @@ def measure_recall(vi: VectorIndex, ids: np.ndarray, vecs: np.ndarray, *,
 
 
 def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = None,
-            options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+            options: dict[str, Any] | None = None,
+            progress: ProgressArg = None) -> list[dict[str, Any]]:
     """Rebuild the index of ``space`` (or all) from SQL; optionally switch its type.
 
     Returns one report per space with the recall@10 of the new index against exact search,
     the concrete ``index_type`` built and the ``configured`` type (``auto`` or pinned).
+    ``progress`` is called as ``progress(done, total, row)`` after each space is rebuilt
+    (``None``: a bar on an interactive standard error; see :mod:`index.progress`).
     """
+    report_fn = resolve(progress, "reindex")
     names = [st.space for st in db.index.spaces()]
     if space is not None and space not in names:
         raise NotFound(f"no fits in signature space {space!r}")
     out: list[dict[str, Any]] = []
-    for sp in [space] if space else names:
-        t0 = time.perf_counter()
-        vi = db.index.rebuild(sp, index_type=index_type, options=options)
-        build_s = time.perf_counter() - t0
-        with read_session(db.engine) as s:
-            ids, vecs = _space_vectors(s, sp, vi.dim)
-        recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
-        out.append({"space": sp, "count": vi.count, "index_type": vi.index_type,
-                    "index_options": vi.options, "recall_at_10": recall, "build_s": build_s})
+    todo = [space] if space else names
+    with reporting(report_fn, len(todo)) as step:
+        for sp in todo:
+            out.append(_reindex_one(db, sp, index_type=index_type, options=options))
+            step(out[-1])
     configured_now = {st.space: st.index_type for st in db.index.spaces()}
     for row in out:
         row["configured"] = configured_now.get(str(row["space"]), "auto")
@@ -283,6 +303,19 @@ def reindex(db: ShapeDB, *, space: str | None = None, index_type: str | None = N
         for orphan in set(db.index.files.spaces_on_disk()) - set(names):
             db.index.files.remove(orphan)
     return out
+
+
+def _reindex_one(db: ShapeDB, sp: str, *, index_type: str | None,
+                 options: dict[str, Any] | None) -> dict[str, Any]:
+    """Rebuild the index of the space ``sp``; its report row (without ``configured``)."""
+    t0 = time.perf_counter()
+    vi = db.index.rebuild(sp, index_type=index_type, options=options)
+    build_s = time.perf_counter() - t0
+    with read_session(db.engine) as s:
+        ids, vecs = _space_vectors(s, sp, vi.dim)
+    recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
+    return {"space": sp, "count": vi.count, "index_type": vi.index_type,
+            "index_options": vi.options, "recall_at_10": recall, "build_s": build_s}
 
 
 def _space_vectors(s: Any, space: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -305,9 +338,9 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
     """
     problems: list[str] = []
     repaired: list[str] = []
-    rev = current_revision(db.engine)
-    if rev != head_revision():
-        problems.append(f"schema at {rev}, not {head_revision()}")
+    rev = stored_revision(db.engine)  # one row, no Alembic (HEAD_REVISION is tested)
+    if rev != HEAD_REVISION:
+        problems.append(f"schema at {rev}, not {HEAD_REVISION}")
     elif diff := schema_diff(db.engine):
         problems.append(f"schema differs from the models: {diff[:3]}")
     with read_session(db.engine) as s:
