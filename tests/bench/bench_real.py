@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python tests/bench/bench_real.py [--n N] [--jobs 1] [--seed 2026] [--out real]
-                                     [--skip-scans] [--skip-squares]
+                                     [--skip-scans] [--skip-squares] [--only stability,...]
 
 One core (the process pins itself when ``--jobs 1``); CPU time is ``time.process_time()``
 around each :func:`shapelib.fit` call, after :func:`shapelib.warmup` (no numba compile timed).
@@ -486,6 +486,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", default="real", help="results JSON name (default real)")
     ap.add_argument("--skip-scans", action="store_true")
     ap.add_argument("--skip-squares", action="store_true")
+    ap.add_argument("--only", default="",
+                    help="comma list of sections to run (psb, scans, molars, stability, squares)")
     args = ap.parse_args(argv)
     if not (DATA / "psb-train.npz").exists():
         print(f"bench_real: skipped, the real data is absent ({DATA / 'psb-train.npz'} not "
@@ -517,6 +519,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "squares": lambda: ({"skipped": "--skip-squares"} if args.skip_squares else
                             bench_squares(args.seed, args.jobs)),
     }
+    only = {s.strip() for s in args.only.split(",") if s.strip()}
+    unknown = only - set(sections)
+    if unknown:
+        ap.error(f"--only: unknown section(s) {', '.join(sorted(unknown))}")
+    if only:
+        sections = {k: v for k, v in sections.items() if k in only}
     t_all = time.perf_counter()
     for name, fn in sections.items():
         t0, c0 = time.perf_counter(), time.process_time()
@@ -533,11 +541,12 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{args.seed}, jobs {args.jobs}, pinned {pinned}; "
           f"{report['runtime_s']['total_wall']:.0f} s\n")
     print(table(report_rows(report), ["section", "figure", "value", "target", "met"]))
-    if "skipped" not in report["scans"]:
+    if "scans" in report and "skipped" not in report["scans"]:
         print()
         print(table(report["scans"]["per_scan"],
                     ["scan", "success", "cpu_ms", "nfev", "on_bound", "eps", "message"]))
-    print("\nPSB message clauses:", report["psb"]["message_clauses"])
+    if "psb" in report:
+        print("\nPSB message clauses:", report["psb"]["message_clauses"])
     print(f"load average (1, 5, 15 min) before {load_before}, after "
           f"{report['load_average']['after']}; the machine is shared, read CPU times")
     path = write_json(args.out, report)
