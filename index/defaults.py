@@ -68,4 +68,4 @@ INDEX_CHOICES = ("auto", *INDEX_TYPES)
 AUTO = "auto"
 #: The signature space of ``shapelib bench-index`` (the 3D default).  Kept here, with
 #: no imports, so that the CLI can name it in its help without loading FAISS.
-DEFAULT_SPACE = "combined-3d-v1"
+DEFAULT_SPACE = "combined-3d-v2"

@@ -19,7 +19,12 @@ Each space's vector is a sequence of levels, each a leading part of the next
     :mod:`shapelib.canonical`) -- get (nearly) the same components, with no frame choice.
     The coarse block of every space of one dimension is the same function, so a coarse query
     matches fine entries on their leading components (for extended models it is computed from
-    the representative superquadric: same sizes, exponents the mean of the exponent functions).
+    the representative superquadric: same sizes, exponents the mean of the exponent functions)
+    -- except ``combined-3d-v2`` (the 3D default), whose coarse block is the same seven
+    invariants of the fitted model's *surface* (area moments, integrated exactly over a fixed
+    triangulation): on shapes that are no superquadric, fits of resampled copies land in
+    different basins whose solids differ more than their surfaces, which the data pin down
+    (bench_real's two-halves stability: within/between 0.085 against 0.140 for the solid).
 ``model`` (extended spaces only)
     The exponent functions resampled at fixed angles in the canonical frame and symmetrised
     over the frame's flip group, so fits with different numbers of control points compare.
@@ -77,7 +82,7 @@ from .constants import (
 )
 from .constants import DATA_WEIGHT as DATA_WEIGHT  # importable from here, as before the split
 from .model import _is_extended, _model_level, _unpack, representative
-from .moments import _coarse_raw_2d, _coarse_raw_3d
+from .moments import _coarse_raw_2d, _coarse_raw_3d, _surface_raw_3d
 from .parts import is_parts as _is_parts
 from .residuals import _model_profile, residual_profile
 from .spaces import (
@@ -151,9 +156,10 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     rep = representative(params)
     dim = rep.dim
     coarse = _coarse_raw_3d(rep.size, rep.eps) if dim == 3 else _coarse_raw_2d(rep.size, rep.eps)
-    if spec.projection == "combined-3d-v1":
+    head = _surface_raw_3d(rep.size, rep.eps) if spec.coarse == "surface" else coarse
+    if spec.projection == "combined-3d-v1":  # its combined level reads the solid invariants
         prof = _fine_raw(rep, res, points, need=len(_fine_names(dim)))
-        raw = np.concatenate([coarse, _combined_level(_combined_input(coarse, prof))])
+        raw = np.concatenate([head, _combined_level(_combined_input(coarse, prof))])
         return _finish(spec, raw, obj)
     if spec.projection is not None:
         prof = _fine_raw(rep, res, points, need=_n_before_distances(dim))

@@ -52,6 +52,10 @@ class SignatureSpace:
         descriptors' ``data`` level (``"superquadric-3d-v2"``: :mod:`shapelib._signature_v2`)
         or the ``combined`` level of everything (``"combined-3d-v1"``:
         :mod:`shapelib._signature_combined`).
+    coarse : {"solid", "surface"}
+        What the coarse invariants are of: the fitted model's solid (v1 spaces) or its
+        surface (area moments, ``combined-3d-v2``: see
+        :func:`shapelib.signature.moments._surface_raw_3d`).
     """
 
     name: str
@@ -65,6 +69,7 @@ class SignatureSpace:
     spread: np.ndarray = field(repr=False)
     weight: np.ndarray = field(repr=False)
     projection: str | None = None
+    coarse: str = "solid"
 
     @property
     def dim(self) -> int:
@@ -123,7 +128,8 @@ def _build_spaces() -> dict[str, SignatureSpace]:
                                    spr[k0:]]),
             weight=np.concatenate([np.ones(k0 + km), wt[k0:]]))
         spaces[ext.name] = ext
-    for extra in (_build_v2(), _build_combined(), _build_parts(3), _build_parts(2)):
+    for extra in (_build_v2(), _build_combined(), _build_combined_v2(), _build_parts(3),
+                  _build_parts(2)):
         spaces[extra.name] = extra
     for s in spaces.values():
         for arr in (s.offset, s.spread, s.weight):
@@ -219,6 +225,33 @@ def _build_combined() -> SignatureSpace:
         projection="combined-3d-v1")
 
 
+def _build_combined_v2() -> SignatureSpace:
+    """``combined-3d-v2``: surface-moment coarse level, then combined-3d-v1's combined level."""
+    from .. import _signature_surface as s
+
+    v1 = _build_combined()
+    k0 = int(v1.levels["coarse"])
+    km = v1.dim - k0
+    return SignatureSpace(
+        name="combined-3d-v2", version=2, model="superquadric", spatial_dim=3,
+        components=tuple([f"surface_{n}" for n in _COARSE_NAMES[3]]
+                         + list(v1.components[k0:])),
+        description=(
+            f"Plain superquadric (3D). coarse: the {k0} rotation invariants of "
+            "combined-3d-v1's coarse level, of the fitted model's surface (area moments, "
+            "orders 2 and 4) instead of its solid: still a function of the fitted parameters "
+            "only, but one the data pin down wherever the model fits them (the data's own "
+            "samples have the same expectations), so near-tied fits of a shape that is no "
+            "superquadric get near-equal coarse vectors; standardised over random "
+            "superquadrics (tests/bench/calibrate_surface_coarse.py). combined: "
+            f"combined-3d-v1's {km} components, unchanged."),
+        levels={"coarse": k0, "combined": k0 + km},
+        offset=np.concatenate([s.OFFSET, np.zeros(km)]),
+        spread=np.concatenate([s.SPREAD, np.ones(km)]),
+        weight=np.ones(k0 + km),
+        projection="combined-3d-v1", coarse="surface")
+
+
 _SPACES: dict[str, SignatureSpace] | None = None
 
 
@@ -245,10 +278,12 @@ def get_space(name: str) -> SignatureSpace:
 
 
 #: Default space of plain fits per dimension: the one that scores best on real specimens.
-#: 3D: combined-3d-v1 (59 primate molars, leave-one-out genus NN 0.949 against 0.881 for
-#: superquadric-3d-v2 and 0.847 for -v1; PSB train NN 0.579; bench_signature's molars
-#: and psb sections, tests/bench/results/signature.json).
-DEFAULT_SPACES = {3: "combined-3d-v1", 2: "superellipse-2d-v1"}
+#: 3D: combined-3d-v2, combined-3d-v1 with the coarse level of the fitted surface instead of
+#: the solid (v1: 59 primate molars, leave-one-out genus NN 0.949 against 0.881 for
+#: superquadric-3d-v2 and 0.847 for -v1; PSB train NN 0.579; bench_signature's molars and psb
+#: sections, tests/bench/results/signature.json); v2's coarse level is the more stable under
+#: resampling (bench_real's stability section).
+DEFAULT_SPACES = {3: "combined-3d-v2", 2: "superellipse-2d-v1"}
 
 
 def space_for(obj: Any) -> str:
