@@ -386,7 +386,8 @@ def test_real_extended_params_signature():
     assert space_for(e1) == "extended-3d-v1"
     np.testing.assert_allclose(signature(e1), signature(e5), atol=1e-4)  # control count
     k = get_space("extended-3d-v1").levels["coarse"]
-    np.testing.assert_allclose(signature(e5)[:k], signature(plain)[:k], atol=1e-4)
+    # the solid invariants of the v1 spaces (the default combined-3d-v2 reads the surface)
+    np.testing.assert_allclose(signature(e5)[:k], signature(plain, V1)[:k], atol=1e-4)
     bumpy = e5.replace(controls_omega=e5.controls_omega + 0.3 * np.cos(
         2 * np.linspace(-np.pi, np.pi, 8, endpoint=False)))
     assert np.linalg.norm(signature(bumpy) - signature(e5)) > 1.0
