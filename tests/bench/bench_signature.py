@@ -320,7 +320,7 @@ def efd_descriptor(outline: np.ndarray, order: int = 10) -> np.ndarray:
 # ---------------------------------------------------------------------------- sections
 def _spaces_for(dim: int) -> list[str]:
     return [n for n, s in signature_spaces().items()
-            if s["spatial_dim"] == dim and s["model"] != "extended"]
+            if s["spatial_dim"] == dim and s["model"] not in ("extended", "parts")]
 
 
 def levels_table(results: Sequence[Any], labels: Sequence[Any], dim: int
@@ -508,6 +508,7 @@ def bench_stability(jobs: int, quick: bool, extended: str = "quick",
     for model in models:
         results = fit_all(clouds, jobs, model=model)
         names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
+                 and s["model"] != "parts"
                  and (s["model"] == "extended") == (model == "extended")]
         for name in names:
             nan = np.full(signature_spaces()[name]["dim"], np.nan)
@@ -535,11 +536,12 @@ def bench_molars(jobs: int) -> dict[str, Any]:
         crashes[model] = _crashes(results)
         res = [results[i] for i in good]
         names = [n for n, s in signature_spaces().items() if s["spatial_dim"] == 3
+                 and s["model"] != "parts"
                  and (s["model"] == "extended") == (model == "extended")]
         for name in names:
             sig = np.stack([signature(r, space=name) for r in res])
             table[name] = retrieval_scores(pairwise(sig), labels[good])
-            if name == "superquadric-3d-v1":  # the fitted parameters alone
+            if name in ("superquadric-3d-v1", "combined-3d-v2"):  # fitted parameters alone
                 k = signature_spaces()[name]["levels"]["coarse"]
                 table[name + " [coarse]"] = retrieval_scores(pairwise(sig[:, :k]),
                                                             labels[good])
