@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -114,3 +115,27 @@ def test_coarse_level_is_stable_under_resampling_noise_and_pose(size, eps, seed)
     if np.max(np.abs(coarse(signature(other, C2), C2) - coarse(signature(
             SuperquadricParams(size=size, eps=eps), C2), C2))) > 0.5:
         assert np.linalg.norm(a - c) > 0.1 * BETWEEN
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_psb_halves_coarse_level_meets_the_ratio_target(shared_data) -> None:
+    """Issue 12's ratio target on 24 PSB models (the halves of ``test_fit_real``): the default
+    space's coarse level has within-pair / between-model median distance < 0.1 (measured
+    0.078); the solid invariants of superquadric-3d-v1 on the same fits measure 0.144."""
+    from test_fit_real import _halves
+
+    pts = np.load(shared_data / "psb-train.npz")["points"].astype(float)
+    pick = np.random.default_rng(12).choice(len(pts), 24, replace=False)
+    ratio = {}
+    vecs: dict[str, tuple[list, list]] = {C2: ([], []), "superquadric-3d-v1": ([], [])}
+    for i in pick:
+        fa, fb = (fit(h, seed=0) for h in _halves(pts[i], int(i)))
+        for space, (a, b) in vecs.items():
+            a.append(coarse(signature(fa.params, space), space))
+            b.append(coarse(signature(fb.params, space), space))
+    for space, (a, b) in vecs.items():
+        d = np.linalg.norm(np.asarray(a)[:, None] - np.asarray(b)[None], axis=2)
+        ratio[space] = np.median(np.diag(d)) / np.median(d[~np.eye(len(d), dtype=bool)])
+    assert ratio[C2] < 0.1, ratio
+    assert ratio["superquadric-3d-v1"] > ratio[C2], ratio  # the solid's: the check is sharp
