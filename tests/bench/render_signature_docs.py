@@ -5,7 +5,10 @@ Usage (from the repository root, after ``bench_signature.py`` has written its JS
     python tests/bench/render_signature_docs.py
 
 Tables: PSB train retrieval, the primate molars, the two-halves stability per space and the
-Momocs outlines, whichever sections the JSON holds.
+Momocs outlines (the parameter-only spaces' first-tier wins against EFD, the outline stability
+per space and level, and every file's scores), whichever sections the JSON holds; then, when
+``tests/bench/results/surface_signature.json`` exists (``bench_surface_signature.py``), the
+parameter-only extended-fit tables.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "tests" / "bench" / "results" / "signature.json"
+SURFACE = ROOT / "tests" / "bench" / "results" / "surface_signature.json"
 OUT = ROOT / "docs" / "benchmarks-signature.md"
 
 
@@ -49,15 +53,69 @@ def render(rep: dict[str, Any]) -> str:
                   f"{v['median_rank']:.0f} | {v['worst_rank']} | {'yes' if v['met'] else 'NO'} |"
                   for k, v in st["spaces"].items()]
         lines.append("")
-    for name, o in rep.get("outlines", {}).items():
+    outl = rep.get("outlines", {})
+    for name, sm in outl.get("summary", {}).items():
+        lines += [f"### Outlines, parameter-only: `{name}` against EFD of the data (first tier; "
+                  f"target: above EFD in >= 5 of 7 files)", "",
+                  f"Above EFD in {sm['n_won']} of {sm['n_files']} files "
+                  f"({', '.join(sm['files_won']) or 'none'}): target "
+                  f"{'met' if sm['target_met'] else 'NOT met'}.", "",
+                  "| file | FT | EFD FT |", "| --- | --- | --- |"]
+        lines += [f"| {k} | {v:.3f} | {sm['efd_ft'][k]:.3f} |" for k, v in sm["ft"].items()]
+        lines.append("")
+    st2 = outl.get("stability_2d", {})
+    if "spaces" in st2:
+        lines += [f"### Outline stability ({st2['n_pairs']} pairs: every {st2['step']}th outline "
+                  f"from {st2['offset']}, two resampled copies at 1 % noise in random poses, "
+                  f"seed {st2['seed']}, extended fits)", "",
+                  "Other copy in the top 1 % and first; per level the within/between variance "
+                  "ratio (mean over the level's components; 1 is noise).", "",
+                  "| space | top 1 % | rank 1 | within/between per level |",
+                  "| --- | --- | --- | --- |"]
+        lines += [f"| {k} | {v['top1pct_fraction']:.3f} | {v['rank1_fraction']:.3f} | "
+                  + ", ".join(f"{lv} {r:.3f}" for lv, r in v["within_between"].items()) + " |"
+                  for k, v in st2["spaces"].items()]
+        lines.append("")
+    for name, o in outl.items():
         if isinstance(o, dict) and "scores" in o:
             lines += _scores(f"Outlines: {name} ({o['n']}, {o['n_classes']} classes)",
                              o["scores"])
     return "\n".join(lines)
 
 
+def render_surface(rep: dict[str, Any]) -> str:
+    """The tables of ``bench_surface_signature.py``'s JSON."""
+    lines = ["## Parameter-only retrieval from one extended fit", "",
+             "Generated from `tests/bench/results/surface_signature.json` (written by "
+             f"`tests/bench/bench_surface_signature.py`; {rep['n']} PSB train models, the "
+             "subset of `bench_signature --quick`).", ""]
+    if "distance" in rep:
+        lines += ["### Two-sided surface distance to the data (median, over the box diagonal)",
+                  "", "| measure | median |", "| --- | --- |"]
+        lines += [f"| {k} | {v:.4f} |" for k, v in rep["distance"]["median"].items()]
+        lines.append("")
+    lines += _scores("PSB train, parameter-only vectors next to D2 and the data's descriptors",
+                     rep["scores"])
+    st = rep["stability"]
+    lines += ["### Two halves, extended fits (seed 2026; target: the other half in the top "
+              "1 % for >= 95 %)", "", "| space | top 1 % | rank 1 | median rank | worst rank "
+              "| met |", "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {k} | {v['top1pct_fraction']:.3f} | {v['rank1_fraction']:.3f} | "
+              f"{v['median_rank']:.0f} | {v['worst_rank']} | {'yes' if v['met'] else 'NO'} |"
+              for k, v in st.items() if k != "crashes"]
+    lines.append("")
+    mol = rep.get("molars", {})
+    if "skipped" not in mol:
+        lines += _scores("Primate molars, extended fits (59, genus, leave-one-out)",
+                         {k: v for k, v in mol.items() if k != "crashes"})
+    return "\n".join(lines)
+
+
 def main() -> None:
-    OUT.write_text(render(json.loads(SRC.read_text())))
+    text = render(json.loads(SRC.read_text()))
+    if SURFACE.exists():
+        text += "\n" + render_surface(json.loads(SURFACE.read_text()))
+    OUT.write_text(text)
     print(f"wrote {OUT.relative_to(ROOT)}")
 
 
