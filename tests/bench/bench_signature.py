@@ -549,7 +549,7 @@ def bench_molars(jobs: int) -> dict[str, Any]:
         for name in names:
             sig = np.stack([signature(r, space=name) for r in res])
             table[name] = retrieval_scores(pairwise(sig), labels[good])
-            if name == "superquadric-3d-v1":  # the fitted parameters alone
+            if name in ("superquadric-3d-v1", "combined-3d-v2"):  # fitted parameters alone
                 k = signature_spaces()[name]["levels"]["coarse"]
                 table[name + " [coarse]"] = retrieval_scores(pairwise(sig[:, :k]),
                                                             labels[good])
