@@ -156,6 +156,14 @@ def signature(obj: Any, space: str | None = None, *, points: Any = None) -> np.n
     -------
     (space dim,) float32
     """
+    try:
+        return _signature(obj, space, points)
+    except np.linalg.LinAlgError as exc:  # a degenerate model (sizes spanning 1e300, ...)
+        raise InvalidParameterError(
+            f"signature of {type(obj).__name__}: the model is degenerate ({exc})") from None
+
+
+def _signature(obj: Any, space: str | None, points: Any) -> np.ndarray:
     if _is_parts(obj):
         return _parts_signature(obj, space)
     params, res = _unpack(obj)

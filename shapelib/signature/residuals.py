@@ -174,6 +174,10 @@ def residual_profile(params: SuperquadricParams, points: Any) -> np.ndarray:
     if x.ndim != 2 or x.shape[1] != params.dim or len(x) < 1:
         raise InvalidParameterError(
             f"points must be an (N, {params.dim}) array, got shape {x.shape}")
+    bad = int(np.sum(~np.all(np.isfinite(x), axis=1)))
+    if bad:
+        raise InvalidParameterError(
+            f"points has {bad} row{'s' if bad > 1 else ''} with NaN or infinite coordinates")
     p = to_object(params, x)
     lr = 0.5 * params.eps[0] * log_implicit(p, params.size, params.eps, derivatives=False).lf
     prof = _profile_from(params, p, lr, np.ones(len(x)))

@@ -393,3 +393,21 @@ def test_real_extended_params_signature():
     assert np.linalg.norm(signature(bumpy) - signature(e5)) > 1.0
     np.testing.assert_allclose(signature(shapelib.canonical.canonical(bumpy)), signature(bumpy),
                                atol=1e-4)
+
+
+@pytest.mark.parametrize("space", ["combined-3d-v1", "combined-3d-v2", "superquadric-3d-v1"])
+def test_non_finite_points_are_one_clear_error(space):
+    p = SuperquadricParams(size=np.array([1.0, 0.7, 0.4]), eps=np.array([0.5, 1.2]),
+                           rotation=np.eye(3), translation=np.zeros(3))
+    x = np.zeros((10, 3))
+    x[[2, 5]] = np.nan
+    with pytest.raises(InvalidParameterError, match="points has 2 rows with NaN or infinite"):
+        signature(p, space=space, points=x)
+
+
+@pytest.mark.parametrize("space", ["combined-3d-v2", "extended-3d-v2"])
+def test_degenerate_model_is_one_clear_error(space):
+    p = SuperquadricParams(size=np.array([1e300, 1e-300, 0.4]), eps=np.array([0.5, 1.2]),
+                           rotation=np.eye(3), translation=np.zeros(3))
+    with np.errstate(all="ignore"), pytest.raises(InvalidParameterError, match="degenerate|finite"):
+        signature(p, space=space)
