@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import sys
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -93,23 +94,68 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
         return space
     if not names:
         raise NotFound("the database has no fits yet")
-    key = ("space_dims", states)
-    rows = db.memo.get(key)
-    if rows is None:
-        with read_session(db.engine) as s:
-            rows = tuple(tuple(r) for r in s.execute(
-                select(Experiment.signature_space, Scan.dim, func.count())
-                .join(Scan, Experiment.scan_id == Scan.id)
-                .group_by(Experiment.signature_space, Scan.dim)
-            ).all())
-        db.memo.put(key, rows)
     counts: Counter[str] = Counter()
-    for sp, dim, n in rows:
+    for sp, dim, n in space_dim_counts(db, states):
         if point_dim is None or dim == point_dim:
             counts[sp] += n
     if not counts:
         raise NotFound(f"no stored fits of {point_dim}-D points")
     return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
+
+
+def space_dim_counts(db: ShapeDB, states: tuple[tuple[str, str, int, int], ...] | None = None
+                     ) -> tuple[tuple[str, int, int], ...]:
+    """``(space, point dimension, number of fits)`` of every stored space and dimension.
+
+    An aggregate over all fits, kept in ``db.memo`` while no space's index state changes
+    (``states``: :func:`_all_states`, read here when not given).
+    """
+    key = ("space_dims", _all_states(db) if states is None else states)
+    rows = db.memo.get(key)
+    if rows is None:
+        with read_session(db.engine) as s:
+            rows = tuple((str(sp), int(dim), int(n)) for sp, dim, n in s.execute(
+                select(Experiment.signature_space, Scan.dim, func.count())
+                .join(Scan, Experiment.scan_id == Scan.id)
+                .group_by(Experiment.signature_space, Scan.dim)
+            ).all())
+        db.memo.put(key, rows)
+    return rows
+
+
+def library_spaces(db: ShapeDB, known: Iterable[str]) -> dict[str, str]:
+    """The space a fit is stored in when none is asked for, where it is not the fit's own.
+
+    A library keeps the version of a space it was built with: for each of the core's
+    ``known`` spaces that has no fits here while another version of it does (the same name
+    up to its ``-vN`` suffix: ``combined-3d-v1`` for ``combined-3d-v2``), the version with
+    most fits (ties: the newer).  Returns ``{fit's own space: library's space}``; empty for
+    a new library, so that it starts on the core's defaults.
+    """
+    counts: Counter[str] = Counter()
+    for sp, _dim, n in space_dim_counts(db):
+        counts[sp] += n
+    out: dict[str, str] = {}
+    for name in known:
+        if counts.get(name):
+            continue
+        family = [sp for sp in counts if space_family(sp) == space_family(name)]
+        if family:
+            out[name] = max(family, key=lambda sp: (counts[sp], _version(sp)))
+    return out
+
+
+def space_family(name: str) -> str:
+    """A space's name without its version suffix (``combined-3d`` of ``combined-3d-v2``)."""
+    return _VERSION.sub("", name)
+
+
+def _version(name: str) -> int:
+    m = _VERSION.search(name)
+    return int(m.group(0)[2:]) if m else 0
+
+
+_VERSION = re.compile(r"-v\d+$")
 
 
 def fit_ids(db: ShapeDB, *, space: str, label: str | None = None,

@@ -163,12 +163,15 @@ def replay_kwargs(config: dict[str, Any] | None, fit_kwargs: dict[str, Any] | No
 
 
 def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
-            key: str | None, space: str | None = None) -> FitRecord:
+            key: str | None, space: str | None = None,
+            space_map: dict[str, str] | None = None) -> FitRecord:
     """Fit ``points`` with ``core.fit(points, **kwargs)`` and describe the result.
 
     ``space``: store the signature in this space instead of the fit's default one (reruns of
-    fits stored in an older space).  Raises whatever the core raises (``ShapelibError`` for
-    input it cannot fit).
+    fits stored in an older space).  ``space_map``: where ``space`` is not given, the space
+    to store instead of the fit's own, by the fit's own (a library keeps its version of a
+    space, :func:`index.query.library_spaces`).  Raises whatever the core raises
+    (``ShapelibError`` for input it cannot fit).
     """
     started = utcnow()
     t0 = time.perf_counter()
@@ -178,6 +181,8 @@ def run_fit(core: ModuleType, points: np.ndarray, *, kwargs: dict[str, Any],
     d = jsonable(res.to_dict())
     config = d.get("config") or jsonable(getattr(res, "config", {}))
     fit_kwargs = jsonable(getattr(res, "fit_kwargs", None) or kwargs)
+    if space is None and space_map:
+        space = space_map.get(str(res.signature_space))
     sig, space = signature_in(core, res, space)
     metrics = {k: v for k, v in d.items() if k not in _COLUMNS and k != "parts"}
     inliers = getattr(res, "inliers", None)

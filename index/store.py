@@ -230,7 +230,9 @@ class ShapeDB:
             Address of a Dask scheduler (``executor="dask"``); default: a LocalCluster.
         space : str, optional
             Signature space to store (default: the fit's own, ``shapelib.signature_spaces``
-            lists them), e.g. ``"superquadric-3d-v2"``; part of the dedup key when given.
+            lists them, unless the library holds another version of it and none of this
+            one: then that version, :func:`index.query.library_spaces`), e.g.
+            ``"superquadric-3d-v2"``; part of the dedup key when given.
 
         Returns
         -------
@@ -251,10 +253,12 @@ class ShapeDB:
             if seq is not None and len(seq) != len(files):
                 raise BadRequest(f"{what} has {len(seq)} entries for {len(files)} files")
         self._check_space(space)
+        space_map = self._space_map(space)
         label, meta = check_label(label), check_meta(meta)
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
-                          url=self.settings.url, space=space) for p in files]
+                          url=self.settings.url, space=space, space_map=space_map)
+                 for p in files]
         item_names = list(names) if names is not None else [p.stem for p in files]
         item_labels = [label if lb is None else check_label(lb)
                        for lb in labels or [None] * len(files)]
@@ -300,7 +304,8 @@ class ShapeDB:
         self._check_space(space)
         return FileTask(path=source, models=tuple(models) if models else None, seed=seed,
                         options=dict(options or {}), n_samples=inf["n_samples"],
-                        core=self.core, points=arr, info=inf, space=space)
+                        core=self.core, points=arr, info=inf, space=space,
+                        space_map=self._space_map(space))
 
     def prepare_points(self, points: Any, **kwargs: Any) -> Prepared:
         """Fit an in-memory array without writing (stage 1 of :meth:`ingest_points`);
@@ -328,6 +333,15 @@ class ShapeDB:
         if item["status"] == "failed":
             raise BadRequest(item["error"])
         return item
+
+    def _space_map(self, space: str | None) -> dict[str, str] | None:
+        """Where fits go when no ``space`` is given: :func:`index.query.library_spaces`."""
+        if space is not None:
+            return None
+        spaces_fn = getattr(load_core(self.core), "signature_spaces", None)
+        if spaces_fn is None:
+            return None
+        return query.library_spaces(self, spaces_fn()) or None
 
     def _check_space(self, space: str | None) -> None:
         if space is None:

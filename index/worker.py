@@ -44,6 +44,9 @@ class FileTask:
     points: np.ndarray | None = None
     info: dict[str, Any] | None = None
     space: str | None = None
+    #: ``{fit's own space: library's space}`` where ``space`` is not given
+    #: (:func:`index.query.library_spaces`).
+    space_map: dict[str, str] | None = None
 
 
 @dataclass
@@ -149,7 +152,8 @@ def prepare(task: FileTask, engine: Engine | None = None) -> Prepared:
             if key in have:
                 continue
             kwargs = {**task.options, "model": model, "seed": task.seed}
-            out.records.append(run_fit(core, a, kwargs=kwargs, key=key, space=task.space))
+            out.records.append(run_fit(core, a, kwargs=kwargs, key=key, space=task.space,
+                                       space_map=task.space_map))
         if out.records or not have:
             # the scan may be new: compress here, which keeps the single writer lean
             # (every key stored means the scan is stored, and its points are not written)

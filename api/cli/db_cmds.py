@@ -136,8 +136,9 @@ def _fmt(x: Any, nd: int = 4) -> str:
 @click.option("--option", "options", multiple=True, metavar="KEY=VALUE",
               help="Extra fit option (value parsed as JSON when it can be).")
 @click.option("--space", default=None, metavar="SPACE",
-              help="Signature space to store (default: the fit's own; `shapelib spaces` "
-                   "lists them), e.g. superquadric-3d-v2 for real scans.")
+              help="Signature space to store (default: the fit's own, or the version of it "
+                   "the library holds; `shapelib spaces` lists them), e.g. "
+                   "superquadric-3d-v2 for real scans.")
 @_db_options
 @clean_errors
 def ingest(paths: tuple[str, ...], label: str | None, labels_csv: str | None,

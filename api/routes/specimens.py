@@ -58,7 +58,8 @@ async def create_specimen(
     options: Annotated[str | None, Form(description="JSON object of extra fit options")] = None,
     background: Annotated[bool, Form(description="Always fit in a background job")] = False,
     space: Annotated[str | None, Form(max_length=64, description="Signature space to store "
-                                      "(default: the fit's own; GET /spaces)")] = None,
+                                      "(default: the fit's own, or the version of it the library "
+                                      "holds; GET /spaces)")] = None,
 ) -> Any:
     """Fit the uploaded file and store it: 201 with ``specimen_id`` and ``fit_id``, or 202 with
     a ``job_id`` for large or extended fits.  A rejected upload stores nothing."""

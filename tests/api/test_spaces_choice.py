@@ -13,6 +13,7 @@ from click.testing import CliRunner
 import api.cli  # noqa: F401  (registers every command)
 import shapelib
 from api.cli.common import cli
+from shapelib.signature import DEFAULT_SPACES
 
 V2 = "superquadric-3d-v2"
 
@@ -77,3 +78,42 @@ def test_http_upload_rejects_an_unknown_space(client: Any, h: Any) -> None:
     body = h.upload(client, "s0", h.cloud(0, n=500), status=422, space="nope")
     assert "space" in json.dumps(body)
     assert client.get("/fits").json()["fits"] == []
+
+
+def test_a_library_keeps_the_version_of_its_space(scans: Path, tmp_path: Path) -> None:
+    """Fits ingested without ``--space`` into a library built on an older version of the
+    default space go to that version, so that queries keep finding every specimen; once the
+    library holds fits of the newer version (re-ingested with ``--space``), they go there."""
+    default = shapelib.fit(shapelib.load_points(scans / "s0.xyz")).signature_space
+    old = "combined-3d-v1"
+    assert default == "combined-3d-v2"  # the test is about an older version of the default
+    db = str(tmp_path / "lib.db")
+    files = sorted(scans.iterdir())
+    assert _cli("ingest", str(files[0]), "--space", old, "--db", db).exit_code == 0
+    res = _cli("ingest", str(files[1]), "--db", db, "--json")
+    assert res.exit_code == 0, res.output
+    spaces = {f["name"]: f["signature_space"]
+              for f in json.loads(_cli("list", "--db", db, "--json").stdout)["fits"]}
+    assert spaces == {"s0": old, "s1": old}
+    q = json.loads(_cli("query", "--fit", str(json.loads(res.stdout)["fit_ids"][0]),
+                        "--db", db, "--json").stdout)
+    assert q["space"] == old and [r["name"] for r in q["results"]] == ["s0"]
+    # the library moves on once it has fits of the new version
+    assert _cli("ingest", str(files[0]), "--space", default, "--db", db).exit_code == 0
+    assert _cli("ingest", str(files[2]), "--db", db).exit_code == 0
+    fits = json.loads(_cli("list", "--db", db, "--json", "--all-fits").stdout)["fits"]
+    assert [f["signature_space"] for f in fits if f["name"] == "s2"] == [default]
+
+
+def test_a_new_library_starts_on_the_default_spaces(scans: Path, tmp_path: Path) -> None:
+    db = str(tmp_path / "new.db")
+    assert _cli("ingest", str(scans), "--db", db).exit_code == 0
+    fits = json.loads(_cli("list", "--db", db, "--json").stdout)["fits"]
+    assert {f["signature_space"] for f in fits} == {DEFAULT_SPACES[3]}
+
+
+def test_http_upload_keeps_the_library_space(client: Any, h: Any) -> None:
+    first = h.upload(client, "s0", h.cloud(0, n=500), space="combined-3d-v1")["fit_id"]
+    second = h.upload(client, "s1", h.cloud(1, n=500))["fit_id"]
+    assert {client.get(f"/fits/{i}").json()["signature_space"]
+            for i in (first, second)} == {"combined-3d-v1"}
