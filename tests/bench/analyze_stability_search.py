@@ -84,17 +84,25 @@ def _set_tol(values: dict[str, Any]) -> dict[str, Any]:
     return old
 
 
-def refit(pts: np.ndarray, idx: np.ndarray, tol: dict[str, Any], kw: dict[str, Any]
-          ) -> tuple[np.ndarray, np.ndarray, list[float], np.ndarray]:
+def refit(pts: np.ndarray, idx: np.ndarray, tol: dict[str, Any], kw: dict[str, Any],
+          crashes: list[str]) -> tuple[np.ndarray, np.ndarray, list[float], np.ndarray]:
     """Surface invariants (n, 7) of both halves of models ``idx`` fitted with a variant, the
-    CPU seconds of each fit and whether each half took the robust (EM) path (n, 2)."""
+    CPU seconds of each fit and whether each half took the robust (EM) path (n, 2).  A fit
+    that raises gets NaN invariants (its pair is lost) and its error appended to ``crashes``."""
     old = _set_tol(tol)
     try:
         a, b, cpu, robust = [], [], [], []
         for i in idx:
             for out, half in zip((a, b), make_halves(pts[i], EVAL_SEED, int(i)), strict=True):
                 c0 = time.process_time()
-                res = shapelib.fit(half, seed=0, **kw)
+                try:
+                    res = shapelib.fit(half, seed=0, **kw)
+                except Exception as exc:  # noqa: BLE001 - a crash is a recorded, lost pair
+                    cpu.append(time.process_time() - c0)
+                    out.append(np.full(7, np.nan))
+                    robust.append(False)
+                    crashes.append(f"model {int(i)}: {type(exc).__name__}: {exc}")
+                    continue
                 cpu.append(time.process_time() - c0)
                 out.append(_surface_raw_3d(res.params.size, res.params.eps))
                 robust.append(bool(res.config["robust"]))
@@ -109,7 +117,9 @@ def subset_ranks(ga: np.ndarray, gb: np.ndarray, idx: np.ndarray) -> np.ndarray:
     for q, g in ((ga, gb), (gb, ga)):
         d = cdist(q[idx], g)
         own = d[np.arange(len(idx)), idx]
-        out.append((d <= own[:, None]).sum(axis=1))
+        r = (d <= own[:, None]).sum(axis=1)
+        r[~np.isfinite(own)] = len(g)  # a crashed half loses its pair
+        out.append(r)
     return np.concatenate(out)
 
 
@@ -139,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, (tol, kw) in VARIANTS.items():
         per: list[dict[str, Any]] = []
         for s, idx in enumerate(subsets):
-            a, b, cpu, rob = refit(pts, idx, tol, kw)
+            crashes: list[str] = []
+            a, b, cpu, rob = refit(pts, idx, tol, kw, crashes)
             ga, gb = gallery["a"].copy(), gallery["b"].copy()
             ga[idx], gb[idx] = a, b
             rk = subset_ranks((ga - off) @ mat, (gb - off) @ mat, idx)
@@ -150,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
                         "rank1_fraction": float(np.mean(rk == 1)),
                         "cpu_median_ms": 1e3 * float(np.median(cpu)),
                         "cpu_mean_ms": 1e3 * float(np.mean(cpu)),
-                        "robust_fraction": float(np.mean(rob)),
+                        "robust_fraction": float(np.mean(rob)), "crashes": crashes,
                         "paths_differ_good_pairs": float(np.mean(split[good])) if good.any()
                         else None,
                         "paths_differ_other_pairs": float(np.mean(split[~good]))
