@@ -12,7 +12,10 @@ candidate of the search recorded: the survivors of each :func:`shapelib.fit_star
 the candidates of each :func:`shapelib.fit_select.choose` inside the plain path, and whether
 the fit took the robust (EM) path, which calls neither ``choose`` nor the plain stage.  For
 each half: the coarse distance of its final fit to the *partner's* final fit, and the smallest
-distance of any probe survivor / choose candidate to it.  A candidate within the median
+distance of any probe survivor / choose candidate to it, and how the choice that held the
+candidate nearest the partner treated it: ``chosen`` (a later stage replaced it), ``lost a
+tie`` (its paired z score against the best was within ``TOL.tie_z`` and the incumbent or the
+minimum volume won) or ``significantly worse`` on this half's points.  A candidate within the median
 within-pair distance of the benchmark (``--near``, 0.49 in the space's units, from
 ``tests/bench/results/real_stability.json``) means the search reached the partner's basin and
 a choice discarded it; none means the search never got there.
@@ -39,10 +42,26 @@ from bench_real import DATA, load_psb, make_halves, pair_ranks  # noqa: E402
 
 import shapelib  # noqa: E402
 from shapelib import fit_lsq  # noqa: E402
+from shapelib.defaults import TOL  # noqa: E402
+from shapelib.eof import Problem  # noqa: E402
 from shapelib.signature.moments import _surface_raw_3d  # noqa: E402
 
 _PROBES: list[list[Any]] = []
 _CHOICES: list[list[Any]] = []
+
+
+def _z_scores(cands: list, x: np.ndarray, eof: str) -> np.ndarray:
+    """Each candidate's paired z score against the lowest-EOF one: the statistic that
+    :func:`shapelib.fit_select.choose` compares with ``TOL.tie_z`` (0 for the best)."""
+    rows = []
+    for c in cands:
+        pr = Problem(x=x, eof=eof, r0=c.rotation)
+        r = pr.residuals(pr.pack(c))
+        rows.append(r * r)
+    r2 = np.asarray(rows)
+    ex = r2 - r2[int(np.argmin(r2.sum(axis=1)))]
+    se = ex.std(axis=1) / np.sqrt(r2.shape[1])
+    return np.asarray(ex.mean(axis=1) / np.maximum(se, 1e-300))
 
 
 def _record() -> None:
@@ -55,8 +74,9 @@ def _record() -> None:
         return out
 
     def rec_choose(cands: list, x: np.ndarray, eof: str, incumbent: int | None = None) -> int:
-        _CHOICES.append(list(cands))
-        return choose(cands, x, eof, incumbent=incumbent)
+        won = choose(cands, x, eof, incumbent=incumbent)
+        _CHOICES.append({"cands": list(cands), "z": _z_scores(cands, x, eof), "won": won})
+        return won
 
     fit_lsq.probe, fit_lsq.choose = rec_probe, rec_choose  # type: ignore[assignment]
 
@@ -94,12 +114,29 @@ def main(argv: list[str] | None = None) -> int:
             _CHOICES.clear()
             res = shapelib.fit(x, seed=0)
             dp = [float(np.linalg.norm(vec(c) - other)) for pr in _PROBES for c in pr]
-            dc = [float(np.linalg.norm(vec(c) - other)) for ch in _CHOICES for c in ch]
+            dc = [float(np.linalg.norm(vec(c) - other)) for ch in _CHOICES for c in ch["cands"]]
+            # the choice that held the candidate nearest the partner: how it was decided
+            fate = None
+            if dc:
+                best = (np.inf, None, 0)
+                for ch in _CHOICES:
+                    for j, c in enumerate(ch["cands"]):
+                        dj = float(np.linalg.norm(vec(c) - other))
+                        if dj < best[0]:
+                            best = (dj, ch, j)
+                ch, j = best[1], best[2]
+                z = float(ch["z"][j])
+                fate = ("chosen" if j == ch["won"] else
+                        "lost a tie" if z <= TOL.tie_z else "significantly worse")
+                fate_z = z
+            else:
+                fate_z = None
             rows.append({"model": int(i), "half": tag, "robust": bool(res.config["robust"]),
                          "final_to_partner": float(np.linalg.norm(own - other)),
                          "nearest_probe_survivor": min(dp) if dp else None,
                          "nearest_choose_candidate": min(dc) if dc else None,
-                         "n_probe_survivors": len(dp), "n_choose_candidates": len(dc)})
+                         "n_probe_survivors": len(dp), "n_choose_candidates": len(dc),
+                         "partner_candidate_fate": fate, "partner_candidate_z": fate_z})
     plain = [r for r in rows if not r["robust"]]
     reached = [r for r in plain if r["nearest_choose_candidate"] is not None
                and r["nearest_choose_candidate"] <= args.near]
@@ -109,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
                "plain_path": len(plain),
                "plain_with_partner_basin_among_choose_candidates": len(reached),
                "with_partner_basin_among_probe_survivors": len(probed),
+               "fate_of_the_partner_candidate (plain, reached)": {
+                   f: sum(r["partner_candidate_fate"] == f for r in reached)
+                   for f in ("chosen", "lost a tie", "significantly worse")},
                "near": args.near}
     report = {"config": {"pairs": int(len(missed)), "seed": EVAL_SEED, "top1pct_k": k,
                          "pinned_one_core": pinned,
@@ -117,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nmissed pairs: {len(missed)} models (rank > {k} in a direction), both halves\n")
     print(table(rows, ["model", "half", "robust", "final_to_partner", "nearest_probe_survivor",
                        "nearest_choose_candidate", "n_probe_survivors",
-                       "n_choose_candidates"]))
+                       "n_choose_candidates", "partner_candidate_fate", "partner_candidate_z"]))
     print("\n", summary)
     path = write_json(args.out, report)
     print(f"wrote {path.relative_to(REPO)}")
