@@ -31,7 +31,9 @@ Variants (``TOL`` fields of :mod:`shapelib.defaults`, or :func:`shapelib.fit` op
   robust path and not others;
 * ``escalate=True`` (with and without ``robust=False``): the wide-start escalation always,
   instead of only when the fit's residual is far above the measured noise (a test whose
-  verdict can also differ between the halves of one model).
+  verdict can also differ between the halves of one model);
+* ``tie_z=0`` / ``1``: the lowest EOF wins every choice (or ties only within 1 standard error)
+  instead of ties within 3 going to the incumbent or the minimum volume.
 
 Prints a table and writes ``tests/bench/results/<out>.json``.
 """
@@ -72,6 +74,8 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "robust=True": ({}, {"robust": True}),
     "escalate=True": ({}, {"escalate": True}),
     "robust=False, escalate=True": ({}, {"robust": False, "escalate": True}),
+    "tie_z=0": ({"tie_z": 0.0}, {}),
+    "tie_z=1": ({"tie_z": 1.0}, {}),
 }
 
 
@@ -127,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subset", type=int, default=150, help="models per subset (two subsets)")
     ap.add_argument("--cache", type=Path, default=None, help="gallery fits cache directory")
+    ap.add_argument("--variants", default="",
+                    help="comma list of variant names to run (default all)")
     ap.add_argument("--out", default="stability_search")
     args = ap.parse_args(argv)
     if not (DATA / "psb-train.npz").exists():
@@ -146,7 +152,12 @@ def main(argv: list[str] | None = None) -> int:
     k = max(1, n_all // 100)
     results: dict[str, Any] = {}
     rows = []
-    for name, (tol, kw) in VARIANTS.items():
+    pick = [v.strip() for v in args.variants.split(",") if v.strip()] or list(VARIANTS)
+    unknown = set(pick) - set(VARIANTS)
+    if unknown:
+        ap.error(f"--variants: unknown {sorted(unknown)}")
+    for name in pick:
+        tol, kw = VARIANTS[name]
         per: list[dict[str, Any]] = []
         for s, idx in enumerate(subsets):
             crashes: list[str] = []
