@@ -91,7 +91,9 @@ class ShapeDB:
     index_dir : str or path, optional
         Index directory; default ``SHAPELIB_INDEX_DIR`` or ``<db file>.faiss/``.
     upgrade : bool or None
-        Schema migration policy (see :func:`index.migrate.ensure_schema`).
+        Schema migration policy (see :func:`index.migrate.ensure_schema`); ``True`` (a
+        migration is a write, even when there is nothing to migrate) on a read-only database
+        raises :class:`~index.errors.ReadOnlyStorage` before anything is read.
     core : str, optional
         Module implementing the shapelib core contract (default ``SHAPELIB_CORE`` or
         ``shapelib``; tests pass a fake).
@@ -121,12 +123,19 @@ class ShapeDB:
             # failed copy or a full disk, and a new schema written into it would hide that
             raise BadRequest(f"{path} is an empty file (0 bytes), not a shapelib database; "
                              "remove it to start a new database there")
+        if path is not None and create and not path.exists() and not os.access(path.parent,
+                                                                               os.W_OK):
+            raise ReadOnlyStorage(f"the folder {path.parent} is read-only here (folder or "
+                                  f"mount): no new database can be created at {path}; "
+                                  "nothing was written")
         self.core = core or self.settings.core
         access = file_access(path) if path is not None and path.is_file() else None
         #: The database cannot be written here (a read-only file, folder or mount): reads
         #: work, every write raises :class:`~index.errors.ReadOnlyStorage`, and the index
         #: files are read but never written (indexes catch up in memory).
         self.read_only = access is not None and access.read_only
+        if upgrade and self.read_only:  # ``db upgrade`` is a write, even at head
+            self.check_writable()
         try:
             self.engine = make_engine(self.settings.url,
                                       busy_timeout_s=self.settings.busy_timeout_s,

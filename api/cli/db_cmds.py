@@ -562,7 +562,7 @@ def upgrade(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
 @clean_errors
 def current(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     """Show the schema revision of the database (without migrating it)."""
-    from index.db import make_engine
+    from index.db import file_access, make_engine
     from index.migrate import current_revision, head_revision
     from index.settings import load_settings
 
@@ -570,7 +570,8 @@ def current(db_path: str | None, index_dir: str | None, as_json: bool) -> None:
     path = settings.sqlite_path
     if path is not None and not path.exists():
         raise StoreError(f"no database at {path}")
-    engine = make_engine(settings.url)
+    # a read: a read-only file is opened read-only (a plain open would fail to write the WAL)
+    engine = make_engine(settings.url, access=file_access(path) if path is not None else None)
     try:
         rev = current_revision(engine)
     finally:

@@ -116,7 +116,9 @@ def test_query_catches_up_in_memory_when_the_index_files_are_stale(library: Path
 
 
 @pytest.mark.parametrize("cmd", [["ingest", "NEW"], ["label", "s1", "x"], ["delete", "s1"],
-                                 ["rerun", "1"], ["reindex"], ["import", "NEW"]])
+                                 ["delete", "--fit", "2"], ["rerun", "1"], ["rerun", "--all"],
+                                 ["reindex"], ["import", "NEW"], ["db", "upgrade"],
+                                 ["db", "upgrade", "--json"]])
 def test_writes_are_one_clear_error_and_change_nothing(library: Path, tmp_path: Path,
                                                        cmd: list[str]) -> None:
     new = tmp_path / "new.npy"
@@ -129,6 +131,46 @@ def test_writes_are_one_clear_error_and_change_nothing(library: Path, tmp_path: 
     assert len(lines) == 1 and lines[0].startswith("Error: ") and "read-only" in lines[0], lines
     assert "Traceback" not in res.stderr
     assert _state(library) == before
+
+
+def test_db_current_reads_a_read_only_database(library: Path) -> None:
+    before = _state(library)
+    res = run("db", "current", "--db", str(library / "lib.db"), "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["current"] is True
+    assert _state(library) == before
+
+
+def test_db_upgrade_of_an_outdated_read_only_database_is_the_read_only_error(
+        library: Path) -> None:
+    """The read-only line, not the schema's: the upgrade asked for cannot happen here."""
+    _set_writable([library, library / "lib.db"], True)
+    with sqlite3.connect(library / "lib.db") as c:
+        c.execute("UPDATE alembic_version SET version_num = 'older'")
+    _set_writable([library / "lib.db", library], False)
+    before = _state(library)
+    res = run("db", "upgrade", "--db", str(library / "lib.db"))
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is read-only here" in lines[0], lines
+    assert _state(library) == before
+    with sqlite3.connect(f"file:{library / 'lib.db'}?mode=ro", uri=True) as c:
+        assert c.execute("SELECT version_num FROM alembic_version").fetchall() == [("older",)]
+
+
+@pytest.mark.parametrize("cmd", [["db", "upgrade"], ["ingest", "NEW"], ["import", "NEW"]])
+def test_a_new_database_in_a_read_only_folder_is_the_read_only_error(library: Path,
+                                                                    tmp_path: Path,
+                                                                    cmd: list[str]) -> None:
+    new = tmp_path / "new.npy"
+    np.save(new, cloud(42))
+    before = _state(library)
+    res = run(*[str(new) if a == "NEW" else a for a in cmd], "--db", str(library / "new.db"))
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is read-only here" in lines[0], lines
+    assert "new database" in lines[0]
+    assert _state(library) == before and not (library / "new.db").exists()
 
 
 def test_a_read_only_file_in_a_writable_folder_leaves_no_side_files(library: Path) -> None:
