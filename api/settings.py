@@ -25,7 +25,9 @@ Environment
 ``SHAPELIB_FIT_PROCESSES``, ``SHAPELIB_FIT_TIMEOUT_S``
     Uploads are fitted in at most this many child processes at once (default 2; 0: in the
     server's threads, with no time limit), each stopped after this many seconds (default
-    120; the request is then answered 422 and nothing is stored).
+    120; the request is then answered 422 and nothing is stored).  ``shapelib rerun`` and
+    :meth:`index.ShapeDB.rerun` read the same ``SHAPELIB_FIT_TIMEOUT_S`` (see
+    :mod:`index.settings`).
 ``SHAPELIB_JOB_RETENTION_H``
     Hours a finished job is kept (default 24; see :mod:`api.jobs`).
 ``SHAPELIB_JOBS_PATH``
@@ -40,6 +42,8 @@ from typing import Any
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from index.settings import DEFAULT_FIT_TIMEOUT_S
 
 
 class ApiSettings(BaseSettings):
@@ -101,7 +105,7 @@ class ApiSettings(BaseSettings):
     plot_cache: int = Field(64, ge=0)
     preview_points: int = Field(2000, ge=10)
     fit_processes: int = Field(2, ge=0, le=64)
-    fit_timeout_s: float = Field(120.0, gt=0)
+    fit_timeout_s: float = Field(DEFAULT_FIT_TIMEOUT_S, gt=0)
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     workers: int = Field(1, ge=1, le=64)

@@ -14,7 +14,7 @@ from sqlalchemy import delete, func, select, text
 from .codec import decompress_points, points_sha256, signature_array
 from .db import read_session, write_session
 from .defaults import DEFAULTS
-from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
+from .errors import BadRequest, FitTimeLimit, IndexCorrupt, NotFound, StoreError
 from .migrate import HEAD_REVISION, schema_diff, stored_revision
 from .models import Experiment, IndexState, Scan, Specimen
 from .progress import ProgressArg, reporting, resolve
@@ -132,7 +132,7 @@ def store_rerun(db: ShapeDB, task: RerunTask, rec: FitRecord) -> dict[str, Any]:
 
 def rerun(
     db: ShapeDB, *, fit_id: int | None = None, all_fits: bool = False,
-    progress: ProgressArg = None,
+    progress: ProgressArg = None, timeout_s: float | None = None,
 ) -> list[dict[str, Any]]:
     """Re-execute stored experiments from the stored points and resolved recipe.
 
@@ -147,6 +147,16 @@ def rerun(
     (``None``: a bar on an interactive standard error; ``True``, ``False``: a bar or
     nothing; see :mod:`index.progress`).
 
+    Each fit runs in a fit worker (:class:`index.isolated.IsolatedFits`, one at a time, as
+    the server's fits) that is killed after ``timeout_s`` seconds (default
+    ``db.settings.fit_timeout_s``, i.e. ``SHAPELIB_FIT_TIMEOUT_S``).
+
+    Raises
+    ------
+    FitTimeLimit
+        A fit ran past ``timeout_s``: nothing is stored for it, the reruns before it stay
+        stored (the message says how many), the ones after it are not run.
+
     Returns
     -------
     list of dict
@@ -158,19 +168,33 @@ def rerun(
     """
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
+    from .isolated import IsolatedFits
+
     report_fn = resolve(progress, "rerun")
     ids = _rerun_ids(db, fit_id=fit_id, all_fits=all_fits)
+    limit = db.settings.fit_timeout_s if timeout_s is None else float(timeout_s)
     out: list[dict[str, Any]] = []
-    with reporting(report_fn, len(ids)) as step:
-        for t in _tasks(db, ids):
-            try:
-                row = store_rerun(db, t, rerun_fit(t))
-            except NotFound:
-                if not all_fits:
-                    raise
-                continue  # --all: a fit deleted meanwhile is skipped
-            out.append(row)
-            step(row)
+    fits = IsolatedFits(slots=1, timeout_s=limit)
+    try:
+        with reporting(report_fn, len(ids)) as step:
+            for t in _tasks(db, ids):
+                try:
+                    rec = fits.run(rerun_fit, t, core=t.core)
+                except FitTimeLimit:
+                    raise FitTimeLimit(
+                        f"the rerun of fit {t.fit_id} ran past the time limit of {limit:g} s "
+                        f"(SHAPELIB_FIT_TIMEOUT_S) and was stopped; nothing was stored for it "
+                        f"({len(out)} earlier rerun(s) stored)") from None
+                try:
+                    row = store_rerun(db, t, rec)
+                except NotFound:
+                    if not all_fits:
+                        raise
+                    continue  # --all: a fit deleted meanwhile is skipped
+                out.append(row)
+                step(row)
+    finally:
+        fits.close()
     db.index.save()
     return out
 

@@ -16,10 +16,17 @@ Environment
     PostgreSQL database, each with its own index directory; each catches up from SQL.
 ``SHAPELIB_CORE``
     Module implementing the core contract (default ``shapelib``; tests use a fake).
+``SHAPELIB_FIT_TIMEOUT_S``
+    Longest a fit may run, in seconds (default 120): every fit of a rerun
+    (:meth:`index.ShapeDB.rerun`, ``shapelib rerun``) runs in a fit worker
+    (:class:`index.isolated.IsolatedFits`) that is killed past it, and the rerun stops with
+    :class:`~index.errors.FitTimeLimit` (the reruns before it stay stored).  The server reads
+    the same variable for every fit it runs (see :mod:`api.settings`).
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -27,8 +34,12 @@ from pathlib import Path
 
 from sqlalchemy.engine import make_url
 
+from .errors import BadRequest
+
 #: Default database when neither ``--db`` nor ``SHAPELIB_DB`` is given.
 DEFAULT_DB = "shapelib.db"
+#: Default of ``SHAPELIB_FIT_TIMEOUT_S``, seconds (the server's default too).
+DEFAULT_FIT_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -45,12 +56,15 @@ class StoreSettings:
         How long a SQLite writer waits for the lock held by another process.
     core : str
         Module that fits and loads points (``shapelib``, or a fake in tests).
+    fit_timeout_s : float
+        Longest a rerun's fit may run, seconds (``SHAPELIB_FIT_TIMEOUT_S``).
     """
 
     url: str
     index_dir: Path | None
     busy_timeout_s: float = 60.0
     core: str = "shapelib"
+    fit_timeout_s: float = DEFAULT_FIT_TIMEOUT_S
 
     @property
     def sqlite_path(self) -> Path | None:
@@ -109,4 +123,25 @@ def load_settings(
         else:
             index_path = Path("shapelib.faiss").resolve()
     return StoreSettings(url=url, index_dir=index_path,
-                         core=env.get("SHAPELIB_CORE") or "shapelib")
+                         core=env.get("SHAPELIB_CORE") or "shapelib",
+                         fit_timeout_s=fit_timeout(env.get("SHAPELIB_FIT_TIMEOUT_S")))
+
+
+def fit_timeout(raw: str | None) -> float:
+    """``SHAPELIB_FIT_TIMEOUT_S`` as seconds (unset or empty: the default).
+
+    Raises
+    ------
+    index.errors.BadRequest
+        Not a positive finite number.
+    """
+    if raw is None or not raw.strip():
+        return DEFAULT_FIT_TIMEOUT_S
+    try:
+        val = float(raw)
+    except ValueError:
+        val = math.nan
+    if not (math.isfinite(val) and val > 0):
+        raise BadRequest(f"SHAPELIB_FIT_TIMEOUT_S must be a positive number of seconds, "
+                         f"got {raw!r}")
+    return val

@@ -111,6 +111,8 @@ class ShapeDB:
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
+        except StoreError:  # a bad setting, with its own message
+            raise
         except (ArgumentError, ValueError) as exc:  # make_url's errors on a bad URL
             raise BadRequest(f"invalid database {url!r}: {exc}") from None
         path = self.settings.sqlite_path
@@ -508,11 +510,14 @@ class ShapeDB:
     def rerun(self, *, fit_id: int | None = None, all_fits: bool = False,
               progress: ProgressArg = None) -> list[dict[str, Any]]:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun` (``progress``
-        as in :meth:`ingest`, once per rerun)."""
+        as in :meth:`ingest`, once per rerun).  Each fit runs in a fit worker stopped after
+        ``settings.fit_timeout_s`` (``SHAPELIB_FIT_TIMEOUT_S``): past it the rerun raises
+        :class:`~index.errors.FitTimeLimit` naming the fit."""
         from . import maintenance
 
         self.check_writable()
-        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits, progress=progress)
+        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits, progress=progress,
+                                 timeout_s=self.settings.fit_timeout_s)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
         """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from sqlalchemy import select, update
 from store_helpers import cloud, write_clouds
 
@@ -186,3 +187,86 @@ def test_ranked_hits_widens_until_k_specimens_and_prefers_the_newest_version() -
     assert len(calls) > 1 and calls[-1] <= 50
     every = ranked_hits(search, describe, k=50, total=50, query_fit=3, all_fits=True)
     assert len(every) == 45 and not {1, 2, 3, 4, 5} & {r["fit_id"] for r in every}
+
+
+def _slow(db: Any, fit_id: int, delay: float) -> None:
+    """Make the stored recipe of ``fit_id`` sleep ``delay`` s when replayed."""
+    with write_session(db.engine) as s:
+        e = s.get(Experiment, fit_id)
+        e.config = {**e.config, "delay": delay}
+
+
+def _fit_workers() -> list[Any]:
+    """Fit workers alive: the forkserver's children (it is ours; they are its)."""
+    import os
+
+    import psutil
+
+    return [p for p in psutil.Process().children(recursive=True) if p.ppid() != os.getpid()]
+
+
+def test_a_rerun_fits_in_a_worker_process(db: Any) -> None:
+    """Reruns go through the time-limited fit workers, as the server's do."""
+    import os
+
+    import psutil
+
+    db.ingest_points(cloud(4), name="w", options={"report_pid": True})
+    assert db.get_fit(1)["config"]["pid"] == os.getpid()
+    row = db.rerun(fit_id=1)[0]
+    assert row["identical"]
+    worker = db.get_fit(row["new_fit_id"])["config"]["pid"]
+    assert worker != os.getpid()
+    assert not psutil.pid_exists(worker)  # stopped when the rerun returned
+    assert _fit_workers() == []
+
+
+def test_a_rerun_past_the_time_limit_is_stopped_and_stores_nothing(
+        backend: Any, monkeypatch: Any) -> None:
+    import time
+
+    from index.errors import FitTimeLimit
+
+    monkeypatch.setenv("SHAPELIB_FIT_TIMEOUT_S", "1.5")
+    with backend.open("slow") as db:
+        assert db.settings.fit_timeout_s == 1.5
+        for i in range(3):
+            db.ingest_points(cloud(i), name=f"t{i}")
+        _slow(db, 2, 60.0)
+        t0 = time.monotonic()
+        with pytest.raises(FitTimeLimit, match=r"rerun of fit 2 ran past the time limit of "
+                                               r"1.5 s .*\(1 earlier rerun\(s\) stored\)"):
+            db.rerun(all_fits=True)
+        assert time.monotonic() - t0 < 30  # stopped, not slept through
+        fits = db.list_fits(all_fits=True)
+        assert sorted((f["fit_id"], f["rerun_of"]) for f in fits) == [
+            (1, None), (2, None), (3, None), (4, 1)]
+        assert _fit_workers() == []  # the killed worker and the idle one are gone
+        assert db.check()["ok"]
+        _slow(db, 2, 0.0)  # within the limit again: the same rerun now works
+        assert db.rerun(fit_id=2)[0]["new_fit_id"] == 5
+
+
+def test_the_cli_rerun_has_the_time_limit(cli_runner: Any, env: Path, backend: Any,
+                                          monkeypatch: Any) -> None:
+    write_clouds(env / "in", 2)
+    assert cli_runner("ingest", str(env / "in"), "--json").exit_code == 0
+    with backend.open("env") as db:
+        _slow(db, 1, 60.0)
+    monkeypatch.setenv("SHAPELIB_FIT_TIMEOUT_S", "1")
+    res = cli_runner("rerun", "1")
+    assert res.exit_code == 1
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: the rerun of fit 1 ran past the "
+                                                   "time limit of 1 s"), lines
+    assert len(json.loads(cli_runner("list", "--all-fits", "--json").stdout)["fits"]) == 2
+
+
+@pytest.mark.parametrize("raw", ["abc", "0", "-3", "nan", "inf"])
+def test_a_bad_fit_time_limit_is_one_clear_error(cli_runner: Any, env: Path,
+                                                 monkeypatch: Any, raw: str) -> None:
+    monkeypatch.setenv("SHAPELIB_FIT_TIMEOUT_S", raw)
+    res = cli_runner("rerun", "1")
+    assert res.exit_code == 1
+    assert res.output.strip() == (f"Error: SHAPELIB_FIT_TIMEOUT_S must be a positive number of "
+                                  f"seconds, got {raw!r}")
