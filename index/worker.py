@@ -23,7 +23,15 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from .codec import canonical_points, compress_points, points_sha256
 from .db import make_engine, snapshot_reader
 from .models import Experiment, Scan
-from .records import FitRecord, dedup_key, default_model, load_core, run_fit, signature_in
+from .records import (
+    FitRecord,
+    dedup_key,
+    default_model,
+    load_core,
+    params_dict,
+    run_fit,
+    signature_in,
+)
 from .settings import sqlite_file
 
 
@@ -171,11 +179,16 @@ def fit_points(core: str, points: np.ndarray, kwargs: dict[str, Any],
 
 
 def query_signature(core: str, points: np.ndarray, kwargs: dict[str, Any],
-                    space: str) -> tuple[np.ndarray, Any]:
+                    space: str) -> tuple[np.ndarray, dict[str, Any]]:
     """Fit a query's points as the stored fits of ``space`` were; ``(signature (dim,)
-    float32 in space, the fit result)``.  Raises the core's error (or ``ValueError``) when
-    the fit cannot be described in ``space``."""
+    float32 in space, {"eof": float, "params": the params column's dict})``.  Raises the
+    core's error (or ``ValueError``) when the fit cannot be described in ``space``.
+
+    Only plain data comes back, not the fit result: unpickling a result in the server would
+    import the core's model and mesh modules there (trimesh, scipy.spatial: ~1 s of CPU
+    holding the interpreter lock of the process answering searches, on its first query)
+    and carry the fit's arrays across the pipe for nothing."""
     c = load_core(core)
     res = c.fit(points, **kwargs)
     sig, _ = signature_in(c, res, space)
-    return sig, res
+    return sig, {"eof": float(res.eof), "params": params_dict(res)}

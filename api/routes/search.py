@@ -9,7 +9,6 @@ from starlette.concurrency import run_in_threadpool
 
 import shapelib
 from index.errors import BadRequest
-from index.records import params_dict
 from index.worker import query_signature
 
 from .. import fitting
@@ -83,14 +82,14 @@ def query_upload(svc: Services, data: bytes, filename: str, *, k: int, label: st
             n_samples=int(samp.get("n_samples", svc.settings.mesh_samples)),
             seed=int(samp.get("seed", 0)))
     try:  # in a time-limited child; in the stored fits' space (maybe not the core's default)
-        qsig, res = lib.isolated(query_signature, lib.core, pts, ref["fit_kwargs"], chosen)
+        qsig, fitted = lib.isolated(query_signature, lib.core, pts, ref["fit_kwargs"], chosen)
     except (shapelib.ShapelibError, ValueError) as exc:
         raise BadRequest(f"the query fit: {str(exc).splitlines()[0]}") from None
     results = lib.search(qsig, space=chosen, k=k, label=label, all_fits=all_fits)
     return {"space": chosen,
             "query": {"source": info.get("source"), "n_points": int(len(pts)),
-                      "fit_kwargs": ref["fit_kwargs"], "eof": float(res.eof),
-                      "params": params_dict(res)},
+                      "fit_kwargs": ref["fit_kwargs"], "eof": fitted["eof"],
+                      "params": fitted["params"]},
             "results": _decorate(results)}
 
 
