@@ -68,6 +68,15 @@ class Shapes:
         self.real = real
         self.psb = np.load(PSB)["points"].astype(np.float64) if real else None
         self.next = 0
+        #: Upload bodies encoded before the load phase (:meth:`encode_uploads`).
+        self.encoded: dict[int, bytes] = {}
+
+    def encode_uploads(self, first: int) -> None:
+        """Encode every real scan an upload may send, before the clock starts: an XYZ
+        encode costs ~5 ms of the client's one event loop, during which every response in
+        flight waits (and its measured latency grows)."""
+        if self.psb is not None:
+            self.encoded = {k: xyz(self.psb[k]) for k in range(first, len(self.psb) - 1)}
 
     def seed(self, i: int) -> bytes:
         return xyz(self.psb[i]) if self.psb is not None else synthetic(10_000 + i, 400)
@@ -81,7 +90,34 @@ class Shapes:
         k = first + seq
         if k >= len(self.psb) - 1:
             raise SystemExit(f"more uploads than real scans ({len(self.psb) - 1 - first})")
-        return xyz(self.psb[k])
+        return self.encoded[k] if k in self.encoded else xyz(self.psb[k])
+
+
+def role_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system, with reaped children) of ``pid``'s tree by role:
+    ``server`` (the serving processes) and ``fit`` (forkservers and the fit workers)."""
+    import psutil
+
+    out = {"server": 0.0, "fit": 0.0}
+    try:
+        procs = [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]
+    except psutil.Error:
+        return out
+    forkservers = set()
+    for p in procs:
+        try:
+            if "multiprocessing.forkserver" in " ".join(p.cmdline()):
+                forkservers.add(p.pid)
+        except psutil.Error:
+            continue
+    for p in procs:
+        try:
+            t = p.cpu_times()
+            fit = p.pid in forkservers or p.ppid() in forkservers
+        except psutil.Error:
+            continue
+        out["fit" if fit else "server"] += t.user + t.system + t.children_user + t.children_system
+    return out
 
 
 def tree_cpu_s(pid: int) -> float:
@@ -153,6 +189,7 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
     MIX = mix  # noqa: N806
     query = shapes.query()
     first_upload = len(fit_ids)
+    shapes.encode_uploads(first_upload)
     lat: dict[str, list[float]] = {r: [] for r, _ in MIX}
     errors: dict[str, int] = {r: 0 for r, _ in MIX}
     codes: dict[str, dict[int, int]] = {r: {} for r, _ in MIX}
@@ -205,11 +242,11 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
                 else:
                     errors[route] += 1
 
-        load0, cpu0 = os.getloadavg(), tree_cpu_s(server_pid)
+        load0, cpu0, roles0 = os.getloadavg(), tree_cpu_s(server_pid), role_cpu_s(server_pid)
         t0 = time.perf_counter()
         await asyncio.gather(*(worker(w) for w in range(clients)))
         wall = time.perf_counter() - t0
-        cpu1, load1 = tree_cpu_s(server_pid), os.getloadavg()
+        cpu1, load1, roles1 = tree_cpu_s(server_pid), os.getloadavg(), role_cpu_s(server_pid)
 
         # nothing lost: every 201 upload is retrievable, with its name and its fit
         lost: list[dict[str, Any]] = []
@@ -235,6 +272,7 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
     total = sum(row["requests"] for row in rows)
     return {"wall_s": wall, "rows": rows, "total_requests": total,
             "server_cpu_s": cpu1 - cpu0,
+            "server_cpu_by_role_s": {k: roles1[k] - roles0[k] for k in roles1},
             "server_cpu_ms_per_request": (cpu1 - cpu0) / max(1, total) * 1e3,
             "loadavg_before": load0, "loadavg_after": load1,
             "total_ok": sum(row["ok"] for row in rows),
@@ -269,9 +307,19 @@ def render(payload: dict[str, Any]) -> str:
             f"server's processes used {payload['server_cpu_s']:.1f} s of CPU "
             f"({payload['server_cpu_ms_per_request']:.0f} ms per request) in "
             f"{payload['wall_s']:.0f} s, i.e. {payload['server_cpu_s'] / payload['wall_s']:.2f} "
-            f"of the {m.get('cores', '?')} cores.  Targets: "
+            f"of the {m.get('cores', '?')} cores{_per_upload(payload)}.  Targets: "
             + "; ".join(f"{k} **{'met' if v else 'not met'}**" for k, v in met.items()) + "."]
     return "\n".join(out)
+
+
+def _per_upload(payload: dict[str, Any]) -> str:
+    """``" (per stored upload: ...)"`` from the CPU by role, when the run recorded it."""
+    roles, ups = payload.get("server_cpu_by_role_s"), payload.get("uploads_201")
+    if not roles or not ups:
+        return ""
+    return (f" (per stored upload, everything the mix does included: "
+            f"{roles['server'] / ups * 1e3:.0f} ms in the serving processes, "
+            f"{roles['fit'] / ups * 1e3:.0f} ms in the fit workers)")
 
 
 def update_doc(payload: dict[str, Any]) -> None:
@@ -335,6 +383,7 @@ def main() -> None:
           f"({res['rps']:.1f}/s), {res['total_errors']} errors; {res['uploads_201']} uploads "
           f"stored, {res['uploads_listed']} listed, {len(res['lost'])} lost "
           f"(seeding {args.specimens} specimens took {seed_s:.1f} s)")
+    print(f"CPU by role: {res['server_cpu_by_role_s']}{_per_upload(res)}")
     print(f"server CPU {res['server_cpu_s']:.1f} s ({res['server_cpu_ms_per_request']:.1f} ms "
           f"per request); load average {res['loadavg_before'][0]:.1f} before, "
           f"{res['loadavg_after'][0]:.1f} after")

@@ -11,7 +11,10 @@ children), timing each stage with CPU time (``time.process_time``, this process)
 
 * ``parse``: ``load_upload`` of the bytes (the server's thread);
 * ``fit_here``: the same fit in this process (:func:`index.worker.prepare`): its CPU is the
-  fit's own cost;
+  fit's own cost; then what it is made of, each again on its own: ``fit_only`` (the model
+  fit, :func:`shapelib.fit`), ``signature`` (the signature vector of the default space,
+  computed on first use), ``result_dict`` (the stored metrics, ``to_dict``), ``compress``
+  (the stored points' zlib);
 * ``child``: the same fit in the server's fit worker (``IsolatedFits.prepare``, one slot):
   CPU is the worker's own (psutil), so CPU minus ``fit_here`` CPU is the per-request
   overhead of fitting in a worker;
@@ -99,6 +102,13 @@ def main() -> None:
         from index.worker import fit_points
     except ImportError:  # older commits
         fit_points = None
+    try:
+        from index.codec import compress_points
+        from index.records import signature_in as split
+    except ImportError:  # older commits: no breakdown of fit_here
+        split = None
+
+    import shapelib as core
 
     psb = np.load(DATA)["points"].astype(np.float64)
     rows: dict[str, list[tuple[float, float]]] = {}
@@ -138,6 +148,16 @@ def main() -> None:
                 cpu_before = worker_cpu()
                 with Clock(rows, "fit_here"):
                     prepare(task)
+                if split is not None:  # what fit_here is made of, stage by stage
+                    kwargs = {"model": "superquadric", "seed": 0}
+                    with Clock(rows, "  fit_only"):
+                        res = core.fit(pts, **kwargs)
+                    with Clock(rows, "  signature"):
+                        split(core, res, None)
+                    with Clock(rows, "  result_dict"):
+                        res.to_dict()
+                    with Clock(rows, "  compress"):
+                        compress_points(pts)
                 with Clock(rows, "child"):
                     prep = lib.fits.prepare(task)
                 c, w = rows["child"][-1]  # CPU: the fit worker's own, not this process's
