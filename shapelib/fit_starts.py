@@ -112,7 +112,7 @@ def distinct(th: np.ndarray, r0s: np.ndarray, order: np.ndarray, dim: int,
     same = near & (np.sqrt(np.sum(rel * rel, axis=(2, 3))) < 5 * tol)
     kept: list[int] = []
     for i in order.tolist():
-        if not any(same[i, j] for j in kept):
+        if not same[i, kept].any():
             kept.append(i)
     return np.asarray(kept, dtype=int)
 
@@ -144,21 +144,21 @@ def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
     proj = (x - c) @ axes
     out: list[SuperquadricParams] = []
     d = x.shape[1]
-    for k in range(d):
-        for side in (proj[:, k].min(), proj[:, k].max()):
-            centre = c + side * axes[:, k]
-            rel = np.abs((x - centre) @ axes)
-            size = np.maximum(np.percentile(rel, TOL.percentile, axis=0), TOL.size_min_rel)
-            if d == 2:
-                out.append(SuperquadricParams(size=size, eps=[1.0], rotation=axes,
-                                              translation=centre))
-                continue
-            for z in range(3):
-                o = [i for i in range(3) if i != z]
-                perm = [o[0], o[1], z]
-                out.append(SuperquadricParams(size=size[perm], eps=[1.0, 1.0],
-                                              rotation=proper(axes[:, perm]),
-                                              translation=centre))
+    centres = [c + side * axes[:, k] for k in range(d)
+               for side in (proj[:, k].min(), proj[:, k].max())]
+    # every centre's |projections| at once (one percentile call, the same values)
+    rel = np.abs(np.stack([(x - centre) @ axes for centre in centres]))
+    sizes = np.maximum(np.percentile(rel, TOL.percentile, axis=1), TOL.size_min_rel)
+    perms = [[o[0], o[1], z] for z in range(3) for o in [[i for i in range(3) if i != z]]]
+    frames = [proper(axes[:, perm]) for perm in perms] if d == 3 else []  # shared by centres
+    for centre, size in zip(centres, sizes, strict=True):
+        if d == 2:
+            out.append(SuperquadricParams(size=size, eps=[1.0], rotation=axes,
+                                          translation=centre))
+            continue
+        for perm, frame in zip(perms, frames, strict=True):
+            out.append(SuperquadricParams(size=size[perm], eps=[1.0, 1.0], rotation=frame,
+                                          translation=centre))
     return out
 
 
