@@ -115,7 +115,13 @@ class Tolerances:
         but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
-        first ranking of the moment starts, and the escalation's wider start set.
+        first ranking of the moment starts, and the escalation's wider start set.  The
+        escalation's first rung races its ~54 starts for 4 steps (the first probe's rung) and
+        abandons all but the best 12 before spending 6 more on them: on PSB nearly every fit
+        escalates, and 10 steps for every start were a quarter of the fit's CPU (measured on
+        150 PSB models: CPU median 39.3 -> 34.5 ms, converged 1.0 both, two-halves coarse
+        within/between 0.0964 -> 0.0857 and rank-1 0.580 -> 0.603 against ``((99, 10), (6,
+        15), (3, 15))``; racing for 2 steps, keeping 18, was no faster and less stable).
     partial_offset : float
         A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
         semi-axis, along that axis, is taken to be of a partial view and gets a final polish
@@ -187,7 +193,7 @@ class Tolerances:
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
-    escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
+    escalate_rounds: tuple[tuple[int, int], ...] = ((99, 4), (12, 6), (6, 15), (3, 15))
 
 
 TOL = Tolerances()
