@@ -35,9 +35,12 @@ def exp_so3(v: np.ndarray) -> np.ndarray:
 def log_so3(r: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) with norm in [0, pi] of a rotation matrix ``r`` (3, 3)."""
     r = np.asarray(r, dtype=float)
-    cos = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
+    # on Python floats (called for every start of a fit; numpy's scalar calls cost
+    # microseconds each): the same operations in the same order as trace / clip
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r.tolist()
+    cos = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
     th = float(np.arccos(cos))
-    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    w = np.array([r21 - r12, r02 - r20, r10 - r01])
     if th < 1e-8:
         return 0.5 * w
     if np.pi - th < 1e-6:
