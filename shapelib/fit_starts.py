@@ -106,13 +106,17 @@ def distinct(th: np.ndarray, r0s: np.ndarray, order: np.ndarray, dim: int,
         c, s_ = np.cos(th[:, 3]), np.sin(th[:, 3])
         rot = np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2)
     shape = np.concatenate([th[:, :d + (2 if d == 3 else 1)], th[:, -d:]], axis=1)
-    # every pair at once (K is a few dozen at most), then the greedy pass over booleans
-    near = np.max(np.abs(shape[:, None, :] - shape[None, :, :]), axis=2) < tol
-    rel = np.abs(np.swapaxes(rot, 1, 2)[:, None] @ rot[None, :]) - np.eye(dim)
-    same = near & (np.sqrt(np.sum(rel * rel, axis=(2, 3))) < 5 * tol)
+    # every pair's shape at once (K is a few dozen at most), the rotations of the pairs whose
+    # shapes are near only, then the greedy pass over each candidate's set of twins
+    ii, jj = np.nonzero(np.max(np.abs(shape[:, None, :] - shape[None, :, :]), axis=2) < tol)
+    rel = np.abs(np.swapaxes(rot[ii], 1, 2) @ rot[jj]) - np.eye(dim)
+    same = np.sqrt(np.sum(rel * rel, axis=(1, 2))) < 5 * tol
+    twins: dict[int, set[int]] = {}
+    for i, j in zip(ii[same].tolist(), jj[same].tolist(), strict=True):
+        twins.setdefault(i, set()).add(j)
     kept: list[int] = []
     for i in order.tolist():
-        if not same[i, kept].any():
+        if not twins.get(i, set()).intersection(kept):
             kept.append(i)
     return np.asarray(kept, dtype=int)
 
@@ -138,7 +142,7 @@ def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
     with the 3 choices of z axis.
     """
     from .moments import principal_frame
-    from .rotation import proper
+    from .rotation import proper_batch
 
     c, axes, _ = principal_frame(x)
     proj = (x - c) @ axes
@@ -150,7 +154,7 @@ def partial_starts(x: np.ndarray) -> list[SuperquadricParams]:
     rel = np.abs(np.stack([(x - centre) @ axes for centre in centres]))
     sizes = np.maximum(np.percentile(rel, TOL.percentile, axis=1), TOL.size_min_rel)
     perms = [[o[0], o[1], z] for z in range(3) for o in [[i for i in range(3) if i != z]]]
-    frames = [proper(axes[:, perm]) for perm in perms] if d == 3 else []  # shared by centres
+    frames = list(proper_batch(np.stack([axes[:, perm] for perm in perms]))) if d == 3 else []
     for centre, size in zip(centres, sizes, strict=True):
         if d == 2:
             out.append(SuperquadricParams(size=size, eps=[1.0], rotation=axes,

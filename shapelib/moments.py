@@ -6,7 +6,7 @@ import numpy as np
 
 from .defaults import TOL
 from .params import SuperquadricParams
-from .rotation import proper
+from .rotation import proper, proper_batch
 
 
 def principal_frame(x: np.ndarray, weights: np.ndarray | None = None
@@ -113,20 +113,21 @@ def moment_starts(x: np.ndarray, weights: np.ndarray | None = None, eps0: float 
     c, axes, var = principal_frame(x, weights)
     y = x - c
     d = x.shape[1]
-    frames = [axes]
-    for i in range(d):
-        for j in range(i + 1, d):
-            close = var[i] <= TOL.turn_ratio * max(var[j], 1e-300)
-            if all_turns or close:
-                frames.append(proper(axes @ _turn(d, i, j)))
+    turned = [axes @ _turn(d, i, j) for i in range(d) for j in range(i + 1, d)
+              if all_turns or var[i] <= TOL.turn_ratio * max(var[j], 1e-300)]
+    # one batched orthonormalisation per level (each matrix's result is proper()'s)
+    frames = [axes] + (list(proper_batch(np.stack(turned))) if turned else [])
+    perms = [[i for i in range(3) if i != k] + [k] for k in (2, 0, 1)]
+    rots = (proper_batch(np.stack([fr[:, perm] for fr in frames for perm in perms]))
+            if d == 3 else None)
     out: list[SuperquadricParams] = []
-    for fr in frames:
+    for f, fr in enumerate(frames):
         ext = _extent(y, fr, TOL.percentile)
         if d == 2:
             out.append(SuperquadricParams(size=ext, eps=[eps0], rotation=fr, translation=c))
             continue
-        for k in (2, 0, 1):
-            perm = [i for i in range(3) if i != k] + [k]
+        for p, perm in enumerate(perms):
+            assert rots is not None
             out.append(SuperquadricParams(size=ext[perm], eps=[eps0, eps0],
-                                          rotation=proper(fr[:, perm]), translation=c))
+                                          rotation=rots[3 * f + p], translation=c))
     return out

@@ -106,6 +106,15 @@ def proper(r: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def proper_batch(r: np.ndarray) -> np.ndarray:
+    """:func:`proper` of a stack of matrices (K, d, d) in one call each of svd, det and
+    matmul (the same LAPACK routine per matrix, so each result equals :func:`proper`'s)."""
+    u, _, vt = np.linalg.svd(np.asarray(r, dtype=float))
+    d = np.sign(np.linalg.det(u @ vt))
+    u[..., :, -1] *= d[..., None]
+    return u @ vt
+
+
 def exp_so3_batch(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotations and right Jacobians of K rotation vectors at once.
 
