@@ -122,6 +122,10 @@ class Tolerances:
         150 PSB models: CPU median 39.3 -> 34.5 ms, converged 1.0 both, two-halves coarse
         within/between 0.0964 -> 0.0857 and rank-1 0.580 -> 0.603 against ``((99, 10), (6,
         15), (3, 15))``; racing for 2 steps, keeping 18, was no faster and less stable).
+    robust_escalate_rounds : tuple of (int, int)
+        The same schedule for the robust stage's escalation, whose probe ranks starts on
+        points that still hold the strays the density test missed: there every start keeps
+        10 steps (racing at 4 lost 1 of bench_fit's 20 clouds with 20% outliers).
     partial_offset : float
         A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
         semi-axis, along that axis, is taken to be of a partial view and gets a final polish
@@ -194,6 +198,7 @@ class Tolerances:
     tie_z: float = 3.0
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 4), (12, 6), (6, 15), (3, 15))
+    robust_escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 
 
 TOL = Tolerances()

@@ -354,7 +354,8 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
             pool = dens_i[(out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
             wide = wide_starts(x[pool])
             n_wide = len(wide)
-            ranked, k = probe(x[subsample(pool, rng)], wide, eof, rounds=TOL.escalate_rounds)
+            ranked, k = probe(x[subsample(pool, rng)], wide, eof,
+                              rounds=TOL.robust_escalate_rounds)
             nfev += k
             w_sub = ((out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok).astype(float)
             best, won = base, None
