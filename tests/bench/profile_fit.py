@@ -12,7 +12,8 @@ it calls, so the self times add up to the fits' CPU (the rest of :func:`shapelib
 ``fit (rest)``).  The compiled Marquardt loops are counted apart (``kernel: lm`` single
 start, ``kernel: lm_many`` batched starts), with their calls and evaluations (one
 evaluation = residuals and normal equations of every point of the call).  Prints a
-markdown table and writes ``tests/bench/results/<out>.json``.  Needs ``../shared/data``.
+markdown table and writes ``tests/bench/results/<out>.json``.  Needs ``../shared/data``.  It
+measures the checkout it lives in (it puts its own repository first on ``sys.path``).
 """
 
 from __future__ import annotations
