@@ -118,10 +118,10 @@ class Tolerances:
         first ranking of the moment starts, and the escalation's wider start set.  The
         escalation's first rung races its ~54 starts for 4 steps (the first probe's rung) and
         abandons all but the best 12 before spending 6 more on them: on PSB nearly every fit
-        escalates, and 10 steps for every start were a quarter of the fit's CPU (measured on
-        150 PSB models: CPU median 39.3 -> 34.5 ms, converged 1.0 both, two-halves coarse
-        within/between 0.0964 -> 0.0857 and rank-1 0.580 -> 0.603 against ``((99, 10), (6,
-        15), (3, 15))``; racing for 2 steps, keeping 18, was no faster and less stable).
+        escalates, and 10 steps for every start were a quarter of the fit's CPU (measured at
+        b3c81ff on 150 PSB models: CPU median 39.3 -> 34.5 ms, converged 1.0 both, two-halves
+        coarse within/between 0.0964 -> 0.0857 and rank-1 0.580 -> 0.603 against ``((99, 10),
+        (6, 15), (3, 15))``; racing for 2 steps, keeping 18, was no faster and less stable).
     robust_escalate_rounds : tuple of (int, int)
         The same schedule for the robust stage's escalation, whose probe ranks starts on
         points that still hold the strays the density test missed: there every start keeps
