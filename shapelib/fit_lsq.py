@@ -348,10 +348,13 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
                     iters = out.iters
         inl_all = out.weights >= TOL.robust_min_weight
         noise = local_noise(x[inl_all], rng)
-        if _escalates(escalate, _far_above(_rms(out.params, x[inl_all]), noise)):
+        pool = dens_i[(out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
+        # as the re-ranking above: too few inliers left to rank starts by (an EM that
+        # weighted nearly every point out) is no search, whatever ``escalate`` says
+        if len(pool) > 4 * n_starts and _escalates(
+                escalate, _far_above(_rms(out.params, x[inl_all]), noise)):
             tol = TOL.consensus_noise * noise
             base = consensus(out.params, x, tol)
-            pool = dens_i[(out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok]
             wide = wide_starts(x[pool])
             n_wide = len(wide)
             ranked, k = probe(x[subsample(pool, rng)], wide, eof,

@@ -81,3 +81,28 @@ def test_every_shared_scan_converges(shared_data) -> None:
         res = shapelib.fit(pts, seed=0)
         assert res.success, (path.name, res.message)
         assert res.message.startswith("converged"), (path.name, res.message)
+
+
+@pytest.mark.shared_data
+def test_forced_escalation_after_an_em_that_weighted_most_points_out(shared_data) -> None:
+    """``escalate=True`` on a half of PSB model 44 whose EM left too few inliers to rank starts
+    by: the robust stage skips the search (it raised numpy's LinAlgError from the principal
+    frame of an empty pool)."""
+    from scipy.spatial.transform import Rotation as R
+
+    pts = np.load(shared_data / "psb-train.npz")["points"].astype(float)[44]
+    # the second half of tests/bench/bench_real.py's make_halves(pts, 2026, 44)
+    rng = np.random.default_rng([2026, 44])
+    perm = rng.permutation(len(pts))
+    for part in (perm[: len(pts) // 2], perm[len(pts) // 2:]):
+        h = pts[part]
+        c = h.mean(axis=0)
+        rms = float(np.sqrt(np.mean(np.sum((h - c) ** 2, axis=1))))
+        h = h + rng.normal(0.0, 0.01 * rms, h.shape)
+        rot = R.random(rng=rng).as_matrix()
+        scale = float(np.exp(rng.uniform(np.log(0.1), np.log(10.0))))
+        shift = rng.normal(0.0, 10.0 * scale * rms, 3)
+        half = scale * (h - c) @ rot.T + shift
+    res = shapelib.fit(half, seed=0, escalate=True)
+    assert res.metrics["robust_iters"] > 0  # the robust stage ran
+    assert np.all(np.isfinite(res.params.size)) and res.eof > 0
