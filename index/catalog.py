@@ -1,23 +1,35 @@
-"""Read-only views of the store: fit summaries, full fit records, specimens, scans, spaces."""
+"""Read-only views of the store: fit summaries, full fit records, specimens, scans, spaces.
+
+Every read is fixed SQL over :mod:`index.reads` (``sqlite3`` on a SQLite file, the engine
+elsewhere), so ``shapelib list`` and ``show`` load neither SQLAlchemy nor numpy.
+"""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from sqlalchemy import func, select
-
-from .codec import decompress_points, signature_array
-from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
-from .models import Experiment, IndexState, Scan, Specimen
+from .reads import Reads, Row, signature_values, states
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from .store import ShapeDB
 
 MAX_PAGE = DEFAULTS.max_page
+
+#: The columns of a fit summary (``e``: experiments, ``s``: scans, ``sp``: specimens).
+_SUMMARY_SELECT = (
+    "SELECT e.id AS fit_id, sp.id AS specimen_id, sp.name AS name, sp.label AS label, "
+    "s.id AS scan_id, s.source_name AS source, e.model AS model, "
+    "e.signature_space AS signature_space, e.status AS status, e.eof AS eof, "
+    "e.runtime_s AS runtime_s, e.rerun_of AS rerun_of, e.created_at AS created_at "
+    "FROM experiments e JOIN scans s ON e.scan_id = s.id "
+    "JOIN specimens sp ON s.specimen_id = sp.id")
+_SCAN_COLUMNS = "id, sha256, n_points, dim, source_name, source_format, sampling"
+_SPECIMEN_COLUMNS = "id, name, label, meta, created_at"
 
 
 def iso(t: datetime | None) -> str | None:
@@ -27,12 +39,9 @@ def iso(t: datetime | None) -> str | None:
     return (t if t.tzinfo else t.replace(tzinfo=UTC)).astimezone(UTC).isoformat()
 
 
-def fit_summary(e: Experiment, scan: Scan, spec: Specimen) -> dict[str, Any]:
-    """Short JSON-ready description of a fit."""
-    return {"fit_id": e.id, "specimen_id": spec.id, "name": spec.name, "label": spec.label,
-            "scan_id": scan.id, "source": scan.source_name, "model": e.model,
-            "signature_space": e.signature_space, "status": e.status, "eof": e.eof,
-            "runtime_s": e.runtime_s, "rerun_of": e.rerun_of, "created_at": iso(e.created_at)}
+def fit_summary(row: Row) -> dict[str, Any]:
+    """Short JSON-ready description of a fit (a row of the summary select)."""
+    return {**row, "created_at": iso(row["created_at"])}
 
 
 def list_fits(db: ShapeDB, *, label: str | None = None, space: str | None = None,
@@ -44,77 +53,86 @@ def list_fits(db: ShapeDB, *, label: str | None = None, space: str | None = None
     (of ``space`` when given), so after a rerun the rerun stands for the specimen; the
     history is in ``all_fits`` and in :func:`get_fit`'s ``reruns``.
     """
-    stmt = (select(Experiment, Scan, Specimen).join(Scan, Experiment.scan_id == Scan.id)
-            .join(Specimen, Scan.specimen_id == Specimen.id).order_by(Experiment.id))
+    where: list[str] = []
+    params: dict[str, Any] = {}
     if not all_fits:
-        current = (select(func.max(Experiment.id)).join(Scan, Experiment.scan_id == Scan.id)
-                   .group_by(Scan.specimen_id))
-        if space is not None:
-            current = current.where(Experiment.signature_space == space)
-        stmt = stmt.where(Experiment.id.in_(current))
-    if label is not None:
-        stmt = stmt.where(Specimen.label == label)
-    if space is not None:
-        stmt = stmt.where(Experiment.signature_space == space)
-    if specimen_id is not None:
-        stmt = stmt.where(Specimen.id == specimen_id)
-    if after is not None:
-        stmt = stmt.where(Experiment.id > after)
+        inner = ("SELECT max(e2.id) FROM experiments e2 JOIN scans s2 ON e2.scan_id = s2.id"
+                 + (" WHERE e2.signature_space = :space" if space is not None else "")
+                 + " GROUP BY s2.specimen_id")
+        where.append(f"e.id IN ({inner})")
+    for cond, name, value in (("sp.label = :label", "label", label),
+                              ("e.signature_space = :space", "space", space),
+                              ("sp.id = :specimen_id", "specimen_id", specimen_id),
+                              ("e.id > :after", "after", after)):
+        if value is not None:
+            where.append(cond)
+            params[name] = value
+    sql = _SUMMARY_SELECT + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY e.id"
     if limit is not None:
-        stmt = stmt.limit(limit)
-    with read_session(db.engine) as s:
-        return [fit_summary(e, sc, sp) for e, sc, sp in s.execute(stmt).all()]
+        sql += " LIMIT :limit"
+        params["limit"] = int(limit)
+    return [fit_summary(r) for r in db.reads.all(sql, params)]
+
+
+def _one(r: Reads, table: str, columns: str, row_id: int) -> Row | None:
+    return r.one(f"SELECT {columns} FROM {table} WHERE id = :id", {"id": int(row_id)})
 
 
 def get_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
     """Everything about one fit: result, config, provenance, scan and specimen."""
-    with read_session(db.engine) as s:
-        e = s.get(Experiment, int(fit_id))
-        if e is None:
+    with db.reads.snapshot() as r:
+        summary = r.all(_SUMMARY_SELECT + " WHERE e.id = :id", {"id": int(fit_id)})
+        if not summary:
             raise NotFound(f"no fit with id {fit_id}")
-        scan = s.get(Scan, e.scan_id)
+        e = _one(r, "experiments", "*", fit_id)
+        assert e is not None
+        scan = _one(r, "scans", _SCAN_COLUMNS + ", info, points_codec, created_at",
+                    e["scan_id"])
         assert scan is not None
-        spec = s.get(Specimen, scan.specimen_id)
+        spec = _one(r, "specimens", _SPECIMEN_COLUMNS, summary[0]["specimen_id"])
         assert spec is not None
-        rerun_rows = list(s.scalars(select(Experiment).where(Experiment.rerun_of == e.id)
-                                    .order_by(Experiment.id)))
-        reruns = [r.id for r in rerun_rows]
-        history = [{"fit_id": r.id, "created_at": iso(r.created_at), **_rerun_report(e, r)}
-                   for r in rerun_rows]
-        return {
-            **fit_summary(e, scan, spec),
-            "uid": e.uid, "success": e.success, "message": e.message, "nfev": e.nfev,
-            "params": e.params, "metrics": e.metrics, "fit_kwargs": e.fit_kwargs,
-            "config": e.config, "seed": e.seed, "versions": e.versions, "host": e.host,
-            "started_at": iso(e.started_at), "finished_at": iso(e.finished_at),
-            "signature": signature_array(e.signature).tolist(),
-            "signature_version": e.signature_version, "signature_dim": e.signature_dim,
-            "reruns": reruns, "rerun_history": history,
-            "rerun_report": (e.metrics or {}).get("rerun"),
-            "scan": {"id": scan.id, "sha256": scan.sha256, "n_points": scan.n_points,
-                     "dim": scan.dim, "source_name": scan.source_name,
-                     "source_format": scan.source_format, "sampling": scan.sampling,
-                     "info": scan.info, "points_codec": scan.points_codec,
-                     "created_at": iso(scan.created_at)},
-            "specimen": {"id": spec.id, "name": spec.name, "label": spec.label,
-                         "meta": spec.meta, "created_at": iso(spec.created_at)},
-        }
+        rerun_rows = r.all("SELECT id, params, signature, eof, versions, metrics, created_at "
+                           "FROM experiments WHERE rerun_of = :id ORDER BY id",
+                           {"id": int(fit_id)})
+    reruns = [x["id"] for x in rerun_rows]
+    history = [{"fit_id": x["id"], "created_at": iso(x["created_at"]), **_rerun_report(e, x)}
+               for x in rerun_rows]
+    return {
+        **fit_summary(summary[0]),
+        "uid": e["uid"], "success": e["success"], "message": e["message"], "nfev": e["nfev"],
+        "params": e["params"], "metrics": e["metrics"], "fit_kwargs": e["fit_kwargs"],
+        "config": e["config"], "seed": e["seed"], "versions": e["versions"], "host": e["host"],
+        "started_at": iso(e["started_at"]), "finished_at": iso(e["finished_at"]),
+        "signature": signature_values(e["signature"]),
+        "signature_version": e["signature_version"], "signature_dim": e["signature_dim"],
+        "reruns": reruns, "rerun_history": history,
+        "rerun_report": (e["metrics"] or {}).get("rerun"),
+        "scan": {"id": scan["id"], "sha256": scan["sha256"], "n_points": scan["n_points"],
+                 "dim": scan["dim"], "source_name": scan["source_name"],
+                 "source_format": scan["source_format"], "sampling": scan["sampling"],
+                 "info": scan["info"], "points_codec": scan["points_codec"],
+                 "created_at": iso(scan["created_at"])},
+        "specimen": {"id": spec["id"], "name": spec["name"], "label": spec["label"],
+                     "meta": spec["meta"], "created_at": iso(spec["created_at"])},
+    }
 
 
-def _rerun_report(orig: Experiment, rerun: Experiment) -> dict[str, Any]:
+def _rerun_report(orig: Row, rerun: Row) -> dict[str, Any]:
     """``match``, ``identical``, differences... of ``rerun`` against ``orig``: the report
     stored with the rerun (its ``metrics["rerun"]``), or computed now for older reruns."""
-    stored = (rerun.metrics or {}).get("rerun")
+    stored = (rerun["metrics"] or {}).get("rerun")
     if isinstance(stored, dict) and "match" in stored:
         return {k: v for k, v in stored.items() if k != "of"}
     from types import SimpleNamespace
 
+    from .codec import signature_array
     from .maintenance import compare_rerun
 
-    old = {"params": orig.params, "signature": signature_array(orig.signature),
-           "eof": orig.eof, "versions": dict(orig.versions or {})}
-    return compare_rerun(old, SimpleNamespace(params=rerun.params, signature=rerun.signature,
-                                              eof=rerun.eof, versions=rerun.versions))
+    old = {"params": orig["params"], "signature": signature_array(orig["signature"]),
+           "eof": orig["eof"], "versions": dict(orig["versions"] or {})}
+    return compare_rerun(old, SimpleNamespace(params=rerun["params"],
+                                              signature=rerun["signature"],
+                                              eof=rerun["eof"], versions=rerun["versions"]))
 
 
 def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None = None,
@@ -129,65 +147,64 @@ def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None =
     """
     if not 1 <= limit <= MAX_PAGE:
         raise BadRequest(f"limit must be between 1 and {MAX_PAGE}, got {limit}")
-    n_fits = (select(func.count(Experiment.id)).join(Scan, Experiment.scan_id == Scan.id)
-              .where(Scan.specimen_id == Specimen.id).scalar_subquery())
-    stmt = select(Specimen, n_fits).order_by(Specimen.id).limit(limit + 1)
+    where, params = [], {"limit": int(limit) + 1}
     if label is not None:
-        stmt = stmt.where(Specimen.label == label)
+        where.append("sp.label = :label")
+        params["label"] = label
     if after is not None:
-        stmt = stmt.where(Specimen.id > after)
-    with read_session(db.engine) as s:
-        rows = s.execute(stmt).all()
-    page = [{"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
-             "created_at": iso(sp.created_at), "n_fits": n} for sp, n in rows[:limit]]
+        where.append("sp.id > :after")
+        params["after"] = after
+    rows = db.reads.all(
+        "SELECT sp.id AS id, sp.name AS name, sp.label AS label, sp.meta AS meta, "
+        "sp.created_at AS created_at, (SELECT count(e.id) FROM experiments e JOIN scans s "
+        "ON e.scan_id = s.id WHERE s.specimen_id = sp.id) AS n_fits FROM specimens sp"
+        + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY sp.id LIMIT :limit",
+        params)
+    page = [{**r, "created_at": iso(r["created_at"])} for r in rows[:limit]]
     return {"specimens": page, "next_after": page[-1]["id"] if len(rows) > limit else None}
 
 
 def get_specimen(db: ShapeDB, *, specimen_id: int) -> dict[str, Any]:
     """One specimen with its scans (without points) and the summaries of its fits."""
-    with read_session(db.engine) as s:
-        sp = s.get(Specimen, int(specimen_id))
+    with db.reads.snapshot() as r:
+        sp = _one(r, "specimens", _SPECIMEN_COLUMNS, specimen_id)
         if sp is None:
             raise NotFound(f"no specimen with id {specimen_id}")
-        scans = [{"id": sc.id, "sha256": sc.sha256, "n_points": sc.n_points, "dim": sc.dim,
-                  "source_name": sc.source_name, "source_format": sc.source_format,
-                  "sampling": sc.sampling, "created_at": iso(sc.created_at)}
-                 for sc in s.scalars(select(Scan).where(Scan.specimen_id == sp.id)
-                                     .order_by(Scan.id))]
-        out = {"id": sp.id, "name": sp.name, "label": sp.label, "meta": sp.meta,
-               "created_at": iso(sp.created_at), "scans": scans}
-    out["fits"] = list_fits(db, specimen_id=int(specimen_id), all_fits=True)
+        scans = [{**sc, "created_at": iso(sc["created_at"])} for sc in r.all(
+            f"SELECT {_SCAN_COLUMNS}, created_at FROM scans WHERE specimen_id = :id "
+            "ORDER BY id", {"id": int(specimen_id)})]
+        out = {**sp, "created_at": iso(sp["created_at"]), "scans": scans}
+        out["fits"] = list_fits(db, specimen_id=int(specimen_id), all_fits=True)
     return out
 
 
 def specimen_label(db: ShapeDB, *, name: str) -> tuple[bool, str | None]:
     """``(exists, label)`` of the specimen called ``name``."""
-    with db.engine.connect() as c:
-        row = c.execute(select(Specimen.label).where(Specimen.name == name)).first()
-    return (False, None) if row is None else (True, row.label)
+    row = db.reads.one("SELECT label FROM specimens WHERE name = :name", {"name": name})
+    return (False, None) if row is None else (True, row["label"])
 
 
 def scan_points(db: ShapeDB, *, scan_id: int) -> np.ndarray:
     """The stored points ``(n, d)`` float64 of a scan, exactly as fitted."""
-    with read_session(db.engine) as s:
-        sc = s.get(Scan, int(scan_id))
-        if sc is None:
-            raise NotFound(f"no scan with id {scan_id}")
-        return decompress_points(sc.points, sc.n_points, sc.dim, sc.points_codec)
+    from .codec import decompress_points
+
+    sc = db.reads.one("SELECT points, n_points, dim, points_codec FROM scans WHERE id = :id",
+                      {"id": int(scan_id)})
+    if sc is None:
+        raise NotFound(f"no scan with id {scan_id}")
+    return decompress_points(sc["points"], sc["n_points"], sc["dim"], sc["points_codec"])
 
 
 def count_fits(db: ShapeDB) -> int:
     """Number of stored fits (all spaces)."""
-    with db.engine.connect() as c:
-        return int(c.execute(select(func.count()).select_from(Experiment)).scalar() or 0)
+    return int(db.reads.scalar("SELECT count(*) FROM experiments") or 0)
 
 
 def spaces(db: ShapeDB) -> list[dict[str, Any]]:
     """Signature spaces with stored fits."""
-    with read_session(db.engine) as s:
-        counts = dict(s.execute(select(Experiment.signature_space, func.count())
-                                .group_by(Experiment.signature_space)).all())
+    with db.reads.snapshot() as r:
+        counts = {row["signature_space"]: row["n"] for row in r.all(
+            "SELECT signature_space, count(*) AS n FROM experiments GROUP BY signature_space")}
         return [{"space": st.space, "dim": st.dim, "version": st.version,
                  "count": counts.get(st.space, 0), "index_type": st.index_type,
-                 "index_options": st.index_options}
-                for st in s.scalars(select(IndexState).order_by(IndexState.space))]
+                 "index_options": st.index_options} for st in states(r)]

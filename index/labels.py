@@ -15,12 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import select
-
-from .db import write_session
 from .errors import BadRequest, NotFound
-from .models import Experiment, Scan, Specimen
-from .sync import bump_state
 
 if TYPE_CHECKING:
     from .store import ShapeDB
@@ -103,15 +98,14 @@ def find_specimen(db: ShapeDB, key: str | int) -> int:
     """Id of the specimen ``key`` names: an id when it is all digits and such a specimen
     exists, otherwise a name."""
     text = str(key)
-    with db.engine.connect() as c:
-        if text.isdigit():
-            row = c.execute(select(Specimen.id).where(Specimen.id == int(text))).first()
-            if row is not None:
-                return int(row.id)
-        row = c.execute(select(Specimen.id).where(Specimen.name == text)).first()
-    if row is None:
+    if text.isdigit() and int(text) < 2**63:  # an id (SQL integers are 64-bit)
+        found = db.reads.scalar("SELECT id FROM specimens WHERE id = :id", {"id": int(text)})
+        if found is not None:
+            return int(found)
+    found = db.reads.scalar("SELECT id FROM specimens WHERE name = :name", {"name": text})
+    if found is None:
         raise NotFound(f"no specimen with id or name {text!r}")
-    return int(row.id)
+    return int(found)
 
 
 def set_label(db: ShapeDB, *, label: str | None, specimen_id: int | None = None,
@@ -131,6 +125,12 @@ def set_label(db: ShapeDB, *, label: str | None, specimen_id: int | None = None,
     if label is not None and (not isinstance(label, str) or not label.strip()
                               or len(label) > 255):
         raise BadRequest("label must be a non-empty string of at most 255 characters")
+    from sqlalchemy import select
+
+    from .db import write_session
+    from .models import Experiment, Scan, Specimen
+    from .sync import bump_state
+
     with write_session(db.engine) as s:
         spec = (s.get(Specimen, int(specimen_id)) if specimen_id is not None
                 else s.scalar(select(Specimen).where(Specimen.name == name)))

@@ -9,21 +9,22 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import delete, func, select, text
 
 from .codec import decompress_points, points_sha256, signature_array
-from .db import read_session, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, IndexCorrupt, NotFound, StoreError
-from .migrate import HEAD_REVISION, schema_diff, stored_revision
-from .models import Experiment, IndexState, Scan, Specimen
 from .progress import ProgressArg, reporting, resolve
-from .records import FitRecord, load_core, replay_kwargs, run_fit
-from .sync import bump_state
-from .vectors import VectorIndex
+from .reads import Reads, states
+from .schema import HEAD_REVISION, sqlite_schema_is_head, stored_revision
+from .sync import _vectors, bump_state
 
 if TYPE_CHECKING:
+    from .records import FitRecord
     from .store import ShapeDB
+    from .vectors import VectorIndex
+
+# ``check`` reads over :mod:`index.reads` only; reruns and deletes write through the models,
+# imported where they run (SQLAlchemy's ORM is ~0.45 s of a CLI start-up).
 
 STATUSES = ("ok", "not_converged")
 
@@ -75,29 +76,34 @@ class RerunTask:
 def _rerun_ids(db: ShapeDB, *, fit_id: int | None, all_fits: bool) -> list[int]:
     if (fit_id is None) == (not all_fits):
         raise BadRequest("give either fit_id or all_fits=True")
-    with read_session(db.engine) as s:
-        if fit_id is not None:
-            if s.get(Experiment, int(fit_id)) is None:
-                raise NotFound(f"no fit with id {fit_id}")
-            return [int(fit_id)]
-        return list(s.scalars(select(Experiment.id).where(Experiment.rerun_of.is_(None))
-                              .order_by(Experiment.id)))
+    if fit_id is not None:
+        if db.reads.scalar("SELECT id FROM experiments WHERE id = :id",
+                           {"id": int(fit_id)}) is None:
+            raise NotFound(f"no fit with id {fit_id}")
+        return [int(fit_id)]
+    return [int(i) for i in db.reads.column(
+        "SELECT id FROM experiments WHERE rerun_of IS NULL ORDER BY id")]
 
 
 def _tasks(db: ShapeDB, ids: list[int]) -> Iterator[RerunTask]:
+    from .records import replay_kwargs
+
     for i in ids:
-        with read_session(db.engine) as s:
-            e = s.get(Experiment, i)
+        with db.reads.snapshot() as r:
+            e = r.one("SELECT id, scan_id, signature_space, config, fit_kwargs, params, "
+                      "signature, eof, versions FROM experiments WHERE id = :id", {"id": i})
             if e is None:  # deleted meanwhile
                 continue
-            scan = s.get(Scan, e.scan_id)
-            assert scan is not None
-            pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
-            yield RerunTask(
-                fit_id=i, scan_id=scan.id, space=e.signature_space, points=pts,
-                kwargs=replay_kwargs(e.config, e.fit_kwargs),
-                old={"params": e.params, "signature": signature_array(e.signature),
-                     "eof": e.eof, "versions": dict(e.versions or {})}, core=db.core)
+            scan = r.one("SELECT id, points, n_points, dim, points_codec FROM scans "
+                         "WHERE id = :id", {"id": e["scan_id"]})
+        assert scan is not None
+        pts = decompress_points(scan["points"], scan["n_points"], scan["dim"],
+                                scan["points_codec"])
+        yield RerunTask(
+            fit_id=i, scan_id=scan["id"], space=e["signature_space"], points=pts,
+            kwargs=replay_kwargs(e["config"], e["fit_kwargs"]),
+            old={"params": e["params"], "signature": signature_array(e["signature"]),
+                 "eof": e["eof"], "versions": dict(e["versions"] or {})}, core=db.core)
 
 
 def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
@@ -108,6 +114,8 @@ def rerun_tasks(db: ShapeDB, *, fit_id: int | None = None,
 
 def rerun_fit(task: RerunTask) -> FitRecord:
     """Stage 2: the fit itself (no database; may run in a child process)."""
+    from .records import load_core, run_fit
+
     return run_fit(load_core(task.core), task.points, kwargs=task.kwargs, key=None,
                    space=task.space)
 
@@ -115,6 +123,9 @@ def rerun_fit(task: RerunTask) -> FitRecord:
 def store_rerun(db: ShapeDB, task: RerunTask, rec: FitRecord) -> dict[str, Any]:
     """Stage 3: compare ``rec`` with the original and store it in one short write
     transaction (the caller saves the index files); returns the rerun's report row."""
+    from .db import write_session
+    from .models import Experiment
+
     report = compare_rerun(task.old, rec)
     rec.metrics["rerun"] = {"of": task.fit_id, **report}
     with write_session(db.engine) as s:
@@ -206,6 +217,11 @@ def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,
     """Delete a specimen, its scans and fits (one transaction), then its vectors."""
     if (specimen_id is None) == (name is None):
         raise BadRequest("give exactly one of specimen_id or name")
+    from sqlalchemy import delete, func, select
+
+    from .db import write_session
+    from .models import Experiment, Scan, Specimen
+
     with write_session(db.engine) as s:
         spec = (s.get(Specimen, int(specimen_id)) if specimen_id is not None
                 else s.scalar(select(Specimen).where(Specimen.name == name)))
@@ -236,6 +252,11 @@ def delete_specimen(db: ShapeDB, *, specimen_id: int | None = None,
 
 def delete_fit(db: ShapeDB, *, fit_id: int) -> dict[str, Any]:
     """Delete one fit and the reruns of it (one transaction), then their vectors."""
+    from sqlalchemy import delete, select
+
+    from .db import write_session
+    from .models import Experiment, Scan
+
     with write_session(db.engine) as s:
         exp = s.get(Experiment, int(fit_id))
         if exp is None:
@@ -311,17 +332,10 @@ def _reindex_one(db: ShapeDB, sp: str, *, index_type: str | None,
     t0 = time.perf_counter()
     vi = db.index.rebuild(sp, index_type=index_type, options=options)
     build_s = time.perf_counter() - t0
-    with read_session(db.engine) as s:
-        ids, vecs = _space_vectors(s, sp, vi.dim)
+    ids, vecs = _vectors(db.reads, sp, vi.dim)
     recall = 1.0 if vi.index_type == "flat" else measure_recall(vi, ids, vecs)
     return {"space": sp, "count": vi.count, "index_type": vi.index_type,
             "index_options": vi.options, "recall_at_10": recall, "build_s": build_s}
-
-
-def _space_vectors(s: Any, space: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
-    from .sync import _vectors
-
-    return _vectors(s, space, dim, True)
 
 
 def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
@@ -338,65 +352,16 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
     """
     problems: list[str] = []
     repaired: list[str] = []
-    rev = stored_revision(db.engine)  # one row, no Alembic (HEAD_REVISION is tested)
-    if rev != HEAD_REVISION:
-        problems.append(f"schema at {rev}, not {HEAD_REVISION}")
-    elif diff := schema_diff(db.engine):
-        problems.append(f"schema differs from the models: {diff[:3]}")
-    with read_session(db.engine) as s:
-        if db.engine.dialect.name == "sqlite":
-            res = s.execute(text("PRAGMA quick_check")).scalars().all()
-            if res != ["ok"]:
-                problems.append(f"sqlite quick_check: {res[:3]}")
-            fk = s.execute(text("PRAGMA foreign_key_check")).all()
-            if fk:
-                problems.append(f"{len(fk)} rows violate foreign keys, e.g. {tuple(fk[0])}")
-        counts = {
-            "specimens": s.scalar(select(func.count()).select_from(Specimen)) or 0,
-            "scans": s.scalar(select(func.count()).select_from(Scan)) or 0,
-            "fits": s.scalar(select(func.count()).select_from(Experiment)) or 0,
-        }
-        states = {st.space: st for st in s.scalars(select(IndexState))}
-        n = s.scalar(select(func.count()).select_from(Specimen).where(
-            ~select(Scan.id).where(Scan.specimen_id == Specimen.id).exists()))
-        if n:
-            problems.append(f"{n} specimens have no scans")
-        n = s.scalar(select(func.count()).select_from(Scan).where(
-            ~select(Experiment.id).where(Experiment.scan_id == Scan.id).exists()))
-        if n:
-            problems.append(f"{n} scans have no fits")
-        for eid, sp, sdim, blob, status in s.execute(select(
-                Experiment.id, Experiment.signature_space, Experiment.signature_dim,
-                Experiment.signature, Experiment.status)):
-            st = states.get(sp)
-            v = signature_array(blob)
-            if st is None:
-                problems.append(f"fit {eid}: signature space {sp!r} has no index state")
-            elif v.size != sdim or sdim != st.dim:
-                problems.append(f"fit {eid}: signature length {v.size}, space has {st.dim}")
-            elif not np.all(np.isfinite(v)):
-                problems.append(f"fit {eid}: signature is not finite")
-            if status not in STATUSES:
-                problems.append(f"fit {eid}: unknown status {status!r}")
-        if deep:
-            for sid, sha, blob, n_pts, dim, codec in s.execute(select(
-                    Scan.id, Scan.sha256, Scan.points, Scan.n_points, Scan.dim,
-                    Scan.points_codec)):
-                try:
-                    ok = points_sha256(decompress_points(blob, n_pts, dim, codec)) == sha
-                except (StoreError, ValueError, OSError) as exc:
-                    problems.append(f"scan {sid}: points unreadable ({exc})")
-                    continue
-                if not ok:
-                    problems.append(f"scan {sid}: points do not match their SHA-256")
+    with db.reads.snapshot() as r:
+        problems += _schema_problems(db, r)
+        counts, states = _check_rows(r, problems, deep=deep)
     for sp, st in sorted(states.items()):
         try:
             vi = db.index.get(sp, actions=repaired)
         except IndexCorrupt as exc:
             problems.append(f"index {sp}: {exc}")
             continue
-        with read_session(db.engine) as s:
-            ids, vecs = _space_vectors(s, sp, st.dim)
+        ids, vecs = _vectors(db.reads, sp, st.dim)
         have = np.sort(vi.ids())
         if not np.array_equal(have, ids):
             problems.append(f"index {sp}: ids differ from SQL "
@@ -431,6 +396,70 @@ def check(db: ShapeDB, *, deep: bool = True) -> dict[str, Any]:
 
 def counts_of(db: ShapeDB, space: str) -> int:
     """Number of fits stored in ``space``."""
-    with read_session(db.engine) as s:
-        return s.scalar(select(func.count()).select_from(Experiment)
-                        .where(Experiment.signature_space == space)) or 0
+    return int(db.reads.scalar("SELECT count(*) FROM experiments WHERE signature_space = "
+                               ":space", {"space": space}) or 0)
+
+
+def _schema_problems(db: ShapeDB, r: Reads) -> list[str]:
+    """The schema is at head and, statement for statement or as Alembic compares it, the
+    models' (see :mod:`index.schema`)."""
+    rev = stored_revision(r)  # one row, no Alembic (HEAD_REVISION is tested)
+    if rev != HEAD_REVISION:
+        return [f"schema at {rev}, not {HEAD_REVISION}"]
+    if r.dialect == "sqlite" and sqlite_schema_is_head(r):
+        return []
+    from .migrate import schema_diff  # SQLAlchemy, and Alembic unless the models match
+
+    diff = schema_diff(db.engine)
+    return [f"schema differs from the models: {diff[:3]}"] if diff else []
+
+
+def _check_rows(r: Reads, problems: list[str], *, deep: bool
+                ) -> tuple[dict[str, int], dict[str, Any]]:
+    """Append the problems of the rows to ``problems``; the row counts and the index states
+    by space."""
+    if r.dialect == "sqlite":
+        res = r.column("PRAGMA quick_check")
+        if res != ["ok"]:
+            problems.append(f"sqlite quick_check: {res[:3]}")
+        fk = r.tuples("PRAGMA foreign_key_check")
+        if fk:
+            problems.append(f"{len(fk)} rows violate foreign keys, e.g. {tuple(fk[0])}")
+    counts = {name: int(r.scalar(f"SELECT count(*) FROM {table}") or 0)
+              for name, table in (("specimens", "specimens"), ("scans", "scans"),
+                                  ("fits", "experiments"))}
+    by_space = {st.space: st for st in states(r)}
+    n = r.scalar("SELECT count(*) FROM specimens sp WHERE NOT EXISTS "
+                 "(SELECT s.id FROM scans s WHERE s.specimen_id = sp.id)")
+    if n:
+        problems.append(f"{n} specimens have no scans")
+    n = r.scalar("SELECT count(*) FROM scans s WHERE NOT EXISTS "
+                 "(SELECT e.id FROM experiments e WHERE e.scan_id = s.id)")
+    if n:
+        problems.append(f"{n} scans have no fits")
+    for row in r.all("SELECT id, signature_space, signature_dim, signature, status "
+                     "FROM experiments"):
+        eid, sp, sdim, status = (row["id"], row["signature_space"], row["signature_dim"],
+                                 row["status"])
+        st = by_space.get(sp)
+        v = signature_array(row["signature"])
+        if st is None:
+            problems.append(f"fit {eid}: signature space {sp!r} has no index state")
+        elif v.size != sdim or sdim != st.dim:
+            problems.append(f"fit {eid}: signature length {v.size}, space has {st.dim}")
+        elif not np.all(np.isfinite(v)):
+            problems.append(f"fit {eid}: signature is not finite")
+        if status not in STATUSES:
+            problems.append(f"fit {eid}: unknown status {status!r}")
+    if deep:
+        for row in r.all("SELECT id, sha256, points, n_points, dim, points_codec FROM scans"):
+            try:
+                ok = points_sha256(decompress_points(row["points"], row["n_points"],
+                                                     row["dim"], row["points_codec"])
+                                   ) == row["sha256"]
+            except (StoreError, ValueError, OSError) as exc:
+                problems.append(f"scan {row['id']}: points unreadable ({exc})")
+                continue
+            if not ok:
+                problems.append(f"scan {row['id']}: points do not match their SHA-256")
+    return counts, by_space

@@ -16,13 +16,12 @@ from sqlalchemy import Connection, Engine, create_engine, inspect, text
 from .db import writer
 from .errors import BadRequest, SchemaOutdated
 from .models import Base
+from .reads import EngineReads
+from .schema import HEAD_REVISION
+from .schema import stored_revision as _stored_revision
 
 if TYPE_CHECKING:
     from alembic.config import Config
-
-#: The newest revision in ``migrations/versions`` (a test checks it against Alembic's head;
-#: a new migration script must update it).
-HEAD_REVISION = "0002"
 
 #: Key of the PostgreSQL advisory lock held while the schema is migrated ("shapelib" in hex).
 SCHEMA_LOCK_KEY = 0x7368_6170_656C_6962
@@ -128,12 +127,9 @@ def _where(engine: Engine) -> str:
 
 
 def stored_revision(engine: Engine) -> str | None:
-    """The single row of Alembic's version table, read without Alembic (``None`` if absent)."""
-    with engine.connect() as conn:
-        if not inspect(conn).has_table("alembic_version"):
-            return None
-        rows = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
-    return rows[0] if len(rows) == 1 else None
+    """The single row of Alembic's version table, read without Alembic (``None`` if absent);
+    see :func:`index.schema.stored_revision`."""
+    return _stored_revision(EngineReads(lambda: engine))
 
 
 def downgrade(engine: Engine, revision: str = "base") -> None:
@@ -182,9 +178,9 @@ def schema_diff(engine: Engine) -> list[object]:
     """Differences autogenerate finds between the models and the database (empty = in sync).
 
     A SQLite database whose reflected schema is that of the models created afresh
-    (:func:`_reflected`, ~30 ms) is in sync without loading Alembic (~0.15 s of CPU, most of
-    ``shapelib check``'s start-up); any other database is compared by Alembic, which also
-    names the differences.
+    (:func:`_reflected`, ~30 ms) is in sync without loading Alembic (~0.15 s of CPU); any
+    other database is compared by Alembic, which also names the differences.  (``check``
+    first asks :func:`index.schema.sqlite_schema_is_head`, which needs neither.)
     """
     if engine.dialect.name == "sqlite" and sqlite_schema_is_models(engine):
         return []

@@ -16,15 +16,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import func, select
 
 from .codec import canonical_points, signature_array
-from .db import read_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, NotFound
 from .fastread import Summary, row_dict
-from .models import Experiment, IndexState, Scan, Specimen
-from .records import load_core, signature_in
 
 if TYPE_CHECKING:
     from .store import ShapeDB
@@ -56,27 +52,16 @@ def reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
 
 def _reference_config(db: ShapeDB, space: str) -> dict[str, Any]:
     # the newest fit of the most common dedup key (model, options, seed) of the space
-    newest = (select(func.max(Experiment.id))
-              .where(Experiment.signature_space == space, Experiment.dedup_key.is_not(None))
-              .group_by(Experiment.dedup_key)
-              .order_by(func.count().desc(), Experiment.dedup_key).limit(1).scalar_subquery())
-    with db.engine.connect() as c:
-        row = c.execute(select(Experiment.fit_kwargs, Scan.sampling, Scan.dim)
-                        .join(Scan, Experiment.scan_id == Scan.id)
-                        .where(Experiment.id == newest)).first()
+    row = db.reads.one(
+        "SELECT e.fit_kwargs AS fit_kwargs, s.sampling AS sampling, s.dim AS dim "
+        "FROM experiments e JOIN scans s ON e.scan_id = s.id WHERE e.id = ("
+        "SELECT max(id) FROM experiments WHERE signature_space = :space "
+        "AND dedup_key IS NOT NULL GROUP BY dedup_key ORDER BY count(*) DESC, dedup_key "
+        "LIMIT 1)", {"space": space})
     if row is None:
         raise NotFound(f"no original fits in signature space {space!r}")
-    return {"fit_kwargs": dict(row.fit_kwargs), "sampling": dict(row.sampling), "dim": row.dim}
-
-
-def _all_states(db: ShapeDB) -> tuple[tuple[str, str, int, int], ...]:
-    """``(space, uid, seq, delete_seq)`` of every space, by name."""
-    if db.fast is not None:
-        return tuple(db.fast.all_states())
-    with db.engine.connect() as c:
-        rows = c.execute(select(IndexState.space, IndexState.uid, IndexState.seq,
-                                IndexState.delete_seq).order_by(IndexState.space))
-        return tuple((r.space, r.uid, int(r.seq), int(r.delete_seq)) for r in rows)
+    return {"fit_kwargs": dict(row["fit_kwargs"]), "sampling": dict(row["sampling"]),
+            "dim": row["dim"]}
 
 
 def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> str:
@@ -85,7 +70,7 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
     The fit counts per space and dimension (an aggregate over all fits) are kept in
     ``db.memo`` while no space's index state changes.
     """
-    states = _all_states(db)
+    states = tuple(db.reads.all_states())
     names = [space_name for space_name, *_ in states]
     if space is not None:
         if space not in names:
@@ -96,12 +81,10 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
     key = ("space_dims", states)
     rows = db.memo.get(key)
     if rows is None:
-        with read_session(db.engine) as s:
-            rows = tuple(tuple(r) for r in s.execute(
-                select(Experiment.signature_space, Scan.dim, func.count())
-                .join(Scan, Experiment.scan_id == Scan.id)
-                .group_by(Experiment.signature_space, Scan.dim)
-            ).all())
+        rows = tuple((r["signature_space"], r["dim"], r["n"]) for r in db.reads.all(
+            "SELECT e.signature_space AS signature_space, s.dim AS dim, count(*) AS n "
+            "FROM experiments e JOIN scans s ON e.scan_id = s.id "
+            "GROUP BY e.signature_space, s.dim"))
         db.memo.put(key, rows)
     counts: Counter[str] = Counter()
     for sp, dim, n in rows:
@@ -112,30 +95,35 @@ def choose_space(db: ShapeDB, *, space: str | None, point_dim: int | None) -> st
     return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[0][0]
 
 
+#: A specimen's metadata value as text, per dialect (what SQLAlchemy renders for
+#: ``Specimen.meta[key].as_string()``; ``:k`` is the key's bound JSON path).
+_META_TEXT = {"sqlite": "CAST(json_extract(sp.meta, :{k}) AS VARCHAR)",
+              "postgresql": "CAST((sp.meta ->> :{k}) AS VARCHAR)"}
+
+
 def fit_ids(db: ShapeDB, *, space: str, label: str | None = None,
             where: dict[str, str] | None = None) -> np.ndarray:
     """Ids (int64) of the fits in ``space`` whose specimen has ``label`` and the ``where``
     metadata values."""
-    stmt = (select(Experiment.id).join(Scan, Experiment.scan_id == Scan.id)
-            .join(Specimen, Scan.specimen_id == Specimen.id)
-            .where(Experiment.signature_space == space))
+    sql = ("SELECT e.id FROM experiments e JOIN scans s ON e.scan_id = s.id "
+           "JOIN specimens sp ON s.specimen_id = sp.id WHERE e.signature_space = :space")
+    params: dict[str, Any] = {"space": space}
     if label is not None:
-        stmt = stmt.where(Specimen.label == label)
-    for key, value in (where or {}).items():
-        stmt = stmt.where(Specimen.meta[key].as_string() == str(value))
-    with db.engine.connect() as c:
-        return np.fromiter(c.execute(stmt).scalars(), np.int64)
+        sql += " AND sp.label = :label"
+        params["label"] = label
+    dialect = db.reads.dialect
+    for i, (key, value) in enumerate((where or {}).items()):
+        if dialect not in _META_TEXT:
+            raise BadRequest(f"metadata filters are not supported on {dialect}")
+        sql += f" AND {_META_TEXT[dialect].format(k=f'k{i}')} = :v{i}"
+        params[f"k{i}"] = f'$."{key}"' if dialect == "sqlite" else key
+        params[f"v{i}"] = str(value)
+    return np.array(db.reads.column(sql, params), np.int64)
 
 
 def fit_signature(db: ShapeDB, fit_id: int) -> tuple[str, np.ndarray]:
     """``(signature space, signature (dim,) float32)`` of a stored fit."""
-    if db.fast is not None:
-        row = db.fast.signature(int(fit_id))
-    else:
-        with db.engine.connect() as c:
-            found = c.execute(select(Experiment.signature_space, Experiment.signature)
-                              .where(Experiment.id == int(fit_id))).first()
-        row = None if found is None else (found.signature_space, found.signature)
+    row = db.reads.signature(int(fit_id))
     if row is None:
         raise NotFound(f"no fit with id {fit_id}")
     return str(row[0]), signature_array(row[1])
@@ -175,21 +163,8 @@ def _intern(v: Any) -> Any:
     return sys.intern(v) if isinstance(v, str) else v
 
 
-_SUMMARY_COLUMNS = {"fit_id": Experiment.id, "specimen_id": Specimen.id, "name": Specimen.name,
-                    "label": Specimen.label, "scan_id": Scan.id, "source": Scan.source_name,
-                    "model": Experiment.model, "signature_space": Experiment.signature_space,
-                    "eof": Experiment.eof, "rerun_of": Experiment.rerun_of}
-
-
 def _describe_rows(db: ShapeDB, ids: list[int]) -> list[Summary]:
-    if db.fast is not None:
-        return db.fast.describe(ids)
-    stmt = (select(*(_SUMMARY_COLUMNS[f].label(f) for f in Summary._fields))
-            .join(Scan, Experiment.scan_id == Scan.id)
-            .join(Specimen, Scan.specimen_id == Specimen.id)
-            .where(Experiment.id.in_(ids)))
-    with db.engine.connect() as c:
-        return [Summary(**r._mapping) for r in c.execute(stmt)]
+    return db.reads.describe(ids)
 
 
 Describe = Callable[[list[int]], dict[int, dict[str, Any]]]
@@ -326,6 +301,8 @@ def query(
         results = query_vector(db, sig, space=space, k=k, label=label, where=where,
                                query_fit=int(fit_id), all_fits=all_fits)
         return {"space": space, "query": q, "results": results}
+    from .records import load_core, signature_in
+
     core = load_core(db.core)
     clean = getattr(core, "ShapelibError", ValueError)
     try:

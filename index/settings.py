@@ -25,10 +25,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy.engine import make_url
-
 #: Default database when neither ``--db`` nor ``SHAPELIB_DB`` is given.
 DEFAULT_DB = "shapelib.db"
+#: The start of the URL of a SQLite file given by its path.
+SQLITE_FILE_PREFIX = "sqlite:///"
+#: Characters that would make a URL's path part mean more than a file name (a query string,
+#: escapes, credentials): such URLs are left to ``make_url``.
+_URL_SYNTAX = frozenset("?#%@")
 
 
 @dataclass(frozen=True)
@@ -62,13 +65,24 @@ def to_url(db: str | os.PathLike[str]) -> str:
     """A SQLAlchemy URL for ``db``: URLs pass through, bare paths become ``sqlite:///<abs>``."""
     s = os.fspath(db)
     if "://" in s:
+        from sqlalchemy.engine import make_url
+
         make_url(s)  # raises ArgumentError on garbage
         return s
-    return "sqlite:///" + str(Path(s).expanduser().resolve())
+    return SQLITE_FILE_PREFIX + str(Path(s).expanduser().resolve())
 
 
 def sqlite_file(url: str) -> Path | None:
-    """The file of a SQLite URL, or ``None`` (memory, or not SQLite)."""
+    """The file of a SQLite URL, or ``None`` (memory, or not SQLite).
+
+    The URL :func:`to_url` makes of a bare path is read without SQLAlchemy (whose import
+    costs ~0.3 s of a CLI start-up); any other URL is parsed by ``make_url``.
+    """
+    own = url.removeprefix(SQLITE_FILE_PREFIX)
+    if own != url and own.startswith("/") and not _URL_SYNTAX.intersection(own):
+        return Path(own)
+    from sqlalchemy.engine import make_url
+
     u = make_url(url)
     if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
         return None
@@ -104,9 +118,15 @@ def load_settings(
         f = sqlite_file(url)
         if f is not None:
             index_path = f.with_name(f.name + ".faiss")
-        elif make_url(url).get_backend_name() == "sqlite":
+        elif _backend(url) == "sqlite":
             index_path = None  # in-memory database: in-memory indexes
         else:
             index_path = Path("shapelib.faiss").resolve()
     return StoreSettings(url=url, index_dir=index_path,
                          core=env.get("SHAPELIB_CORE") or "shapelib")
+
+
+def _backend(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return str(make_url(url).get_backend_name())

@@ -9,44 +9,56 @@ from __future__ import annotations
 
 import glob
 import os
+import sqlite3
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from sqlalchemy import CursorResult, bindparam, insert, select
-from sqlalchemy.exc import ArgumentError, DatabaseError, IntegrityError, OperationalError
-from sqlalchemy.orm import Session
-
-from . import catalog, query
-from .codec import POINTS_CODEC, compress_points
-from .db import file_access, make_engine, write_session
 from .defaults import DEFAULTS
 from .errors import BadRequest, Conflict, NotFound, ReadOnlyStorage, StorageFull, StoreError
-from .fastread import FastReads, Memo, RowCache
-from .migrate import ensure_schema
-from .models import Experiment, IndexState, Scan, Specimen
+from .fastread import Memo, RowCache
 from .names import check_label, check_meta, check_name
 from .progress import ProgressArg, ProgressFn, reporting, resolve
-from .records import load_core
+from .reads import EngineReads, Reads, SqliteReads
 from .settings import StoreSettings, load_settings
-from .sync import IndexManager, bump_states
-from .vectors import IndexFiles
-from .worker import FileTask, Prepared, prepare
+from .sqlitefile import file_access
+
+if TYPE_CHECKING:
+    import numpy as np
+    from sqlalchemy import CursorResult, Engine
+    from sqlalchemy.exc import OperationalError
+    from sqlalchemy.orm import Session
+
+    from .sync import IndexManager
+    from .worker import FileTask, Prepared
+
+# The read commands (list, show, query, check) of a SQLite file at the current schema run
+# over :mod:`index.reads` and import neither SQLAlchemy nor numpy here: what writes (the
+# engine, the models, the ingest machinery) is imported where it is first used.
 
 #: File suffixes picked up when a directory is ingested (shapelib's mesh and point formats).
 SCAN_SUFFIXES = (".glb", ".obj", ".off", ".ply", ".stl", ".csv", ".npy", ".pts", ".tsv",
                  ".txt", ".xyz")
 
-# Statements of the ingest writer, built once (values are bound per call).
-_SCAN_BY_SHA = (select(Scan.id, Scan.specimen_id, Specimen.name)
-                .join(Specimen, Scan.specimen_id == Specimen.id)
-                .where(Scan.sha256 == bindparam("sha")))
-_SPECIMEN_BY_NAME = select(Specimen.id, Specimen.label).where(Specimen.name == bindparam("name"))
-_KEYS_OF_SCAN = select(Experiment.dedup_key, Experiment.id).where(
-    Experiment.scan_id == bindparam("scan_id"), Experiment.dedup_key.is_not(None))
-_SPACE_DIM = select(IndexState.dim).where(IndexState.space == bindparam("space"))
+@cache
+def _statements() -> dict[str, Any]:
+    """Statements of the ingest writer, built once (values are bound per call)."""
+    from sqlalchemy import bindparam, select
 
+    from .models import Experiment, IndexState, Scan, Specimen
+
+    return {
+        "scan_by_sha": (select(Scan.id, Scan.specimen_id, Specimen.name)
+                        .join(Specimen, Scan.specimen_id == Specimen.id)
+                        .where(Scan.sha256 == bindparam("sha"))),
+        "specimen_by_name": select(Specimen.id, Specimen.label).where(
+            Specimen.name == bindparam("name")),
+        "keys_of_scan": select(Experiment.dedup_key, Experiment.id).where(
+            Experiment.scan_id == bindparam("scan_id"), Experiment.dedup_key.is_not(None)),
+        "space_dim": select(IndexState.dim).where(IndexState.space == bindparam("space")),
+    }
 
 def expand_paths(paths: Iterable[str | os.PathLike[str]], *,
                  strict: bool = False) -> list[Path]:
@@ -109,7 +121,9 @@ class ShapeDB:
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
-        except (ArgumentError, ValueError) as exc:  # make_url's errors on a bad URL
+        except Exception as exc:
+            if not _url_error(exc):
+                raise
             raise BadRequest(f"invalid database {url!r}: {exc}") from None
         path = self.settings.sqlite_path
         if path is not None and not path.parent.is_dir():
@@ -122,47 +136,101 @@ class ShapeDB:
             raise BadRequest(f"{path} is an empty file (0 bytes), not a shapelib database; "
                              "remove it to start a new database there")
         self.core = core or self.settings.core
-        access = file_access(path) if path is not None and path.is_file() else None
+        self._access = access = file_access(path) if path is not None and path.is_file() else None
         #: The database cannot be written here (a read-only file, folder or mount): reads
         #: work, every write raises :class:`~index.errors.ReadOnlyStorage`, and the index
         #: files are read but never written (indexes catch up in memory).
         self.read_only = access is not None and access.read_only
-        try:
-            self.engine = make_engine(self.settings.url,
-                                      busy_timeout_s=self.settings.busy_timeout_s,
-                                      access=access)
-        except ArgumentError as exc:  # an unknown dialect or driver
-            raise BadRequest(f"invalid database {self.settings.url!r}: {exc}") from None
-        try:
-            self.revision = ensure_schema(self.engine, upgrade=upgrade, create=create,
-                                          read_only=self.read_only)
-        except (OperationalError, DatabaseError) as exc:
-            self.engine.dispose()
-            raise BadRequest(f"cannot open database {self.settings.url}: "
-                             f"{str(exc.orig).splitlines()[0]}") from None
-        except StoreError:
-            self.engine.dispose()
-            raise
-        files = (IndexFiles(self.settings.index_dir, read_only=self.read_only)
-                 if self.settings.index_dir else None)
-        #: Fixed-SQL reads of the query path (SQLite files only; ``None`` elsewhere).
-        self.fast = (FastReads(path, immutable=access is not None and access.immutable)
-                     if path is not None else None)
+        self._lock = threading.Lock()
+        self._engine: Engine | None = None
+        self._index: IndexManager | None = None
+        #: ``sqlite3`` reads of a SQLite file (``None`` for other databases).
+        self.fast: SqliteReads | None = (
+            SqliteReads(path, immutable=access is not None and access.immutable,
+                        busy_timeout_s=self.settings.busy_timeout_s)
+            if path is not None else None)
+        #: Every read of the store (see :mod:`index.reads`): ``fast`` on a SQLite file, the
+        #: SQLAlchemy engine elsewhere.
+        self.reads: Reads = self.fast if self.fast is not None else EngineReads(
+            lambda: self.engine)
         #: Summary rows of search hits, kept per space epoch (see :mod:`index.fastread`).
         self.rows = RowCache(DEFAULTS.row_cache)
         #: Aggregates of the query path (reference fit config, fits per space) by state.
         self.memo = Memo()
-        self.index = IndexManager(self.engine, files, fast=self.fast)
+        try:
+            self.revision = self._open_schema(upgrade=upgrade, create=create)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open_schema(self, *, upgrade: bool | None, create: bool) -> str:
+        """The schema revision, after migrating when allowed (see
+        :func:`index.migrate.ensure_schema`).  A SQLite file already at
+        :data:`~index.schema.HEAD_REVISION` is known from one row read with ``sqlite3``;
+        anything else (a new, outdated, foreign or damaged database, another backend) goes
+        through the engine and :func:`~index.migrate.ensure_schema`, which says what is
+        wrong."""
+        from .schema import HEAD_REVISION, stored_revision
+
+        if self.fast is not None and self._access is not None and upgrade is not True:
+            try:
+                if stored_revision(self.fast) == HEAD_REVISION:
+                    return HEAD_REVISION
+            except sqlite3.DatabaseError:  # damaged: ensure_schema reports it
+                pass
+        from sqlalchemy.exc import DatabaseError, OperationalError
+
+        from .migrate import ensure_schema
+
+        try:
+            return ensure_schema(self.engine, upgrade=upgrade, create=create,
+                                 read_only=self.read_only)
+        except (OperationalError, DatabaseError) as exc:
+            raise BadRequest(f"cannot open database {self.settings.url}: "
+                             f"{str(exc.orig).splitlines()[0]}") from None
+
+    @property
+    def engine(self) -> Engine:
+        """The SQLAlchemy engine (writes, and reads of databases other than SQLite files),
+        created on first use."""
+        with self._lock:
+            if self._engine is None:
+                from sqlalchemy.exc import ArgumentError
+
+                from .db import make_engine
+
+                try:
+                    self._engine = make_engine(self.settings.url,
+                                               busy_timeout_s=self.settings.busy_timeout_s,
+                                               access=self._access)
+                except ArgumentError as exc:  # an unknown dialect or driver
+                    raise BadRequest(f"invalid database {self.settings.url!r}: {exc}") from None
+            return self._engine
+
+    @property
+    def index(self) -> IndexManager:
+        """The vector indexes, kept in step with SQL (FAISS and numpy load on first use)."""
+        with self._lock:
+            if self._index is None:
+                from .sync import IndexManager
+                from .vectors import IndexFiles
+
+                files = (IndexFiles(self.settings.index_dir, read_only=self.read_only)
+                         if self.settings.index_dir else None)
+                self._index = IndexManager(self.reads, files, engine=lambda: self.engine)
+            return self._index
 
     # -- lifecycle -------------------------------------------------------------------------
     def close(self) -> None:
         """Save changed indexes and release the database."""
         try:
-            self.index.save()
+            if self._index is not None:
+                self._index.save()
         finally:
             if self.fast is not None:
                 self.fast.close()
-            self.engine.dispose()
+            if self._engine is not None:
+                self._engine.dispose()
 
     def __enter__(self) -> ShapeDB:
         return self
@@ -252,6 +320,8 @@ class ShapeDB:
                 raise BadRequest(f"{what} has {len(seq)} entries for {len(files)} files")
         self._check_space(space)
         label, meta = check_label(label), check_meta(meta)
+        from .worker import FileTask
+
         tasks = [FileTask(path=str(p), models=tuple(models) if models else None, seed=seed,
                           options=dict(options or {}), n_samples=n_samples, core=self.core,
                           url=self.settings.url, space=space) for p in files]
@@ -293,6 +363,10 @@ class ShapeDB:
         info: dict[str, Any] | None = None, space: str | None = None,
     ) -> FileTask:
         """The fit task of an in-memory point array (checked; nothing is fitted or read)."""
+        import numpy as np
+
+        from .worker import FileTask
+
         self._check_fit_args(models=models, seed=seed, n_samples=1, jobs=1)
         arr = np.asarray(points, dtype=np.float64)
         inf = {"source": source, "format": "array", "kind": "points",
@@ -305,6 +379,8 @@ class ShapeDB:
     def prepare_points(self, points: Any, **kwargs: Any) -> Prepared:
         """Fit an in-memory array without writing (stage 1 of :meth:`ingest_points`);
         keywords as :meth:`points_task`.  Failures are in ``Prepared.error``."""
+        from .worker import prepare
+
         return prepare(self.points_task(points, **kwargs), self.engine)
 
     def store_prepared(self, prep: Prepared, *, name: str, label: str | None = None,
@@ -332,6 +408,8 @@ class ShapeDB:
     def _check_space(self, space: str | None) -> None:
         if space is None:
             return
+        from .records import load_core
+
         spaces_fn = getattr(load_core(self.core), "signature_spaces", None)
         known = sorted(spaces_fn()) if spaces_fn is not None else []
         if space not in known:
@@ -340,6 +418,8 @@ class ShapeDB:
     @staticmethod
     def _check_fit_args(*, models: Sequence[str] | None, seed: int, n_samples: int,
                         jobs: int) -> None:
+        import numpy as np
+
         if isinstance(models, str):
             raise BadRequest("models must be a sequence of model names, not a string")
         if not isinstance(seed, int | np.integer) or seed < 0:
@@ -410,6 +490,10 @@ class ShapeDB:
         except BadRequest as exc:
             item["error"] = str(exc)
             return item
+        from sqlalchemy.exc import IntegrityError, OperationalError
+
+        from .db import write_session
+
         for attempt in range(3):
             try:
                 with write_session(self.engine) as s:
@@ -433,12 +517,19 @@ class ShapeDB:
         """Store one prepared input in the session's transaction, with prebuilt Core
         statements on its connection (the ORM's unit of work and statement building cost
         more than the SQL itself here, for rows that are only ever inserted)."""
+        from sqlalchemy import insert
+
+        from .codec import POINTS_CODEC, compress_points
+        from .models import Experiment, Scan, Specimen
+        from .sync import bump_states
+
+        st = _statements()
         assert prep.points is not None
         pts = prep.points
         c = s.connection()
-        scan = c.execute(_SCAN_BY_SHA, {"sha": prep.sha256}).first()
+        scan = c.execute(st["scan_by_sha"], {"sha": prep.sha256}).first()
         if scan is None:
-            spec = c.execute(_SPECIMEN_BY_NAME, {"name": name}).first()
+            spec = c.execute(st["specimen_by_name"], {"name": name}).first()
             if spec is None:
                 spec_id = _new_id(c.execute(insert(Specimen), {
                     "name": name, "label": label, "meta": dict(meta or {})}))
@@ -457,7 +548,7 @@ class ShapeDB:
             spec_name = name
         else:
             scan_id, spec_id, spec_name = scan
-        existing = dict(c.execute(_KEYS_OF_SCAN, {"scan_id": scan_id}).all())
+        existing = dict(c.execute(st["keys_of_scan"], {"scan_id": scan_id}).all())
         new: list[int] = []
         changes: dict[str, tuple[int, int, int]] = {}
         for rec in prep.records:
@@ -465,7 +556,7 @@ class ShapeDB:
                 continue
             sp = rec.signature_space
             if sp not in changes:
-                dim = c.scalar(_SPACE_DIM, {"space": sp})
+                dim = c.scalar(st["space_dim"], {"space": sp})
                 if dim is not None and dim != rec.signature_dim:
                     raise Conflict(f"signature space {sp!r} has dimension {dim}, this fit "
                                    f"gives {rec.signature_dim}")
@@ -484,6 +575,8 @@ class ShapeDB:
     # -- delegated services ----------------------------------------------------------------
     def query(self, **kwargs: Any) -> dict[str, Any]:
         """k-NN search; see :func:`index.query.query`."""
+        from . import query
+
         return query.query(self, **kwargs)
 
     def query_vector(self, signature: Any, *, space: str, k: int = 10,
@@ -492,6 +585,10 @@ class ShapeDB:
                      all_fits: bool = False) -> list[dict[str, Any]]:
         """Ranked stored fits nearest to ``signature`` (dim,) in ``space``, one per specimen
         unless ``all_fits``; see :func:`index.query.query_vector`."""
+        import numpy as np
+
+        from . import query
+
         return query.query_vector(self, np.asarray(signature, np.float32), space=space, k=k,
                                   label=label, where=where, exclude=exclude,
                                   query_fit=query_fit, all_fits=all_fits)
@@ -555,56 +652,82 @@ class ShapeDB:
 
     def list_fits(self, **kwargs: Any) -> list[dict[str, Any]]:
         """Summaries of stored fits; see :func:`index.catalog.list_fits`."""
+        from . import catalog
+
         return catalog.list_fits(self, **kwargs)
 
     def get_fit(self, fit_id: int) -> dict[str, Any]:
         """Everything about one fit, provenance included."""
+        from . import catalog
+
         return catalog.get_fit(self, fit_id=fit_id)
 
     def list_specimens(self, **kwargs: Any) -> dict[str, Any]:
         """A keyset page of specimens; see :func:`index.catalog.list_specimens`."""
+        from . import catalog
+
         return catalog.list_specimens(self, **kwargs)
 
     def spaces(self) -> list[dict[str, Any]]:
         """Signature spaces with fits, their dimension, count and index type."""
+        from . import catalog
+
         return catalog.spaces(self)
 
     def get_specimen(self, specimen_id: int) -> dict[str, Any]:
         """One specimen with its scans and fits; see :func:`index.catalog.get_specimen`."""
+        from . import catalog
+
         return catalog.get_specimen(self, specimen_id=specimen_id)
 
     def specimen_label(self, name: str) -> tuple[bool, str | None]:
         """``(exists, label)`` of the specimen called ``name``."""
+        from . import catalog
+
         return catalog.specimen_label(self, name=name)
 
     def scan_points(self, scan_id: int) -> np.ndarray:
         """The stored points ``(n, d)`` float64 of a scan, exactly as fitted."""
+        from . import catalog
+
         return catalog.scan_points(self, scan_id=scan_id)
 
     def count_fits(self) -> int:
         """Number of stored fits."""
+        from . import catalog
+
         return catalog.count_fits(self)
 
     def fit_signature(self, fit_id: int) -> tuple[str, np.ndarray]:
         """Signature space and vector ``(dim,)`` float32 of a stored fit."""
+        from . import query
+
         return query.fit_signature(self, fit_id)
 
     def fit_ids(self, *, space: str, label: str | None = None,
                 where: dict[str, str] | None = None) -> np.ndarray:
         """Ids of the fits of ``space`` filtered by specimen label and metadata."""
+        from . import query
+
         return query.fit_ids(self, space=space, label=label, where=where)
 
     def choose_space(self, *, space: str | None = None, point_dim: int | None = None) -> str:
         """The space a query searches; see :func:`index.query.choose_space`."""
+        from . import query
+
         return query.choose_space(self, space=space, point_dim=point_dim)
 
     def reference_config(self, space: str) -> dict[str, Any]:
         """Fit kwargs and sampling of most stored fits of ``space`` (queries use them)."""
+        from . import query
+
         return query.reference_config(self, space)
 
     def describe(self, ids: list[int], *,
                  epoch: tuple[str, str, int] | None = None) -> dict[int, dict[str, Any]]:
         """Summary rows of fits by id; see :func:`index.query.describe`."""
+        from . import query
+
         return query.describe(self, ids, epoch=epoch)
 
     def export(self, path: str | os.PathLike[str], *, label: str | None = None) -> dict[str, Any]:
@@ -647,3 +770,13 @@ def _new_id(res: CursorResult[Any]) -> int:
 
 def _source_name(src: Any) -> str | None:
     return None if src is None else Path(str(src)).name
+
+
+def _url_error(exc: Exception) -> bool:
+    """Is ``exc`` SQLAlchemy's (or the settings') error for a malformed database URL?  (Only
+    an error makes this import SQLAlchemy: the URL parser raised it, so it is loaded.)"""
+    if isinstance(exc, ValueError):
+        return True
+    from sqlalchemy.exc import ArgumentError
+
+    return isinstance(exc, ArgumentError)

@@ -17,19 +17,20 @@ from __future__ import annotations
 import logging
 import threading
 import uuid
-from collections.abc import Iterable
-from typing import Any
+from collections.abc import Callable, Iterable
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import Connection, Engine, bindparam, func, insert, select, update
-from sqlalchemy.orm import Session
 
 from .codec import signature_array
-from .db import read_session
 from .errors import IndexCorrupt, NotFound
-from .fastread import FastReads
-from .models import Experiment, IndexState, utcnow
+from .reads import Reads, State, in_list, states
 from .vectors import AUTO, IndexFiles, VectorIndex, auto_index_type, index_options
+
+if TYPE_CHECKING:
+    from sqlalchemy import Connection, Engine
+    from sqlalchemy.orm import Session
 
 _CHUNK = 50_000
 log = logging.getLogger(__name__)
@@ -38,6 +39,10 @@ log = logging.getLogger(__name__)
 def bump_state(session: Session, *, space: str, dim: int, version: int, deleted: bool = False,
                count: int = 1) -> None:
     """Record ``count`` changes of ``space`` in the current transaction (creates the row)."""
+    from sqlalchemy import update
+
+    from .models import IndexState, utcnow
+
     st = session.get(IndexState, space)
     if st is None:
         session.add(IndexState(space=space, uid=uuid.uuid4().hex, dim=dim, version=version,
@@ -51,38 +56,51 @@ def bump_state(session: Session, *, space: str, dim: int, version: int, deleted:
     session.execute(update(IndexState).where(IndexState.space == space).values(**values))
 
 
-_BUMP = (update(IndexState).where(IndexState.space == bindparam("sp"))
-         .values(seq=IndexState.seq + bindparam("n"), updated_at=bindparam("now")))
+@cache
+def _bump() -> Any:
+    from sqlalchemy import bindparam, update
+
+    from .models import IndexState
+
+    return (update(IndexState).where(IndexState.space == bindparam("sp"))
+            .values(seq=IndexState.seq + bindparam("n"), updated_at=bindparam("now")))
 
 
 def bump_states(conn: Connection, changes: dict[str, tuple[int, int, int]]) -> None:
     """:func:`bump_state` on a Core connection for several spaces at once:
     ``changes[space] = (dim, version, count)`` (additions only; the ingest writer)."""
+    from sqlalchemy import insert
+
+    from .models import IndexState, utcnow
+
     now = utcnow()
     for space, (dim, version, count) in changes.items():
-        if conn.execute(_BUMP, {"sp": space, "n": count, "now": now}).rowcount == 0:
+        if conn.execute(_bump(), {"sp": space, "n": count, "now": now}).rowcount == 0:
             conn.execute(insert(IndexState), {
                 "space": space, "uid": uuid.uuid4().hex, "dim": dim, "version": version,
                 "seq": count, "delete_seq": 0, "index_type": AUTO, "index_options": {},
                 "updated_at": now})
 
 
-def _vectors(session: Session, space: str, dim: int, where: Any) -> tuple[np.ndarray, np.ndarray]:
-    rows = session.execute(
-        select(Experiment.id, Experiment.signature)
-        .where(Experiment.signature_space == space, where).order_by(Experiment.id)
-    ).all()
-    ids = np.fromiter((r.id for r in rows), np.int64, len(rows))
+def _vectors(reads: Reads, space: str, dim: int, where: str = "",
+             params: dict[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Ids (int64, ascending) and signatures ``(n, dim)`` float32 of ``space``'s fits
+    (``where``: an extra SQL condition on ``experiments``, with ``params``)."""
+    rows = reads.all(
+        "SELECT id, signature FROM experiments WHERE signature_space = :space"
+        + (f" AND {where}" if where else "") + " ORDER BY id", {"space": space, **(params or {})})
+    ids = np.fromiter((r["id"] for r in rows), np.int64, len(rows))
     vecs = np.zeros((len(rows), dim), np.float32)
     for i, r in enumerate(rows):
-        v = signature_array(r.signature)
+        v = signature_array(r["signature"])
         if v.size != dim:
-            raise IndexCorrupt(f"experiment {r.id} has a signature of length {v.size}, not {dim}")
+            raise IndexCorrupt(f"experiment {r['id']} has a signature of length {v.size}, "
+                               f"not {dim}")
         vecs[i] = v
     return ids, vecs
 
 
-def concrete_type(st: IndexState, n: int,
+def concrete_type(st: State, n: int,
                   current: str | None = None) -> tuple[str, dict[str, Any]]:
     """Index type and options to build for ``st`` holding ``n`` vectors (``current``: the
     type in use, for the hysteresis of ``auto``)."""
@@ -91,7 +109,7 @@ def concrete_type(st: IndexState, n: int,
     return st.index_type, dict(st.index_options or {})
 
 
-def _type_matches(vi: VectorIndex, st: IndexState) -> bool:
+def _type_matches(vi: VectorIndex, st: State) -> bool:
     """Is ``vi`` of the type ``st`` asks for (``auto``: any type with default options)?"""
     if st.index_type == AUTO:
         return vi.options == index_options(vi.index_type)
@@ -100,13 +118,23 @@ def _type_matches(vi: VectorIndex, st: IndexState) -> bool:
 
 
 class IndexManager:
-    """The per-space indexes of one database, loaded lazily, saved on :meth:`save`."""
+    """The per-space indexes of one database, loaded lazily, saved on :meth:`save`.
 
-    def __init__(self, engine: Engine, files: IndexFiles | None,
-                 fast: FastReads | None = None) -> None:
-        self.engine = engine
+    Parameters
+    ----------
+    reads : Reads
+        The store's reads (:mod:`index.reads`): every state and vector comes from them.
+    files : IndexFiles or None
+        The index files (``None``: in memory only).
+    engine : callable, optional
+        Returns the store's engine; only :meth:`rebuild` (which writes the index type) uses it.
+    """
+
+    def __init__(self, reads: Reads, files: IndexFiles | None, *,
+                 engine: Callable[[], Engine] | None = None) -> None:
+        self.reads = reads
         self.files = files
-        self.fast = fast
+        self._engine = engine
         self._loaded: dict[str, VectorIndex] = {}
         self._dirty: set[str] = set()
         self._lock = threading.RLock()
@@ -114,19 +142,13 @@ class IndexManager:
         self.errors: list[str] = []
 
     # -- state ---------------------------------------------------------------------------
-    def spaces(self) -> list[IndexState]:
+    def spaces(self) -> list[State]:
         """All ``index_state`` rows (one per signature space seen)."""
-        with read_session(self.engine) as s:
-            return list(s.scalars(select(IndexState).order_by(IndexState.space)))
+        return states(self.reads)
 
     def sql_state(self, space: str) -> tuple[str, int, int] | None:
         """``(uid, seq, delete_seq)`` of ``space`` as SQL has it now (``None``: no row)."""
-        if self.fast is not None:
-            return self.fast.state(space)
-        with self.engine.connect() as c:
-            row = c.execute(select(IndexState.uid, IndexState.seq, IndexState.delete_seq)
-                            .where(IndexState.space == space)).first()
-        return None if row is None else (row.uid, int(row.seq), int(row.delete_seq))
+        return self.reads.state(space)
 
     @staticmethod
     def current(vi: VectorIndex, state: tuple[str, int, int] | None) -> bool:
@@ -155,10 +177,11 @@ class IndexManager:
         vi = self._loaded.get(space)
         if vi is not None and self.current(vi, self.sql_state(space)):
             return []  # the fast path of every query: one small select
-        with read_session(self.engine) as s:
-            st = s.get(IndexState, space)
-            if st is None:
+        with self.reads.snapshot() as r:
+            found = states(r, space)
+            if not found:
                 raise NotFound(f"no fits in signature space {space!r}")
+            st = found[0]
             vi = self._loaded.get(space)
             if vi is not None and (vi.state_uid, vi.seq, vi.delete_seq) == (
                     st.uid, st.seq, st.delete_seq):
@@ -174,27 +197,27 @@ class IndexManager:
                 actions.append(f"{space}: index file is of another database or type; rebuilt")
                 vi = None
             if vi is None:
-                vi = self._rebuild(s, st)
+                vi = self._rebuild(r, st)
                 if not actions:
                     actions.append(f"{space}: built from SQL ({vi.count} vectors)")
             elif (vi.seq, vi.delete_seq) != (st.seq, st.delete_seq):
-                more, ok = self._catch_up(s, st, vi)
+                more, ok = self._catch_up(r, st, vi)
                 actions += more
                 if not ok:
-                    vi = self._rebuild(s, st, current=vi.index_type)
+                    vi = self._rebuild(r, st, current=vi.index_type)
                 elif st.index_type == AUTO and (
                         want := auto_index_type(vi.count, vi.index_type)) != vi.index_type:
                     actions.append(f"{space}: {vi.count} vectors, auto index {vi.index_type} "
                                    f"-> {want}; rebuilt")
-                    vi = self._rebuild(s, st, current=vi.index_type)
+                    vi = self._rebuild(r, st, current=vi.index_type)
             vi.seq, vi.delete_seq = st.seq, st.delete_seq
             self._loaded[space] = vi
             if actions:
                 self._dirty.add(space)
             return actions
 
-    def _rebuild(self, s: Session, st: IndexState, current: str | None = None) -> VectorIndex:
-        ids, vecs = _vectors(s, st.space, st.dim, True)
+    def _rebuild(self, r: Reads, st: State, current: str | None = None) -> VectorIndex:
+        ids, vecs = _vectors(r, st.space, st.dim)
         kind, opts = concrete_type(st, len(ids), current)
         vi = VectorIndex.build(space=st.space, dim=st.dim, index_type=kind, options=opts,
                                ids=ids, vectors=vecs)
@@ -202,27 +225,28 @@ class IndexManager:
         self._dirty.add(st.space)
         return vi
 
-    def _catch_up(self, s: Session, st: IndexState, vi: VectorIndex) -> tuple[list[str], bool]:
+    def _catch_up(self, r: Reads, st: State, vi: VectorIndex) -> tuple[list[str], bool]:
         """Bring ``vi`` to ``st`` in place; ``False`` when it must be rebuilt instead."""
         actions = []
         if vi.delete_seq == st.delete_seq:
-            ids, vecs = _vectors(s, st.space, st.dim, Experiment.id > vi.last_id)
+            ids, vecs = _vectors(r, st.space, st.dim, "id > :last", {"last": int(vi.last_id)})
             vi.add(ids, vecs)
             if len(ids):
                 actions.append(f"{st.space}: caught up {len(ids)} new vectors")
-        n_sql = s.scalar(select(func.count()).select_from(Experiment)
-                         .where(Experiment.signature_space == st.space)) or 0
+        n_sql = r.scalar("SELECT count(*) FROM experiments WHERE signature_space = :space",
+                         {"space": st.space}) or 0
         if vi.delete_seq != st.delete_seq or vi.count != n_sql:
-            sql_ids = np.fromiter(s.scalars(select(Experiment.id).where(
-                Experiment.signature_space == st.space)), np.int64)
+            sql_ids = np.array(r.column("SELECT id FROM experiments WHERE "
+                                        "signature_space = :space", {"space": st.space}),
+                               np.int64)
             have = vi.ids()
             extra = np.setdiff1d(have, sql_ids)
             missing = np.setdiff1d(sql_ids, have)
             if not vi.remove(extra):
                 return [f"{st.space}: {len(extra)} deleted vectors; rebuilt"], False
             for i in range(0, len(missing), _CHUNK):
-                part = missing[i:i + _CHUNK].tolist()
-                ids, vecs = _vectors(s, st.space, st.dim, Experiment.id.in_(part))
+                marks, params = in_list("m", missing[i:i + _CHUNK].tolist())
+                ids, vecs = _vectors(r, st.space, st.dim, f"id IN ({marks})", params)
                 vi.add(ids, vecs)
             actions.append(f"{st.space}: removed {len(extra)}, added {len(missing)} vectors")
         return actions, True
@@ -232,25 +256,27 @@ class IndexManager:
                 options: dict[str, Any] | None = None) -> VectorIndex:
         """Rebuild ``space`` from SQL, optionally switching its index type (persisted)."""
         from .db import write_session
+        from .models import IndexState, utcnow
 
+        assert self._engine is not None, "rebuild needs the store's engine"
         with self._lock:
-            with write_session(self.engine) as s:
+            with write_session(self._engine()) as s:
                 # FOR UPDATE: on PostgreSQL a concurrent bump_state must not be lost between
                 # this read and the write below (SQLite's BEGIN IMMEDIATE already serialises)
-                st = s.get(IndexState, space, with_for_update=True)
-                if st is None:
+                row = s.get(IndexState, space, with_for_update=True)
+                if row is None:
                     raise NotFound(f"no fits in signature space {space!r}")
                 if index_type is not None:
                     index_options(index_type, options)  # validate before writing
-                    st.index_type = index_type
-                    st.index_options = dict(options or {})
-                    st.seq += 1
-                    st.updated_at = utcnow()
+                    row.index_type = index_type
+                    row.index_options = dict(options or {})
+                    row.seq += 1
+                    row.updated_at = utcnow()
             self._loaded.pop(space, None)
-            with read_session(self.engine) as s:
-                st = s.get(IndexState, space)
-                assert st is not None
-                self._loaded[space] = self._rebuild(s, st)
+            with self.reads.snapshot() as r:
+                found = states(r, space)
+                assert found
+                self._loaded[space] = self._rebuild(r, found[0])
             return self._loaded[space]
 
     def forget(self, space: str | None = None) -> None:
