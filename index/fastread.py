@@ -1,18 +1,16 @@
-"""The hot read path of a query: fixed SQL on SQLite, and a cache of result rows.
+"""Caches of the query path: result rows per index epoch, and aggregates by index state.
 
 A k-NN query reads three things besides the FAISS search: the ``index_state`` row of its
 space (is the index current?), the signature of a stored fit (for a query by fit id) and the
-summary rows of the hits.  Through SQLAlchemy each costs a connection checkout, statement
-construction and compilation, ~0.3-1 ms in all at 100,000 fits; on a SQLite file,
-:class:`FastReads` runs the same fixed SQL on one read-only ``sqlite3`` connection per thread
-in ~5-45 us.  Other databases keep the SQLAlchemy path.
+summary rows of the hits, all fixed SQL of :mod:`index.reads` (on a SQLite file ``sqlite3``,
+~5-45 us a statement; :class:`FastReads` is its :class:`~index.reads.SqliteReads`).
 
 :class:`RowCache` keeps the summary rows of hits in memory.  The database stays the source of
 truth: a space's cached rows are valid for one *epoch* ``(uid, delete_seq)`` of its
 ``index_state`` row, which every query reads anyway.  Summary rows never change in place
-(specimen names and labels are fixed once stored), a new fit only adds rows, and every delete
-bumps ``delete_seq`` (:func:`index.sync.bump_state`), so the rows of a space are dropped exactly
-when one of them may have gone.
+(specimen names are fixed once stored; a relabel bumps ``delete_seq``), a new fit only adds
+rows, and every delete bumps ``delete_seq`` (:func:`index.sync.bump_state`), so the rows of a
+space are dropped exactly when one of them may have gone.
 """
 
 from __future__ import annotations
