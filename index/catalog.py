@@ -147,7 +147,8 @@ def list_specimens(db: ShapeDB, *, label: str | None = None, after: int | None =
     """
     if not 1 <= limit <= MAX_PAGE:
         raise BadRequest(f"limit must be between 1 and {MAX_PAGE}, got {limit}")
-    where, params = [], {"limit": int(limit) + 1}
+    where: list[str] = []
+    params: dict[str, Any] = {"limit": int(limit) + 1}
     if label is not None:
         where.append("sp.label = :label")
         params["label"] = label

@@ -46,7 +46,7 @@ from .codec import (
     signature_array,
     signature_bytes,
 )
-from .db import read_session, write_session
+from .db import write_session
 from .errors import BadRequest, Conflict
 from .models import Experiment, ImportedId, IndexState, Scan, Specimen
 from .sync import bump_state
@@ -74,39 +74,41 @@ def export(
     target = Path(path)
     if not target.parent.is_dir():
         raise BadRequest(f"directory of {os.fspath(path)} does not exist")
-    with _atomic_text(target) as f, read_session(db.engine) as s:
-        stmt = select(Specimen).order_by(Specimen.id)
-        if label is not None:
-            stmt = stmt.where(Specimen.label == label)
-        for spec in s.scalars(stmt):
+    with _atomic_text(target) as f, db.reads.snapshot() as r:
+        specs = r.all("SELECT * FROM specimens"
+                      + (" WHERE label = :label" if label is not None else "") + " ORDER BY id",
+                      {"label": label} if label is not None else {})
+        for spec in specs:
             scans = []
-            for scan in s.scalars(select(Scan).where(Scan.specimen_id == spec.id)
-                                  .order_by(Scan.id)):
-                exps = list(s.scalars(select(Experiment).where(Experiment.scan_id == scan.id)
-                                      .order_by(Experiment.id)))
-                uid_of = {e.id: e.uid for e in exps}
+            for scan in r.all("SELECT * FROM scans WHERE specimen_id = :id ORDER BY id",
+                              {"id": spec["id"]}):
+                exps = r.all("SELECT * FROM experiments WHERE scan_id = :id ORDER BY id",
+                             {"id": scan["id"]})
+                uid_of = {e["id"]: e["uid"] for e in exps}
                 fits = []
                 for e in exps:
-                    d = {k: getattr(e, k) for k in _FIT_FIELDS}
-                    d.update({k: iso(getattr(e, k)) for k in _TIMES})
-                    d["id"], d["uid"], d["rerun_of"] = e.id, e.uid, e.rerun_of
-                    d["rerun_of_uid"] = uid_of.get(e.rerun_of) if e.rerun_of else None
-                    d["signature"] = signature_array(e.signature).tolist()
+                    d = {k: e[k] for k in _FIT_FIELDS}
+                    d.update({k: iso(e[k]) for k in _TIMES})
+                    d["id"], d["uid"], d["rerun_of"] = e["id"], e["uid"], e["rerun_of"]
+                    d["rerun_of_uid"] = uid_of.get(e["rerun_of"]) if e["rerun_of"] else None
+                    d["signature"] = signature_array(e["signature"]).tolist()
                     fits.append(d)
-                pts = decompress_points(scan.points, scan.n_points, scan.dim, scan.points_codec)
+                pts = decompress_points(scan["points"], scan["n_points"], scan["dim"],
+                                        scan["points_codec"])
                 scans.append({
-                    "id": scan.id, "sha256": scan.sha256, "n_points": scan.n_points,
-                    "dim": scan.dim,
-                    "source_name": scan.source_name, "source_format": scan.source_format,
-                    "sampling": scan.sampling, "info": scan.info,
-                    "created_at": iso(scan.created_at), "points": pts.tolist(), "fits": fits,
+                    "id": scan["id"], "sha256": scan["sha256"], "n_points": scan["n_points"],
+                    "dim": scan["dim"],
+                    "source_name": scan["source_name"], "source_format": scan["source_format"],
+                    "sampling": scan["sampling"], "info": scan["info"],
+                    "created_at": iso(scan["created_at"]), "points": pts.tolist(),
+                    "fits": fits,
                 })
                 n["scans"] += 1
                 n["fits"] += len(fits)
             line = {"format": FORMAT,
-                    "specimen": {"id": spec.id, "name": spec.name, "label": spec.label,
-                                 "meta": spec.meta,
-                                 "created_at": iso(spec.created_at)},
+                    "specimen": {"id": spec["id"], "name": spec["name"],
+                                 "label": spec["label"], "meta": spec["meta"],
+                                 "created_at": iso(spec["created_at"])},
                     "scans": scans}
             f.write(json.dumps(line, separators=(",", ":")) + "\n")
             n["specimens"] += 1

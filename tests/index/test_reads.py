@@ -153,7 +153,15 @@ READS: list[tuple[str, Any]] = [
     ("query fit label", lambda db: db.query(fit_id=2, k=3, label="molar", all_fits=True)),
     ("check", lambda db: db.check()),
     ("index spaces", lambda db: [tuple(s) for s in db.index.spaces()]),
+    ("export", lambda db: _exported(db)),
+    ("export label", lambda db: _exported(db, label="molar")),
 ]
+
+
+def _exported(db: ShapeDB, **kwargs: Any) -> str:
+    path = Path(str(db.settings.sqlite_path)).with_suffix(".jsonl")
+    db.export(path, **kwargs)
+    return path.read_text()
 
 
 def _answer(fn: Any, db: ShapeDB) -> str:
