@@ -60,6 +60,7 @@ def _statements() -> dict[str, Any]:
         "space_dim": select(IndexState.dim).where(IndexState.space == bindparam("space")),
     }
 
+
 def expand_paths(paths: Iterable[str | os.PathLike[str]], *,
                  strict: bool = False) -> list[Path]:
     """Files named by ``paths``: files as given, directories recursively, globs expanded.
