@@ -8,9 +8,9 @@ A small database (six synthetic specimens, real core) is made in a temporary dir
 then each command of :data:`COMMANDS` runs ``--runs`` times (after one warm-up run) as a fresh
 ``shapelib`` process, pinned to one core.  Reported per command: median wall and CPU seconds
 (user + system of the child, less sensitive to a loaded machine than wall time) and the
-``python -X importtime`` total of one run.  ``--ref`` runs the same commands against another
-checkout (e.g. the code before the change) on the same database, interleaved run by run with
-this one.  Prints a table and writes
+``python -X importtime`` total of one run, with its costliest imports (``import_top``).
+``--ref`` runs the same commands against another checkout (e.g. the code before the change)
+on the same database, interleaved run by run with this one.  Prints a table and writes
 ``tests/bench/results/cli.json``.
 """
 
@@ -87,19 +87,35 @@ def run_once(repo: Path, args: list[str]) -> tuple[float, float]:
     return wall, cpu
 
 
-def import_total_s(repo: Path, args: list[str]) -> float:
-    """Sum of the top-level cumulative ``-X importtime`` entries of one run (seconds)."""
+def import_times(repo: Path, args: list[str]) -> list[tuple[str, float]]:
+    """``(module, cumulative seconds)`` of every ``-X importtime`` entry of one run, in the
+    order Python reports them (a module's imports come before it; nesting by indentation)."""
     res = subprocess.run([sys.executable, "-X", "importtime", "-c", ENTRY, *args],
                          env=_env(repo), capture_output=True, text=True, cwd=str(repo))
-    top = re.compile(r"^import time:\s+\d+ \|\s+(\d+) \| (\S.*)$")  # nesting level 0
-    return sum(int(m.group(1)) for line in res.stderr.splitlines()
-               if (m := top.match(line))) / 1e6
+    line = re.compile(r"^import time:\s+\d+ \|\s+(\d+) \| (.*)$")
+    return [(m.group(2), int(m.group(1)) / 1e6) for raw in res.stderr.splitlines()
+            if (m := line.match(raw))]
 
 
-def _row(name: str, samples: list[tuple[float, float]], import_s: float) -> dict[str, Any]:
+def import_total_s(times: list[tuple[str, float]]) -> float:
+    """Sum of the top-level (not nested) cumulative entries of :func:`import_times`."""
+    return sum(s for name, s in times if not name.startswith(" "))
+
+
+def import_top(times: list[tuple[str, float]], n: int = 8) -> list[list[Any]]:
+    """The ``n`` costliest imports at nesting depth <= 1 (a package and what it imports
+    directly): ``[name, cumulative seconds]``, costliest first."""
+    shallow = [(name.strip(), s) for name, s in times
+               if len(name) - len(name.lstrip(" ")) <= 2]
+    return [[name, round(s, 4)] for name, s in sorted(shallow, key=lambda t: -t[1])[:n]]
+
+
+def _row(name: str, samples: list[tuple[float, float]],
+         times: list[tuple[str, float]]) -> dict[str, Any]:
     wall = statistics.median(w for w, _ in samples)
     return {"command": name, "wall_median_s": wall, "wall_min_s": min(w for w, _ in samples),
-            "cpu_median_s": statistics.median(c for _, c in samples), "import_s": import_s,
+            "cpu_median_s": statistics.median(c for _, c in samples),
+            "import_s": import_total_s(times), "import_top": import_top(times),
             "met": wall <= TARGET_S}
 
 
@@ -122,10 +138,10 @@ def measure(repo: Path, db: Path, runs: int, ref: Path | None = None, *,
             samples.append(run_once(repo, args))
             if ref is not None and ref_args is not None:
                 ref_samples.append(run_once(ref, ref_args))
-        rows.append(_row(name, samples, import_total_s(repo, args)))
+        rows.append(_row(name, samples, import_times(repo, args)))
         if ref_rows is not None:
             assert ref is not None
-            ref_rows.append(_row(name, ref_samples, import_total_s(ref, ref_args))
+            ref_rows.append(_row(name, ref_samples, import_times(ref, ref_args))
                             if ref_args is not None else {"command": name})
     return rows, ref_rows
 
@@ -147,7 +163,7 @@ def main() -> None:
     if ref_rows is not None:
         for r, b in zip(rows, ref_rows, strict=True):
             r.update(before_wall_s=b.get("wall_median_s"), before_cpu_s=b.get("cpu_median_s"),
-                     before_import_s=b.get("import_s"))
+                     before_import_s=b.get("import_s"), before_import_top=b.get("import_top"))
     cols = ["command", "wall_median_s", "cpu_median_s", "import_s", "met"]
     if ref_rows is not None:
         cols[1:1] = ["before_wall_s", "before_cpu_s", "before_import_s"]
@@ -155,6 +171,10 @@ def main() -> None:
           f"(pinned: {pinned}; load average {load_before[0]:.1f} before, "
           f"{os.getloadavg()[0]:.1f} after; shared machine), target {TARGET_S} s wall")
     print(table(rows, cols))
+    for r in rows:  # where the start-up goes (-X importtime, one run, depth <= 1)
+        print(f"{r['command']}: " + ", ".join(f"{m} {t:.3f}" for m, t in r["import_top"]))
+        if r.get("before_import_top"):
+            print("  before: " + ", ".join(f"{m} {t:.3f}" for m, t in r["before_import_top"]))
     path = write_json("cli", {
         "config": {"runs": a.runs, "target_s": TARGET_S, "pinned_one_core": pinned,
                    "ref": str(a.ref) if a.ref else None, "same_args": a.same_args,
