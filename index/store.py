@@ -104,7 +104,9 @@ class ShapeDB:
     index_dir : str or path, optional
         Index directory; default ``SHAPELIB_INDEX_DIR`` or ``<db file>.faiss/``.
     upgrade : bool or None
-        Schema migration policy (see :func:`index.migrate.ensure_schema`).
+        Schema migration policy (see :func:`index.migrate.ensure_schema`); ``True`` (a
+        migration is a write, even when there is nothing to migrate) on a read-only database
+        raises :class:`~index.errors.ReadOnlyStorage` before anything is read.
     core : str, optional
         Module implementing the shapelib core contract (default ``SHAPELIB_CORE`` or
         ``shapelib``; tests pass a fake).
@@ -122,6 +124,8 @@ class ShapeDB:
     ) -> None:
         try:
             self.settings = settings or load_settings(url, index_dir=index_dir)
+        except StoreError:  # a bad setting, with its own message
+            raise
         except Exception as exc:
             if not _url_error(exc):
                 raise
@@ -136,12 +140,19 @@ class ShapeDB:
             # failed copy or a full disk, and a new schema written into it would hide that
             raise BadRequest(f"{path} is an empty file (0 bytes), not a shapelib database; "
                              "remove it to start a new database there")
+        if path is not None and create and not path.exists() and not os.access(path.parent,
+                                                                               os.W_OK):
+            raise ReadOnlyStorage(f"the folder {path.parent} is read-only here (folder or "
+                                  f"mount): no new database can be created at {path}; "
+                                  "nothing was written")
         self.core = core or self.settings.core
         self._access = access = file_access(path) if path is not None and path.is_file() else None
         #: The database cannot be written here (a read-only file, folder or mount): reads
         #: work, every write raises :class:`~index.errors.ReadOnlyStorage`, and the index
         #: files are read but never written (indexes catch up in memory).
         self.read_only = access is not None and access.read_only
+        if upgrade and self.read_only:  # ``db upgrade`` is a write, even at head
+            self.check_writable()
         self._lock = threading.Lock()
         self._engine: Engine | None = None
         self._index: IndexManager | None = None
@@ -614,11 +625,14 @@ class ShapeDB:
     def rerun(self, *, fit_id: int | None = None, all_fits: bool = False,
               progress: ProgressArg = None) -> list[dict[str, Any]]:
         """Re-execute stored experiments; see :func:`index.maintenance.rerun` (``progress``
-        as in :meth:`ingest`, once per rerun)."""
+        as in :meth:`ingest`, once per rerun).  Each fit runs in a fit worker stopped after
+        ``settings.fit_timeout_s`` (``SHAPELIB_FIT_TIMEOUT_S``): past it the rerun raises
+        :class:`~index.errors.FitTimeLimit` naming the fit."""
         from . import maintenance
 
         self.check_writable()
-        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits, progress=progress)
+        return maintenance.rerun(self, fit_id=fit_id, all_fits=all_fits, progress=progress,
+                                 timeout_s=self.settings.fit_timeout_s)
 
     def check(self, *, deep: bool = True) -> dict[str, Any]:
         """Consistency report ``{"ok", "problems", "repaired", "counts"}``."""
