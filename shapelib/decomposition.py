@@ -24,6 +24,18 @@ reassignment and merging, in the manner of k-means over surfaces):
    go to the next nearest), the parts whose points changed refitted; kept when the criterion
    is no worse; then step 4 once more.
 
+The final 3D parts are refitted ending in the orthogonal point-to-surface distance with the
+rim prior (``finish="orthogonal"``, :func:`shapelib.fit`): a part's points are a partial view
+of its superquadric, where the EOF's optimum is biased outwards, and the prior (the centre on
+the plane of the part's open edge, kept only when it does not fit the points significantly
+worse) bounds the extent the points leave open.  Measured on 40 PSB train models
+(``tests/bench/diag_decompose.py --n 40``): parts ending in EOF3 left their surface hanging
+off the data (model-to-cloud half of the two-sided distance 0.026 of the box diagonal, twice
+the cloud-to-surface half; median distance 0.0201), the orthogonal finish 0.0173.  The search
+keeps the EOF finish: with the rim prior there, a junction (no view's rim) mirrored a
+snowman's sphere about its neck and 20% strays made a part of their own; without the prior
+the orthogonal finish let parts hang further (median 0.0221).
+
 The search fits parts without the fit's robust (EM) stage: a part's fit must explain all of
 its points, and the EM stage would discard the points of a neighbouring part as strays and
 hide the need for a split (measured: the first split of a 4-limbed shape fitted 27% of a
@@ -149,10 +161,9 @@ class _Decomposer:
 
         opts = {**self.opts, **(extra or {})}
         if model != "extended":
-            # a part's points are a partial view of its superquadric wherever it joins
-            # another part; that junction is no rim centred on the part (what the
-            # partial-view finish assumes), so parts end in their EOF's optimum
-            opts.setdefault("finish", "eof")
+            # the search's parts end in their EOF's optimum; the final 3D parts in the
+            # orthogonal distance with the rim prior (module docstring)
+            opts.setdefault("finish", "orthogonal" if final and self.dim == 3 else "eof")
         if not final:
             idx = idx[self.keep[idx]]
         try:
@@ -522,7 +533,7 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         st, history, reason, bic, single_rms = dec.run(max_parts)
         r = dec.residuals(st)
         fits = list(st.fits)
-        if part_model == "extended" or robust is not False:
+        if part_model == "extended" or robust is not False or dim == 3:
             for k in range(len(fits)):
                 g = dec.fit(st.indices(k), model=part_model,
                             extra={**ext_only, "robust": robust}, final=True)

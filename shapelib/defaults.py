@@ -333,7 +333,9 @@ class DecomposeDefaults:
         clouds; a plain 3D part has 11 parameters).
     reassign_rounds : int
         Rounds of the final "every point to its nearest part surface, refit the parts that
-        changed" over every part.
+        changed" over every part.  One: on 40 PSB train models (``diag_decompose.py --n 40``)
+        three rounds gave the same median surface distance (0.0173) with 17% more part
+        fits (median 59.5 against 51).
     penalty : float
         Factor on the BIC's parameter term ``k log N``: 1 is the plain Bayesian information
         criterion.
@@ -361,7 +363,7 @@ class DecomposeDefaults:
     max_parts_limit: int = 32
     min_share: float = 0.02
     min_points_floor: int = 30
-    reassign_rounds: int = 3
+    reassign_rounds: int = 1
     penalty: float = 1.0
     noise_floor: float = 1e-3
     stray_sigmas: float = 3.0
