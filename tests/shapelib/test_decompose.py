@@ -89,6 +89,16 @@ def test_config_reproduces_the_result(snowman) -> None:
     assert res.config["seed"] == 0 and res.config["max_parts"] == 8
 
 
+def test_final_parts_replay_as_plain_fits(snowman) -> None:
+    # each final 3D part is one shapelib.fit of its points, ending in the orthogonal
+    # distance (module docstring); its config must replay it bit for bit (the rerun feature)
+    x, res = snowman
+    for p in res.parts:
+        assert p.fit.config["finish"] == "orthogonal"
+        again = shapelib.fit(x[p.indices], **p.fit.config)
+        assert again.params.to_dict() == p.params.to_dict()
+
+
 def test_point_order_does_not_change_the_part_set(snowman) -> None:
     x, res = snowman
     perm = np.random.default_rng(7).permutation(len(x))
