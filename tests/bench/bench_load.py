@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import io
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -51,6 +52,8 @@ from _common import free_port, start_serve, table, wait_up, write_json  # noqa: 
 import shapelib  # noqa: E402
 
 HOST = "127.0.0.1"  # loopback only
+#: Pause between the search probe's requests (s).
+PROBE_INTERVAL_S = 0.05
 MIXES = {
     "issue7": (("GET /search", 0.70), ("POST /search", 0.15), ("POST /specimens", 0.15)),
     "issue17": (("GET /search", 0.65), ("POST /specimens", 0.25), ("POST /search", 0.05),
@@ -280,6 +283,33 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
             "uploads_201": len(created), "uploads_listed": listed, "lost": lost}
 
 
+def probe_search(base: str, fit_ids: list[int], seconds: float, interval: float,
+                 out: Any) -> None:
+    """GET /search one request at a time, every ``interval`` s for ``seconds``, from a process
+    of its own; puts ``(latencies (s) of the 200s, status codes)`` on the queue ``out``.
+
+    The load's clients share one event loop with 31 others (and with the upload bodies), so
+    their latencies include waits on the client's own loop; this probe measures the server.
+    """
+    rng = np.random.default_rng(1)
+    lat: list[float] = []
+    codes: dict[int, int] = {}
+    stop = time.monotonic() + seconds
+    with httpx.Client(base_url=base, timeout=60) as c:
+        while time.monotonic() < stop:
+            t = time.perf_counter()
+            try:
+                code = c.get("/search", params={"fit_id": int(rng.choice(fit_ids)),
+                                                "k": 10}).status_code
+            except httpx.HTTPError:
+                code = -1
+            if code == 200:
+                lat.append(time.perf_counter() - t)
+            codes[code] = codes.get(code, 0) + 1
+            time.sleep(interval)
+    out.put((lat, codes))
+
+
 DOC = REPO / "docs" / "reliability.md"
 BEGIN, END = "<!-- load:begin (bench_load.py --mix issue17) -->", "<!-- load:end -->"
 
@@ -290,8 +320,10 @@ def render(payload: dict[str, Any]) -> str:
     rows = {r["route"]: r for r in payload["rows"]}
     search, up = rows["GET /search"], rows["POST /specimens"]
     met = {"0 errors": payload["total_errors"] == 0,
-           "GET /search p99 <= 50 ms": search["p99_ms"] <= 50,
-           "upload p50 <= 2 s": up["p50_ms"] <= 2000}
+           "GET /search p99 <= 50 ms (load clients)": search["p99_ms"] <= 50}
+    if "GET /search (probe)" in rows:
+        met["GET /search p99 <= 50 ms (probe)"] = rows["GET /search (probe)"]["p99_ms"] <= 50
+    met["upload p50 <= 2 s"] = up["p50_ms"] <= 2000
     out = [f"`python tests/bench/bench_load.py --mix issue17 --workers {cfg['workers']} "
            f"--seconds {cfg['seconds']:g}` ({cfg['clients']} clients, {cfg['specimens']} "
            f"specimens seeded; {m.get('cores', '?')} cores, {m.get('date', '?')}; load "
@@ -307,7 +339,10 @@ def render(payload: dict[str, Any]) -> str:
             f"server's processes used {payload['server_cpu_s']:.1f} s of CPU "
             f"({payload['server_cpu_ms_per_request']:.0f} ms per request) in "
             f"{payload['wall_s']:.0f} s, i.e. {payload['server_cpu_s'] / payload['wall_s']:.2f} "
-            f"of the {m.get('cores', '?')} cores{_per_upload(payload)}.  Targets: "
+            f"of the {m.get('cores', '?')} cores{_per_upload(payload)}.  "
+            f"GET /search (probe) is one request at a time every {PROBE_INTERVAL_S * 1e3:.0f} "
+            "ms from a process of its own during the load: the load's clients share one event "
+            "loop, so their latencies include waits on it.  Targets: "
             + "; ".join(f"{k} **{'met' if v else 'not met'}**" for k, v in met.items()) + "."]
     return "\n".join(out)
 
@@ -363,9 +398,20 @@ def main() -> None:
             seed_s = time.perf_counter() - t0
             for _ in range(2 * args.workers):  # every worker's index loaded
                 httpx.get(base + "/search", params={"fit_id": fit_ids[0]}, timeout=120)
+            ctx = multiprocessing.get_context("spawn")
+            q = ctx.Queue()
+            probe = ctx.Process(target=probe_search, args=(base, fit_ids, args.seconds,
+                                                           PROBE_INTERVAL_S, q))
+            probe.start()
             res = asyncio.run(run_load(base, fit_ids, clients=args.clients,
                                        seconds=args.seconds, max_requests=args.max_requests,
                                        mix=mix, shapes=shapes, server_pid=proc.pid))
+            plat, pcodes = q.get(timeout=args.seconds + 120)
+            probe.join(timeout=30)
+            perr = sum(n for code, n in pcodes.items() if code != 200)
+            res["rows"].append(summarise("GET /search (probe)", plat, perr, pcodes,
+                                         res["wall_s"]))
+            res["total_errors"] += perr
         finally:
             proc.terminate()
             try:
