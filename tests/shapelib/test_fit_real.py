@@ -88,21 +88,16 @@ def test_forced_escalation_after_an_em_that_weighted_most_points_out(shared_data
     """``escalate=True`` on a half of PSB model 44 whose EM left too few inliers to rank starts
     by: the robust stage skips the search (it raised numpy's LinAlgError from the principal
     frame of an empty pool)."""
-    from scipy.spatial.transform import Rotation as R
+    import importlib.util
+    from pathlib import Path
 
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_real.py"
+    spec = importlib.util.spec_from_file_location("bench_real_for_halves", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)  # cheap: nothing is read or fitted at import
     pts = np.load(shared_data / "psb-train.npz")["points"].astype(float)[44]
-    # the second half of tests/bench/bench_real.py's make_halves(pts, 2026, 44)
-    rng = np.random.default_rng([2026, 44])
-    perm = rng.permutation(len(pts))
-    for part in (perm[: len(pts) // 2], perm[len(pts) // 2:]):
-        h = pts[part]
-        c = h.mean(axis=0)
-        rms = float(np.sqrt(np.mean(np.sum((h - c) ** 2, axis=1))))
-        h = h + rng.normal(0.0, 0.01 * rms, h.shape)
-        rot = R.random(rng=rng).as_matrix()
-        scale = float(np.exp(rng.uniform(np.log(0.1), np.log(10.0))))
-        shift = rng.normal(0.0, 10.0 * scale * rms, 3)
-        half = scale * (h - c) @ rot.T + shift
+    _, half = bench.make_halves(pts, 2026, 44)
     res = shapelib.fit(half, seed=0, escalate=True)
     assert res.metrics["robust_iters"] > 0  # the robust stage ran
     assert np.all(np.isfinite(res.params.size)) and res.eof > 0
