@@ -115,17 +115,12 @@ class Tolerances:
         but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
-        first ranking of the moment starts, and the escalation's wider start set.  The
-        escalation's first rung races its ~54 starts for 4 steps (the first probe's rung) and
-        abandons all but the best 12 before spending 6 more on them: on PSB nearly every fit
-        escalates, and 10 steps for every start were a quarter of the fit's CPU (measured at
-        b3c81ff on 150 PSB models: CPU median 39.3 -> 34.5 ms, converged 1.0 both, two-halves
-        coarse within/between 0.0964 -> 0.0857 and rank-1 0.580 -> 0.603 against ``((99, 10),
-        (6, 15), (3, 15))``; racing for 2 steps, keeping 18, was no faster and less stable).
-    robust_escalate_rounds : tuple of (int, int)
-        The same schedule for the robust stage's escalation, whose probe ranks starts on
-        points that still hold the strays the density test missed: there every start keeps
-        10 steps (racing at 4 lost 1 of bench_fit's 20 clouds with 20% outliers).
+        first ranking of the moment starts, and the escalation's wider start set.  Every
+        wide start gets 10 steps before the first cut: racing them for 4 steps and keeping the
+        best 12 (CPU median on 150 PSB models 39.3 -> 34.5 ms) abandoned the right basin on
+        bench_fit's half-cut views (recovered 1.0 -> 0.9), on a synthetic two-part union
+        (``decompose`` found 5 parts for 2) and on the footbones scan (``segment_fit`` made
+        no split), and in the robust stage on 1 of 20 clouds with 20% outliers.
     partial_offset : float
         A 3D fit whose centre lies farther from the (inlier) centroid than this fraction of a
         semi-axis, along that axis, is taken to be of a partial view and gets a final polish
@@ -197,8 +192,7 @@ class Tolerances:
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
-    escalate_rounds: tuple[tuple[int, int], ...] = ((99, 4), (12, 6), (6, 15), (3, 15))
-    robust_escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
+    escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 
 
 TOL = Tolerances()

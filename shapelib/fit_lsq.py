@@ -357,8 +357,7 @@ def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Stray
             base = consensus(out.params, x, tol)
             wide = wide_starts(x[pool])
             n_wide = len(wide)
-            ranked, k = probe(x[subsample(pool, rng)], wide, eof,
-                              rounds=TOL.robust_escalate_rounds)
+            ranked, k = probe(x[subsample(pool, rng)], wide, eof, rounds=TOL.escalate_rounds)
             nfev += k
             w_sub = ((out.weights[dens_i] >= TOL.robust_min_weight) & dens_ok).astype(float)
             best, won = base, None
