@@ -203,7 +203,7 @@ def converge_subsampled(x: np.ndarray, start: SuperquadricParams | list[Superqua
     if len(cands) > 1:
         idx = pick(TOL.final_points)
         done = [converge(c, idx, 15) for c in cands]
-        cur = done[choose(done, x[idx], eof, incumbent=incumbent)]
+        cur = done[choose(done, x[idx], eof, incumbent=incumbent, data=x)]
     if n > 1.5 * TOL.polish_points:
         cur = converge(cur, pick(TOL.polish_points), 40)
     return cur, nfev

@@ -23,7 +23,7 @@ def consensus(params: SuperquadricParams, x: np.ndarray, tol: float) -> int:
 
 
 def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
-           incumbent: int | None = None) -> int:
+           incumbent: int | None = None, data: np.ndarray | None = None) -> int:
     """Index of the chosen candidate among fits of the same points ``x``.
 
     Candidates tie with the best (lowest EOF) unless the mean of their per-point excess of
@@ -35,6 +35,11 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     if len(cands) == 1:
         return 0
     dim = x.shape[1]
+    if dim == 3 and TOL.choose_criterion == "surface":
+        from .fit_criterion import SurfaceDistance
+
+        crit = SurfaceDistance(x if data is None else data)
+        return int(np.argmin([crit(c) for c in cands]))
     rows = []
     for c in cands:
         pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
