@@ -97,4 +97,76 @@ class SurfaceDistance:
         return a + b
 
 
-__all__ = ["SAMPLE_RESOLUTION", "SurfaceDistance", "surface_sample"]
+def _sample_points(theta: np.ndarray, r0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from .eof import unpack_theta
+
+    return surface_sample(unpack_theta(theta, r0))
+
+
+def surface_polish(crit: SurfaceDistance, params: SuperquadricParams, lower: np.ndarray,
+                   upper: np.ndarray, iters: int = 12, rtol: float = 1e-4
+                   ) -> tuple[SuperquadricParams, int]:
+    """Marquardt steps on the two-sided distance ``D`` (see the module) from ``params``.
+
+    Each step linearises both sides at the current model: the data's orthogonal distances
+    with their analytic Jacobian (:func:`shapelib.orthogonal.evaluate`), and the surface
+    sample's offsets to its nearest data points, held fixed for the step (as ICP does), with
+    a forward-difference Jacobian of the sample's points.  A step is kept only when it lowers
+    the true ``D`` (nearest points queried again); the loop stops when a step changes ``D`` by
+    less than ``rtol`` of it or the damping runs away.  Steps are clipped into
+    ``[lower, upper]``.  Returns the refined model and the number of ``D`` evaluations.
+    """
+    from .eof import pack_theta, unpack_theta
+    from .orthogonal import evaluate
+
+    r0 = np.asarray(params.rotation, float)
+    x, xt = crit.x, np.ascontiguousarray(crit.x.T)
+    n = len(x)
+    theta = np.clip(pack_theta(params, r0), lower + 1e-9, upper - 1e-9)
+
+    def linearise(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        r1, j1 = evaluate(x, th, r0, xt=xt)
+        s, w = _sample_points(th, r0)
+        _, k = crit.tree.query(s)
+        sw = np.sqrt(w / np.sum(w))[:, None]
+        r2 = (sw * (s - x[k])).ravel()
+        j2 = np.empty((r2.size, len(th)))
+        for c in range(len(th)):
+            h = 1e-6 * max(1.0, abs(th[c]))
+            tp = th.copy()
+            tp[c] += h
+            j2[:, c] = (sw * (_sample_points(tp, r0)[0] - s)).ravel() / h
+        r = np.concatenate([r1 / np.sqrt(n), r2])
+        return r, np.vstack([j1 / np.sqrt(n), j2]), float(r @ r)
+
+    def value(th: np.ndarray) -> float:
+        a, b = crit.terms(unpack_theta(th, r0))
+        return a + b
+
+    r, j, cost = linearise(theta)
+    nfev, lam = 1, 1e-3
+    for _ in range(iters):
+        jtj = j.T @ j
+        diag = np.maximum(np.diag(jtj), 1e-12)
+        try:
+            step = np.linalg.solve(jtj + lam * np.diag(diag), -(j.T @ r))
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        cand = np.clip(theta + step, lower, upper)
+        c_c = value(cand)
+        nfev += 1
+        settled = abs(cost - c_c) < rtol * cost
+        if np.isfinite(c_c) and c_c < cost:
+            theta = cand
+            r, j, cost = linearise(theta)
+            nfev += 1
+            lam = max(lam / 10.0, 1e-9)
+        else:
+            lam *= 10.0
+        if settled or lam > 1e8:
+            break
+    return unpack_theta(theta, r0), nfev
+
+
+__all__ = ["SAMPLE_RESOLUTION", "SurfaceDistance", "surface_polish", "surface_sample"]

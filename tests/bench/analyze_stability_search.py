@@ -79,6 +79,9 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "choose=surface": ({"choose_criterion": "surface"}, {}),
     "choose=surface, robust=False": ({"choose_criterion": "surface"}, {"robust": False}),
     "choose=surface, escalate=True": ({"choose_criterion": "surface"}, {"escalate": True}),
+    "choose=surface, surface polish": ({"choose_criterion": "surface", "surface_polish": True},
+                                       {}),
+    "surface polish": ({"surface_polish": True}, {}),
 }
 
 
@@ -135,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--subset", type=int, default=150, help="models per subset (two subsets)")
     ap.add_argument("--cache", type=Path, default=None, help="gallery fits cache directory")
     ap.add_argument("--variants", default="",
-                    help="comma list of variant names to run (default all)")
+                    help="';'-separated variant names to run (default all; names hold commas)")
     ap.add_argument("--out", default="stability_search")
     args = ap.parse_args(argv)
     if not (DATA / "psb-train.npz").exists():
@@ -155,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     k = max(1, n_all // 100)
     results: dict[str, Any] = {}
     rows = []
-    pick = [v.strip() for v in args.variants.split(",") if v.strip()] or list(VARIANTS)
+    pick = [v.strip() for v in args.variants.split(";") if v.strip()] or list(VARIANTS)
     unknown = set(pick) - set(VARIANTS)
     if unknown:
         ap.error(f"--variants: unknown {sorted(unknown)}")
