@@ -193,6 +193,7 @@ class Tolerances:
     tie_z: float = 3.0
     choose_criterion: str = "eof"
     surface_polish: bool = False
+    robust_choice: bool = False
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 

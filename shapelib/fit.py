@@ -180,6 +180,13 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
                                        multistart=multistart, max_nfev=nfev_budget,
                                        finish=finish_mode, escalate=escalate)
+            if (robust == "auto" and dim == 3 and multistart and TOL.robust_choice
+                    and out.stages.get("robust")):
+                from .fit_select import robust_or_plain
+
+                out = robust_or_plain(xn, out, lambda: fit_superquadric_lsq(
+                    xn, eof=eof_name, seed=int(seed), robust=False, multistart=multistart,
+                    max_nfev=nfev_budget, finish=finish_mode, escalate=escalate), int(seed))
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
 from .defaults import TOL
@@ -55,6 +58,36 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     return min(np.flatnonzero(tie).tolist(), key=lambda i: (volume(cands[i]), i))
 
 
+def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], seed: int) -> Any:
+    """The robust (EM) fit ``robust`` of normalised points ``x`` or the unweighted one, by the
+    two-sided surface distance (:mod:`shapelib.fit_criterion`).
+
+    ``robust="auto"`` takes the robust path when the density test finds more than
+    ``TOL.sparse_fraction`` of its subsample in sparse neighbourhoods; on clean samples of a
+    real surface that verdict differs between resamplings of one shape.  Given the robust
+    outcome (an :class:`~shapelib.fit_lsq.LsqOutcome`), this also runs ``plain()`` (the
+    same fit with ``robust=False``) and keeps the one nearer the points that the density
+    test (seed ``seed``, as in the fit) does not call strays, so the choice is made on one
+    criterion whichever path produced each fit.  The loser's evaluations are counted in
+    ``nfev``; the message says which won.
+    """
+    import dataclasses
+
+    from .fit_criterion import SurfaceDistance
+    from .fit_lsq import detect_strays
+
+    strays = detect_strays(x, True, False, np.random.default_rng(seed))
+    crit = SurfaceDistance(x[strays.dense])
+    alt = plain()
+    d_rob, d_alt = crit(robust.params), crit(alt.params)
+    win, lose = (alt, robust) if d_alt < d_rob else (robust, alt)
+    which = "unweighted" if win is alt else "robust"
+    return dataclasses.replace(
+        win, nfev=win.nfev + lose.nfev,
+        message=f"{win.message}; robust and unweighted fits compared on the two-sided surface "
+                f"distance to the dense points, the {which} one kept")
+
+
 def significantly_worse(r2: np.ndarray, r2_ref: np.ndarray) -> bool:
     """True when squared residuals ``r2`` (N,) of one fit exceed ``r2_ref`` (N,) of another
     fit of the same points by more than ``TOL.tie_z`` standard errors (the paired test of
@@ -99,4 +132,4 @@ def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray)
 
 
 __all__ = ["adequate", "choose", "consensus", "eof_cost", "partial_view",
-           "significantly_worse"]
+           "robust_or_plain", "significantly_worse"]

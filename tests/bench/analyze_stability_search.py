@@ -82,6 +82,8 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "choose=surface, surface polish": ({"choose_criterion": "surface", "surface_polish": True},
                                        {}),
     "surface polish": ({"surface_polish": True}, {}),
+    "choose=surface, robust choice": ({"choose_criterion": "surface", "robust_choice": True},
+                                      {}),
 }
 
 
