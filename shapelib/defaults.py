@@ -112,7 +112,17 @@ class Tolerances:
         to the minimum volume (:func:`~shapelib.fit_select.choose`).  A wrong basin of a
         superquadric's samples is hundreds of standard errors worse; basins of a real shape
         that a resampling reorders are within a few.  10 made PSB fits a little more stable
-        but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
+        but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.  The rule of
+        2D fits only (and of 3D ones with ``choose_criterion="eof"``).
+    choose_criterion : {"surface", "eof"}
+        How a 3D fit chooses among its candidates: ``"surface"`` keeps the lowest two-sided
+        surface distance (:mod:`shapelib.fit_criterion`; no tie rule), and compares the
+        robust and the unweighted fit whenever ``robust="auto"`` took the robust path
+        (:func:`~shapelib.fit_select.robust_or_plain`); ``"eof"`` is the former rule (the
+        ``tie_z`` test, incumbent, minimum volume, the robust path as the density test
+        says), kept for ``tests/bench/analyze_stability_search.py``'s comparison.  Measured
+        there (two subsets of 150 PSB models, two-halves top-1 %): 0.640 / 0.727 with
+        ``"eof"``, 0.690 / 0.830 with ``"surface"``.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
         first ranking of the moment starts, and the escalation's wider start set.  Every
@@ -191,9 +201,7 @@ class Tolerances:
     rim_points: int = 1000
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
-    choose_criterion: str = "eof"
-    surface_polish: bool = False
-    robust_choice: bool = False
+    choose_criterion: str = "surface"
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 

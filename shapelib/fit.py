@@ -72,7 +72,10 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
         EM inlier weighting against stray points (``"auto"``: when a k-NN density test finds
-        more than ``TOL.sparse_fraction`` of a subsample in sparse neighbourhoods).
+        more than ``TOL.sparse_fraction`` of a subsample in sparse neighbourhoods; in 3D the
+        robust fit it gives then faces the unweighted one on the two-sided surface distance,
+        :func:`shapelib.fit_select.robust_or_plain`, and ``config["robust"]`` records the
+        one kept).
     multistart : bool
         Try every discrete ambiguity of the moment estimate.
     max_nfev : int, optional
@@ -180,8 +183,9 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
                                        multistart=multistart, max_nfev=nfev_budget,
                                        finish=finish_mode, escalate=escalate)
-            if (robust == "auto" and dim == 3 and multistart and TOL.robust_choice
-                    and out.stages.get("robust")):
+            # the density test's verdict is a threshold: its robust fit faces the unweighted
+            if (robust == "auto" and dim == 3 and multistart
+                    and TOL.choose_criterion == "surface" and out.stages.get("robust")):
                 from .fit_select import robust_or_plain
 
                 out = robust_or_plain(xn, out, lambda: fit_superquadric_lsq(

@@ -450,12 +450,6 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                "unweighted fit is reported")
         weights = np.ones(len(x))
         stages["robust_fallback"] = True
-    if x.shape[1] == 3 and TOL.surface_polish:
-        from .fit_criterion import SurfaceDistance, surface_polish
-
-        inl = weights >= TOL.robust_min_weight
-        cur, k = surface_polish(SurfaceDistance(x[inl]), cur, *probe_bounds(3, x))
-        nfev += k
     # only where the model explains the view down to its noise: a real whole shape's
     # centroid is off its fit's centre too, and there the finish made fits less stable
     if x.shape[1] == 3 and (finish == "orthogonal" or (

@@ -29,11 +29,36 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
            incumbent: int | None = None, data: np.ndarray | None = None) -> int:
     """Index of the chosen candidate among fits of the same points ``x``.
 
-    Candidates tie with the best (lowest EOF) unless the mean of their per-point excess of
-    squared EOF residuals over it is more than ``TOL.tie_z`` standard errors above zero (a
-    paired test: a resampling of the points could reorder the tied ones).  The
-    ``incumbent``, if it ties, is kept; otherwise the minimum-volume tied candidate wins (the
-    EOF's own volume factor's preference).
+    3D (``TOL.choose_criterion="surface"``, the default): the candidate with the lowest
+    two-sided surface distance to ``data`` (default ``x``: the whole cloud when ``x`` is the
+    subsample the candidates converged on; :class:`~shapelib.fit_criterion.SurfaceDistance`),
+    the first of exact ties; ``incumbent`` plays no part.  The distance has one optimum that
+    the data bound on both sides, so near-tied EOF basins that differ in shape (a surface
+    hanging in empty space) are told apart.
+
+    2D (and 3D with ``"eof"``): candidates tie with the best (lowest EOF) unless the mean of
+    their per-point excess of squared EOF residuals over it is more than ``TOL.tie_z``
+    standard errors above zero (a paired test: a resampling of the points could reorder the
+    tied ones).  The ``incumbent``, if it ties, is kept; otherwise the minimum-volume tied
+    candidate wins (the EOF's own volume factor's preference).
+
+    Parameters
+    ----------
+    cands : list of SuperquadricParams
+        Fits of the same points (normalised frame).
+    x : (N, d) float
+        The points they were fitted to.
+    eof : str
+        The EOF of the fits (the 2D rule).
+    incumbent : int, optional
+        Index of the candidate that keeps a tie (2D rule).
+    data : (M, d) float, optional
+        The cloud for the 3D distance (default ``x``).
+
+    Returns
+    -------
+    int
+        Index into ``cands``.
     """
     if len(cands) == 1:
         return 0

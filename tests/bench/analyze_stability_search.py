@@ -76,14 +76,8 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "robust=False, escalate=True": ({}, {"robust": False, "escalate": True}),
     "tie_z=0": ({"tie_z": 0.0}, {}),
     "tie_z=1": ({"tie_z": 1.0}, {}),
-    "choose=surface": ({"choose_criterion": "surface"}, {}),
-    "choose=surface, robust=False": ({"choose_criterion": "surface"}, {"robust": False}),
-    "choose=surface, escalate=True": ({"choose_criterion": "surface"}, {"escalate": True}),
-    "choose=surface, surface polish": ({"choose_criterion": "surface", "surface_polish": True},
-                                       {}),
-    "surface polish": ({"surface_polish": True}, {}),
-    "choose=surface, robust choice": ({"choose_criterion": "surface", "robust_choice": True},
-                                      {}),
+    "choose_criterion=eof": ({"choose_criterion": "eof"}, {}),
+    "choose_criterion=eof, robust=False": ({"choose_criterion": "eof"}, {"robust": False}),
 }
 
 
