@@ -201,7 +201,7 @@ class Tolerances:
     rim_points: int = 1000
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
-    choose_criterion: str = "surface"
+    choose_criterion: str = "ties"
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 

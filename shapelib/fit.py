@@ -185,12 +185,13 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
                                        finish=finish_mode, escalate=escalate)
             # the density test's verdict is a threshold: its robust fit faces the unweighted
             if (robust == "auto" and dim == 3 and multistart
-                    and TOL.choose_criterion == "surface" and out.stages.get("robust")):
+                    and TOL.choose_criterion != "eof" and out.stages.get("robust")):
                 from .fit_select import robust_or_plain
 
                 out = robust_or_plain(xn, out, lambda: fit_superquadric_lsq(
                     xn, eof=eof_name, seed=int(seed), robust=False, multistart=multistart,
-                    max_nfev=nfev_budget, finish=finish_mode, escalate=escalate), int(seed))
+                    max_nfev=nfev_budget, finish=finish_mode, escalate=escalate), eof_name,
+                    int(seed))
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)

@@ -63,7 +63,8 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     if len(cands) == 1:
         return 0
     dim = x.shape[1]
-    if dim == 3 and TOL.choose_criterion == "surface":
+    mode = TOL.choose_criterion if dim == 3 else "eof"
+    if mode == "surface":
         from .fit_criterion import SurfaceDistance
 
         crit = SurfaceDistance(x if data is None else data)
@@ -78,12 +79,19 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
     excess = r2 - r2[best]
     se = excess.std(axis=1) / np.sqrt(r2.shape[1])
     tie = excess.mean(axis=1) <= TOL.tie_z * se + 1e-300
+    tied = np.flatnonzero(tie).tolist()
+    if mode == "ties":
+        from .fit_criterion import SurfaceDistance
+
+        crit = SurfaceDistance(x if data is None else data)
+        return min(tied, key=lambda i: (crit(cands[i]), i))
     if incumbent is not None and tie[incumbent]:
         return incumbent
-    return min(np.flatnonzero(tie).tolist(), key=lambda i: (volume(cands[i]), i))
+    return min(tied, key=lambda i: (volume(cands[i]), i))
 
 
-def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], seed: int) -> Any:
+def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], eof: str,
+                    seed: int) -> Any:
     """The robust (EM) fit ``robust`` of normalised points ``x`` or the unweighted one, by the
     two-sided surface distance (:mod:`shapelib.fit_criterion`).
 
@@ -98,14 +106,13 @@ def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], seed: 
     """
     import dataclasses
 
-    from .fit_criterion import SurfaceDistance
     from .fit_lsq import detect_strays
 
     strays = detect_strays(x, True, False, np.random.default_rng(seed))
-    crit = SurfaceDistance(x[strays.dense])
     alt = plain()
-    d_rob, d_alt = crit(robust.params), crit(alt.params)
-    win, lose = (alt, robust) if d_alt < d_rob else (robust, alt)
+    xd = x[strays.dense]
+    win, lose = ((alt, robust) if choose([robust.params, alt.params], xd, eof, data=xd) == 1
+                 else (robust, alt))
     which = "unweighted" if win is alt else "robust"
     return dataclasses.replace(
         win, nfev=win.nfev + lose.nfev,

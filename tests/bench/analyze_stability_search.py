@@ -77,6 +77,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "tie_z=0": ({"tie_z": 0.0}, {}),
     "tie_z=1": ({"tie_z": 1.0}, {}),
     "choose_criterion=eof": ({"choose_criterion": "eof"}, {}),
+    "choose_criterion=surface": ({"choose_criterion": "surface"}, {}),
     "choose_criterion=eof, robust=False": ({"choose_criterion": "eof"}, {"robust": False}),
 }
 
