@@ -112,17 +112,20 @@ class Tolerances:
         to the minimum volume (:func:`~shapelib.fit_select.choose`).  A wrong basin of a
         superquadric's samples is hundreds of standard errors worse; basins of a real shape
         that a resampling reorders are within a few.  10 made PSB fits a little more stable
-        but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.  The rule of
-        2D fits only (and of 3D ones with ``choose_criterion="eof"``).
-    choose_criterion : {"surface", "eof"}
-        How a 3D fit chooses among its candidates: ``"surface"`` keeps the lowest two-sided
-        surface distance (:mod:`shapelib.fit_criterion`; no tie rule), and compares the
-        robust and the unweighted fit whenever ``robust="auto"`` took the robust path
-        (:func:`~shapelib.fit_select.robust_or_plain`); ``"eof"`` is the former rule (the
-        ``tie_z`` test, incumbent, minimum volume, the robust path as the density test
-        says), kept for ``tests/bench/analyze_stability_search.py``'s comparison.  Measured
-        there (two subsets of 150 PSB models, two-halves top-1 %): 0.640 / 0.727 with
-        ``"eof"``, 0.690 / 0.830 with ``"surface"``.
+        but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
+    choose_criterion : {"eof", "ties", "surface"}
+        How a 3D fit chooses among its candidates (2D fits always use ``"eof"``): ``"eof"``
+        (the default) as described under ``tie_z``, the incumbent or the minimum volume
+        settling ties; ``"ties"``: the same test, its ties settled by the lowest two-sided
+        surface distance (:mod:`shapelib.fit_criterion`); ``"surface"``: the lowest
+        distance alone.  With either of the latter an ``"auto"`` robust fit also faces the
+        unweighted one (:func:`~shapelib.fit_select.robust_or_plain`).  Measured by
+        ``tests/bench/analyze_stability_search.py`` (two subsets of 150 PSB models,
+        two-halves top-1 %, one run): ``"eof"`` 0.640 / 0.727, ``"ties"`` 0.710 / 0.763,
+        ``"surface"`` 0.690 / 0.830, at a CPU median per 1,024-point half of 31, 46 and
+        42 ms; ``"surface"`` also loses a half-cut view whose true surface hangs half in
+        empty space (``test_fit.py``'s local-minimum test: 6 % off).  Neither lifts both
+        subsets by 0.05 without a cost, so the default stays.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
         first ranking of the moment starts, and the escalation's wider start set.  Every
@@ -201,7 +204,7 @@ class Tolerances:
     rim_points: int = 1000
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
-    choose_criterion: str = "ties"
+    choose_criterion: str = "eof"
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 

@@ -72,10 +72,10 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
         Multi-start Levenberg-Marquardt (default), the genetic algorithm, or GA then LM polish.
     robust : {"auto", True, False}
         EM inlier weighting against stray points (``"auto"``: when a k-NN density test finds
-        more than ``TOL.sparse_fraction`` of a subsample in sparse neighbourhoods; in 3D the
-        robust fit it gives then faces the unweighted one on the two-sided surface distance,
-        :func:`shapelib.fit_select.robust_or_plain`, and ``config["robust"]`` records the
-        one kept).
+        more than ``TOL.sparse_fraction`` of a subsample in sparse neighbourhoods; in 3D
+        with ``TOL.choose_criterion`` other than ``"eof"`` the robust fit then faces the
+        unweighted one, :func:`shapelib.fit_select.robust_or_plain`, and
+        ``config["robust"]`` records the one kept).
     multistart : bool
         Try every discrete ambiguity of the moment estimate.
     max_nfev : int, optional

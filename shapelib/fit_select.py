@@ -29,18 +29,17 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
            incumbent: int | None = None, data: np.ndarray | None = None) -> int:
     """Index of the chosen candidate among fits of the same points ``x``.
 
-    3D (``TOL.choose_criterion="surface"``, the default): the candidate with the lowest
-    two-sided surface distance to ``data`` (default ``x``: the whole cloud when ``x`` is the
-    subsample the candidates converged on; :class:`~shapelib.fit_criterion.SurfaceDistance`),
-    the first of exact ties; ``incumbent`` plays no part.  The distance has one optimum that
-    the data bound on both sides, so near-tied EOF basins that differ in shape (a surface
-    hanging in empty space) are told apart.
+    Candidates tie with the best (lowest EOF) unless the mean of their per-point excess of
+    squared EOF residuals over it is more than ``TOL.tie_z`` standard errors above zero (a
+    paired test: a resampling of the points could reorder the tied ones).  The
+    ``incumbent``, if it ties, is kept; otherwise the minimum-volume tied candidate wins (the
+    EOF's own volume factor's preference).
 
-    2D (and 3D with ``"eof"``): candidates tie with the best (lowest EOF) unless the mean of
-    their per-point excess of squared EOF residuals over it is more than ``TOL.tie_z``
-    standard errors above zero (a paired test: a resampling of the points could reorder the
-    tied ones).  The ``incumbent``, if it ties, is kept; otherwise the minimum-volume tied
-    candidate wins (the EOF's own volume factor's preference).
+    In 3D ``TOL.choose_criterion`` can replace that rule (analysis settings, see
+    :class:`~shapelib.defaults.Tolerances`): ``"ties"`` settles the ties by the lowest
+    two-sided surface distance to ``data`` (:class:`~shapelib.fit_criterion.SurfaceDistance`;
+    default ``x``), ``"surface"`` takes the lowest distance among all candidates; the first
+    of exact ties wins and ``incumbent`` plays no part.
 
     Parameters
     ----------
@@ -92,23 +91,25 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
 
 def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], eof: str,
                     seed: int) -> Any:
-    """The robust (EM) fit ``robust`` of normalised points ``x`` or the unweighted one, by the
-    two-sided surface distance (:mod:`shapelib.fit_criterion`).
+    """The robust (EM) fit ``robust`` of normalised points ``x`` or the unweighted one, by
+    :func:`choose` (with ``TOL.choose_criterion`` ``"ties"`` or ``"surface"``).
 
     ``robust="auto"`` takes the robust path when the density test finds more than
     ``TOL.sparse_fraction`` of its subsample in sparse neighbourhoods; on clean samples of a
     real surface that verdict differs between resamplings of one shape.  Given the robust
     outcome (an :class:`~shapelib.fit_lsq.LsqOutcome`), this also runs ``plain()`` (the
-    same fit with ``robust=False``) and keeps the one nearer the points that the density
-    test (seed ``seed``, as in the fit) does not call strays, so the choice is made on one
-    criterion whichever path produced each fit.  The loser's evaluations are counted in
-    ``nfev``; the message says which won.
+    same fit with ``robust=False``) and lets :func:`choose` pick between the two on the
+    points the density test (seed ``seed``, as in the fit) does not call strays, so the
+    choice is made on one criterion whichever path produced each fit.  ``eof``: the fits'
+    EOF.  The loser's evaluations are counted in ``nfev``; the message says which won.
+    ``fit(points, **res.config)`` replays the winner: ``config["robust"]`` records it, and
+    each path is the whole fit with ``robust`` forced, from the seed.
     """
     import dataclasses
 
     from .fit_lsq import detect_strays
 
-    strays = detect_strays(x, True, False, np.random.default_rng(seed))
+    strays = detect_strays(x, True, True, np.random.default_rng(seed))  # as the fit did
     alt = plain()
     xd = x[strays.dense]
     win, lose = ((alt, robust) if choose([robust.params, alt.params], xd, eof, data=xd) == 1
@@ -116,8 +117,8 @@ def robust_or_plain(x: np.ndarray, robust: Any, plain: Callable[[], Any], eof: s
     which = "unweighted" if win is alt else "robust"
     return dataclasses.replace(
         win, nfev=win.nfev + lose.nfev,
-        message=f"{win.message}; robust and unweighted fits compared on the two-sided surface "
-                f"distance to the dense points, the {which} one kept")
+        message=f"{win.message}; robust and unweighted fits compared on the points the "
+                f"density test keeps (two-sided surface distance), the {which} one kept")
 
 
 def significantly_worse(r2: np.ndarray, r2_ref: np.ndarray) -> bool:

@@ -33,7 +33,26 @@ Variants (``TOL`` fields of :mod:`shapelib.defaults`, or :func:`shapelib.fit` op
   instead of only when the fit's residual is far above the measured noise (a test whose
   verdict can also differ between the halves of one model);
 * ``tie_z=0`` / ``1``: the lowest EOF wins every choice (or ties only within 1 standard error)
-  instead of ties within 3 going to the incumbent or the minimum volume.
+  instead of ties within 3 going to the incumbent or the minimum volume;
+* ``choose_criterion=surface``: every 3D choice by the two-sided surface distance
+  (:mod:`shapelib.fit_criterion`: data -> model orthogonal distances, model -> data nearest
+  points of a fixed octant sample of the model), no tie rule, and an ``"auto"`` robust fit
+  facing the unweighted one on the same criterion
+  (:func:`shapelib.fit_select.robust_or_plain`); also with ``robust=False``;
+* ``choose_criterion=ties``: the EOF's paired test still decides, the distance (instead of
+  the incumbent or the minimum volume) settles its ties; also with ``tie_z=10`` (more
+  choices left to the distance).
+
+Results (``--out stability_choose``, two subsets, top-1 %; the default 0.640 / 0.727, CPU
+median 31 ms per half in the same run; ``tests/bench/results/stability_choose.json``):
+``surface`` 0.690 / 0.830 (42 ms), ``surface, robust=False`` 0.730 / 0.823 (43 ms),
+``ties`` 0.710 / 0.763 (46 ms), ``ties, tie_z=10`` see the JSON.  ``surface`` also picks the
+wrong basin of a half-cut synthetic view (``test_fit.py``'s multistart test, 6 % off: the
+true model's unseen half hangs in empty space, which the model -> data side penalises); a
+polish in the distance (Marquardt on both sides, ICP-style correspondences; tried at commit
+f60c1d8 and removed) gave 0.620 / 0.673 after the ``surface`` choice and 0.653 / 0.703
+alone, at ~95 ms per half.  No variant lifts both subsets by 0.05 at an acceptable cost, so
+``TOL.choose_criterion`` stays ``"eof"``.
 
 Prints a table and writes ``tests/bench/results/<out>.json``.
 """
@@ -76,9 +95,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "robust=False, escalate=True": ({}, {"robust": False, "escalate": True}),
     "tie_z=0": ({"tie_z": 0.0}, {}),
     "tie_z=1": ({"tie_z": 1.0}, {}),
-    "choose_criterion=eof": ({"choose_criterion": "eof"}, {}),
     "choose_criterion=surface": ({"choose_criterion": "surface"}, {}),
-    "choose_criterion=eof, robust=False": ({"choose_criterion": "eof"}, {"robust": False}),
+    "choose_criterion=surface, robust=False": ({"choose_criterion": "surface"},
+                                               {"robust": False}),
+    "choose_criterion=ties": ({"choose_criterion": "ties"}, {}),
+    "choose_criterion=ties, tie_z=10": ({"choose_criterion": "ties", "tie_z": 10.0}, {}),
 }
 
 

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import shapelib
+from shapelib.defaults import TOL
 from shapelib.fit_criterion import SurfaceDistance, surface_sample
 from shapelib.fit_select import choose
 from shapelib.params import SuperquadricParams
@@ -15,6 +16,18 @@ from shapelib.rotation import random_rotation
 
 _sizes = st.tuples(*[st.floats(0.2, 1.5)] * 3)
 _eps = st.tuples(st.floats(0.1, 1.9), st.floats(0.1, 1.9))
+
+
+@pytest.fixture
+def criterion():
+    """Set ``TOL.choose_criterion`` for one test (the shared instance), restored after."""
+    old = TOL.choose_criterion
+
+    def use(mode: str) -> None:
+        object.__setattr__(TOL, "choose_criterion", mode)
+
+    yield use
+    object.__setattr__(TOL, "choose_criterion", old)
 
 
 def _model(size, eps, seed: int) -> SuperquadricParams:
@@ -65,7 +78,17 @@ def test_distance_is_rigid_invariant_and_small_on_own_samples(size, eps, seed) -
 @given(_sizes, _eps, st.integers(0, 10_000), st.floats(1.3, 2.0))
 def test_a_surface_hanging_in_empty_space_loses(size, eps, seed, stretch) -> None:
     """A model stretched past the data keeps the data near its surface but not the other way
-    round: its model-to-data term, hence the distance, grows; ``choose`` keeps the truth."""
+    round: its model-to-data term, hence the distance, grows; ``choose`` on the distance
+    keeps the truth."""
+    old = TOL.choose_criterion
+    object.__setattr__(TOL, "choose_criterion", "surface")  # hypothesis: no function fixture
+    try:
+        _hanging(size, eps, seed, stretch)
+    finally:
+        object.__setattr__(TOL, "choose_criterion", old)
+
+
+def _hanging(size, eps, seed, stretch) -> None:
     p = _model(size, eps, seed)
     x = shapelib.generate_with_truth(size=p.size, eps=p.eps, n=1500, pose="identity",
                                      seed=seed)[0] @ p.rotation.T + p.translation
@@ -78,8 +101,9 @@ def test_a_surface_hanging_in_empty_space_loses(size, eps, seed, stretch) -> Non
     assert choose([p, long], x, "eof3") == 0
 
 
-def test_choose_uses_the_whole_cloud_for_the_distance() -> None:
+def test_choose_uses_the_whole_cloud_for_the_distance(criterion) -> None:
     """``data`` (the whole cloud) decides, not the subsample the candidates converged on."""
+    criterion("surface")
     rng = np.random.default_rng(3)
     p = _model((1.0, 0.6, 0.4), (0.5, 1.2), 3)
     x = shapelib.generate_with_truth(size=p.size, eps=p.eps, n=2000, pose="identity",
@@ -93,14 +117,32 @@ def test_choose_uses_the_whole_cloud_for_the_distance() -> None:
     assert choose([p, other], sub, "eof3") == int(np.argmin([crit_sub(p), crit_sub(other)]))
 
 
+def test_ties_are_settled_by_the_distance(criterion) -> None:
+    """Under ``"ties"`` the EOF test still decides a significant difference (the stretched
+    model loses on the EOF too) and the distance only orders tied candidates: two copies of
+    one model tie exactly, and the first wins whatever the incumbent."""
+    criterion("ties")
+    p = _model((1.0, 0.6, 0.4), (0.5, 1.2), 4)
+    x = shapelib.generate_with_truth(size=p.size, eps=p.eps, n=1500, pose="identity",
+                                     seed=4)[0] @ p.rotation.T + p.translation
+    long = SuperquadricParams(size=p.size * [1.0, 1.0, 1.5], eps=p.eps, rotation=p.rotation,
+                              translation=p.translation)
+    assert choose([long, p], x, "eof3", incumbent=0) == 1
+    assert choose([p, p], x, "eof3", incumbent=1) == 0
+    criterion("eof")
+    assert choose([p, p], x, "eof3", incumbent=1) == 1  # the former rule keeps the incumbent
+
+
+@pytest.mark.parametrize("mode", ["ties", "surface"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_robust_or_plain_replays_bit_for_bit(seed) -> None:
+def test_robust_or_plain_replays_bit_for_bit(criterion, mode, seed) -> None:
     """With strays the 'auto' fit compares its robust and unweighted fits; the one kept is in
     ``config["robust"]`` and replaying the config gives the same model bit for bit."""
+    criterion(mode)
     pts = shapelib.generate_with_truth(size=(1.0, 0.7, 0.5), eps=(0.6, 1.2), n=1500,
                                        noise=0.01, outliers=0.2, seed=seed)[0]
     res = shapelib.fit(pts, seed=seed)
-    assert "two-sided surface distance" in res.message
+    assert "robust and unweighted fits compared" in res.message
     kept = "robust" if res.config["robust"] else "unweighted"
     assert f"the {kept} one kept" in res.message
     again = shapelib.fit(pts, **res.config)
@@ -108,3 +150,13 @@ def test_robust_or_plain_replays_bit_for_bit(seed) -> None:
     np.testing.assert_array_equal(again.params.eps, res.params.eps)
     np.testing.assert_array_equal(again.params.rotation, res.params.rotation)
     np.testing.assert_array_equal(again.params.translation, res.params.translation)
+
+
+def test_default_fit_does_not_compare_paths() -> None:
+    """The default (``"eof"``) keeps the density test's path: no second fit."""
+    assert TOL.choose_criterion == "eof"
+    pts = shapelib.generate_with_truth(size=(1.0, 0.7, 0.5), eps=(0.6, 1.2), n=1500,
+                                       noise=0.01, outliers=0.2, seed=0)[0]
+    res = shapelib.fit(pts, seed=0)
+    assert res.config["robust"] is True
+    assert "compared" not in res.message
