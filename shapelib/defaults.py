@@ -121,11 +121,13 @@ class Tolerances:
         distance alone.  With either of the latter an ``"auto"`` robust fit also faces the
         unweighted one (:func:`~shapelib.fit_select.robust_or_plain`).  Measured by
         ``tests/bench/analyze_stability_search.py`` (two subsets of 150 PSB models,
-        two-halves top-1 %, one run): ``"eof"`` 0.640 / 0.727, ``"ties"`` 0.710 / 0.763,
-        ``"surface"`` 0.690 / 0.830, at a CPU median per 1,024-point half of 31, 46 and
-        42 ms; ``"surface"`` also loses a half-cut view whose true surface hangs half in
-        empty space (``test_fit.py``'s local-minimum test: 6 % off).  Neither lifts both
-        subsets by 0.05 without a cost, so the default stays.
+        two-halves top-1 %, one run): ``"eof"`` 0.640 / 0.727, ``"ties"`` 0.710 / 0.763
+        (0.727 / 0.820 with ``tie_z=10``), ``"surface"`` 0.690 / 0.830, at 11-20 ms more
+        CPU per 1,024-point half than ``"eof"``'s 32 ms; on bench_fit's cases
+        (``analyze_choose_synthetic.py``) ``"surface"`` loses the half views (the true
+        surface hangs half in empty space), ``"ties"`` with ``tie_z=10`` sits at their
+        floors, and the robust/unweighted comparison triples the 20 %-outlier case's CPU.
+        So the default stays ``"eof"``.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
         first ranking of the moment starts, and the escalation's wider start set.  Every

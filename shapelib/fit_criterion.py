@@ -16,6 +16,11 @@ whose nearest data points come from one KD-tree of the data (:class:`SurfaceDist
 ``D`` is zero only when the model's surface and the data coincide, and it grows with the
 model's surface away from the data, so a model that covers only part of its own surface
 loses to one that the data cover.  Both terms are squared lengths in the data's units.
+
+:func:`shapelib.fit_select.choose` uses it under ``TOL.choose_criterion`` ``"ties"`` or
+``"surface"``, not by default: on a partial view the true model's unseen half hangs in empty
+space too, and the measured stability gain did not pay for that and for the CPU (figures in
+:class:`~shapelib.defaults.Tolerances` and ``tests/bench/analyze_stability_search.py``).
 """
 
 from __future__ import annotations

@@ -43,16 +43,20 @@ Variants (``TOL`` fields of :mod:`shapelib.defaults`, or :func:`shapelib.fit` op
   the incumbent or the minimum volume) settles its ties; also with ``tie_z=10`` (more
   choices left to the distance).
 
-Results (``--out stability_choose``, two subsets, top-1 %; the default 0.640 / 0.727, CPU
-median 31 ms per half in the same run; ``tests/bench/results/stability_choose.json``):
-``surface`` 0.690 / 0.830 (42 ms), ``surface, robust=False`` 0.730 / 0.823 (43 ms),
-``ties`` 0.710 / 0.763 (46 ms), ``ties, tie_z=10`` see the JSON.  ``surface`` also picks the
-wrong basin of a half-cut synthetic view (``test_fit.py``'s multistart test, 6 % off: the
-true model's unseen half hangs in empty space, which the model -> data side penalises); a
-polish in the distance (Marquardt on both sides, ICP-style correspondences; tried at commit
-f60c1d8 and removed) gave 0.620 / 0.673 after the ``surface`` choice and 0.653 / 0.703
-alone, at ~95 ms per half.  No variant lifts both subsets by 0.05 at an acceptable cost, so
-``TOL.choose_criterion`` stays ``"eof"``.
+Results of the ``choose_criterion`` variants (``--out stability_choose``, one run, load 4-6
+on two cores; two subsets, top-1 %, CPU median per half; ``results/stability_choose.json``):
+``default`` 0.640 / 0.727 (32-33 ms); ``surface`` 0.690 / 0.830 (43-51 ms); ``surface,
+robust=False`` 0.730 / 0.823 (45-56 ms); ``ties`` 0.710 / 0.763 (47-54 ms); ``ties, tie_z=10``
+0.727 / 0.820 (44 ms).  Only the last lifts both subsets by 0.05, but
+``analyze_choose_synthetic.py`` (``results/choose_synthetic.json``) finds it at bench_fit's
+floors on half views (half-cut 0.8, near-cube 0.9, against 1.0 and 1.0 by default) and every
+variant that compares the robust and the unweighted fit triples the CPU of the 20 %-outlier
+case (21 -> 73 ms, bench_fit's target 25); ``surface`` loses all three half-view cases
+(0.5, 0.6, 0.85: the true model's unseen half hangs in empty space, which the model -> data
+side penalises).  A polish in the distance (Marquardt on both sides, ICP-style
+correspondences; tried at commit f60c1d8 and removed) gave 0.620 / 0.673 after the
+``surface`` choice and 0.653 / 0.703 alone, at ~95 ms per half.  So ``TOL.choose_criterion``
+stays ``"eof"``.
 
 Prints a table and writes ``tests/bench/results/<out>.json``.
 """
