@@ -194,12 +194,7 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
         "finish": "orthogonal" if stages.get("orthogonal_finish") else "eof",
         "kernels": used_kernels, **options,
     }
-    p = out.params
-    rot = frame @ p.rotation
-    if np.linalg.det(rot) < 0:  # a reflected frame: flip one object axis (the model is
-        rot[:, -1] *= -1.0      # symmetric under it), so the rotation stays proper
-    world = SuperquadricParams(size=p.size * scale, eps=p.eps, rotation=rot,
-                               translation=(frame @ p.translation) * scale + centre)
+    world = _to_world(out.params, frame, scale, centre)
     w = out.weights
     rad = radial_distance(world, x)
     final = Problem(x=x, eof=eof_name, r0=world.rotation if dim == 3 else np.eye(3))
@@ -221,8 +216,19 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
         runtime_s=time.perf_counter() - t0, inliers=_ro(inl), weights=_ro(w),
         n_points=len(x), config=config, metrics=metrics, points=_ro(x),
         requested=requested, provenance=where,
+        finalists=tuple(_to_world(c, frame, scale, centre) for c in out.finalists),
     )
     return res
+
+
+def _to_world(p: SuperquadricParams, frame: np.ndarray, scale: float, centre: np.ndarray
+              ) -> SuperquadricParams:
+    """A fit of the normalised points ``(x - centre) / scale @ frame`` in world units."""
+    rot = frame @ p.rotation
+    if np.linalg.det(rot) < 0:  # a reflected frame: flip one object axis (the model is
+        rot[:, -1] *= -1.0      # symmetric under it), so the rotation stays proper
+    return SuperquadricParams(size=p.size * scale, eps=p.eps, rotation=rot,
+                              translation=(frame @ p.translation) * scale + centre)
 
 
 def _fit_parts(points: np.ndarray, *, seed: int, eof: str | None, optimizer: str,

@@ -3,7 +3,16 @@
 The pipeline (the method's progressive recovery, Table 1):
 
 1. Level ``p = 1``: the plain superquadric from :func:`shapelib.fit` (multi-start, LM or GA,
-   robust EM weights).  It is the extended model with constant exponent functions.
+   robust EM weights).  It is the extended model with constant exponent functions.  In the
+   orthogonal distance (the 2D default) level 1 is refined from the plain fit's answer and
+   from each of its finalists that tie with it (:attr:`~shapelib.result.FitResult.finalists`,
+   the paired test of :func:`~shapelib.fit_select.tied`): the plain fit settles such ties by
+   convention (the incumbent, else the minimum volume), for its own stability and canonical
+   form, not by the data, and its choice is no evidence for the extended model.  Every
+   distinct level-1 optimum starts a progression (optima whose costs agree within
+   ``EXT.lm_rtol`` are one); measured on the Momocs outlines: the plain fit's minimum-volume
+   basin of six apodemus outlines had a 1.4x contour error at p = 1 where a tied basin had
+   the lowest, yet the lowest at p = 10.
 2. Levels ``p = 2, 3, ...``: each exponent spline is resampled to ``p`` control values (a warm
    start from the previous level's curve) and every parameter is re-fitted by bounded LM
    (:func:`~shapelib.extended_problem.polish_ext`: the compiled Marquardt loop, or scipy's
@@ -11,7 +20,12 @@ The pipeline (the method's progressive recovery, Table 1):
    (:class:`~shapelib.extended_problem.ExtendedProblem`), by the GA, or by GA then LM.
 3. Stop at the maximum ``p``, when the EOF falls below ``target``, or when it improved by less
    than ``rel_tol`` (relative) for ``patience`` consecutive levels.  The best level (at least
-   the minimum ``p``) is returned; ``history`` has one record per level.
+   the minimum ``p``) of the best run is returned; ``history`` has one record per level.
+   Runs (starting frames, tied starts) are compared by their best level's EOF, in the
+   orthogonal distance under the plain fit's weights, which they all share: each run's own EM
+   weights would let a wrong basin weigh its misfit out (measured: a tied basin of an
+   apodemus outline had a 5x lower weighted EOF at p = 10 than another, and a 2x higher
+   unweighted one).
 
 EOFs are those of :mod:`shapelib.eof`, with the latitude exponent ``f`` at each point's own
 angle in the exponent correction (``1 - F^f``; the radial residual ``|p| (1 - F^(-f/2))`` is the
@@ -239,27 +253,51 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     lm_opts["cost_is_eof"] = (eof_name == "orthogonal" and len(work) == n and not use_weights
                               and bool(np.all(weights == 1.0)))
     plain_time, plain_nfev = plain.runtime_s, int(plain.nfev)
-    if eof_name == "orthogonal":  # level 1 (still a plain superellipse) in the final metric
-        tl = time.perf_counter()
+    # Level 1: the plain fit refined in the orthogonal distance, from each of the plain fit's
+    # finalists that tie with its answer (its tie rule settles those by convention, not by
+    # the data; see _tied_finalists), one start per distinct optimum.  Every start runs the
+    # progression; the run with the lowest EOF under the plain fit's weights wins.
+    w_plain = weights
+    starts: list[tuple[ExtendedParams, float, np.ndarray, dict[str, Any]]] = []
+    n_tied, origin = 1, [0]  # origin: index in the tied set of each start
+    if eof_name == "orthogonal":
         sw = np.sqrt(weights[work]) if use_weights else None
-        with single_threaded_blas():
-            ref, _, k, _, _ = _fit_level(plain_n, xn[work], sw, eof_name, 1,
-                                      {**lm_opts, "opt": "lm", "max_nfev": TOL.lm_max_nfev,
-                                       "rtol": EXT.lm_rtol})
-        if use_weights:
-            weights = _em_weights(ref, xn, weights, eof_name)
-        plain_n, plain_nfev = ref, plain_nfev + k
-        nfev += k
-        plain_time += time.perf_counter() - tl
-    ew, rms = world_eof(plain_n, weights)
+        tried = [plain_n] + [_to_norm(ExtendedParams.from_plain(c), centre, scale)
+                             for c in _tied_finalists(plain, x, plain_eof)]
+        n_tied, origin = len(tried), []
+        costs: list[float] = []
+        for j, st in enumerate(tried):
+            tl = time.perf_counter()
+            with single_threaded_blas():
+                ref, cost, k, _, _ = _fit_level(st, xn[work], sw, eof_name, 1,
+                                                {**lm_opts, "opt": "lm",
+                                                 "max_nfev": TOL.lm_max_nfev,
+                                                 "rtol": EXT.lm_rtol})
+            nfev += k
+            c1 = float(cost) if cost is not None else np.inf
+            # optima whose costs agree within the polish's own tolerance are one (the same
+            # curve reached from another start, or its quarter-turned description)
+            if any(abs(c1 - c) <= EXT.lm_rtol * c for c in costs):
+                continue
+            costs.append(c1)
+            w1 = _em_weights(ref, xn, weights, eof_name) if use_weights else weights
+            ew, rms = world_eof(ref, w1)
+            starts.append((ref, ew, w1, _level_record(
+                world(ref), 1, ew, rms, plain_nfev + k,
+                plain_time + time.perf_counter() - tl, True)))
+            origin.append(j)
+    else:
+        ew, rms = world_eof(plain_n, weights)
+        starts.append((plain_n, ew, weights,
+                       _level_record(world(plain_n), 1, ew, rms, plain_nfev, plain_time, True)))
     success = bool(plain.success)
-    plain_rec = _level_record(world(plain_n), 1, ew, rms, plain_nfev, plain_time, True)
-    frames = _frames(plain_n) if multistart and pmax >= 2 else [plain_n]
     with single_threaded_blas():
-        run, k = _progress(frames, plain_n, ew, xn, work, weights, use_weights, eof_name, pmin,
-                           pmax, rel_tol, patience, target, lm_opts, world_eof)
+        run, k, n_runs = _progress(starts, multistart, xn, work, w_plain, use_weights,
+                                   eof_name, pmin, pmax, rel_tol, patience, target, lm_opts,
+                                   world_eof)
         nfev += k
-        history = [plain_rec, *run.history]
+        start_i = origin[run.start]
+        history = [starts[run.start][3], *run.history]
         p_best, _, best_n = run.best
         weights = run.weights
         stopped, success, message = run.stopped, run.ok and success, run.msg
@@ -296,7 +334,10 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
         "n_starts": plain.metrics.get("n_starts", 1),
         "robust_iters": plain.metrics.get("robust_iters", 0),
         "normalisation": {"centre": centre.tolist(), "scale": scale},
-        "stopped": stopped, "n_frames": len(frames),
+        "stopped": stopped, "n_frames": n_runs,
+        # level 1's start: how many of the plain fit's finalists tied (its own answer
+        # included), and which one the chosen run started from (0: its own answer)
+        "tied_starts": n_tied, "start_finalist": start_i,
         # the data's level of the signature, measured about the representative superquadric
         "residual_profile": residual_profile(representative(best), x).tolist(),
         "residual_profile_version": 1,
@@ -316,6 +357,17 @@ def fit_extended(points: Any, *, seed: int = 0, eof: str | None = None, optimize
     )
 
 
+def _tied_finalists(plain: Any, x: np.ndarray, eof: str) -> list[Any]:
+    """The plain fit's finalists (world units) that tie with its answer or with the best of
+    them in its own EOF (:func:`~shapelib.fit_select.tied`), its answer excluded."""
+    from .fit_select import tied
+
+    cands = [plain.params, *plain.finalists]
+    if len(cands) == 1:
+        return []
+    return [cands[i] for i in tied(cands, x, eof) if i > 0]
+
+
 @dataclass
 class _Run:
     """The progression from one starting frame: levels ``max(2, pmin)..`` one at a time, with
@@ -331,6 +383,7 @@ class _Run:
     ok: bool = True
     msg: str = ""
     stopped: str = ""
+    start: int = 0  # index of the level-1 start it runs from
 
     def step(self, p: int, xn: np.ndarray, work: np.ndarray, use_weights: bool, eof: str,
              rel_tol: float, patience: int, target: float | None, o: dict[str, Any],
@@ -361,30 +414,48 @@ class _Run:
         return min(self.levels, key=lambda r: r[1])
 
 
-def _progress(frames: list[ExtendedParams], plain: ExtendedParams, plain_eof: float,
-              xn: np.ndarray, work: np.ndarray, weights: np.ndarray, use_weights: bool,
-              eof: str, pmin: int, pmax: int, rel_tol: float, patience: int,
-              target: float | None, o: dict[str, Any], world_eof) -> tuple[_Run, int]:
-    """Run the progression from every frame for ``EXT.frame_levels`` levels (3D; in 2D every
-    frame runs to the end), then only the best frame's on to ``pmax``; returns that run and
-    the evaluations of all of them."""
-    runs = [_Run(cur=fr, best_eof=plain_eof, weights=weights.copy(),
-                 levels=[(1, plain_eof, plain)] if pmin == 1 else []) for fr in frames]
+def _progress(starts: list[tuple[ExtendedParams, float, np.ndarray, dict[str, Any]]],
+              multistart: bool, xn: np.ndarray, work: np.ndarray, w_plain: np.ndarray,
+              use_weights: bool, eof: str, pmin: int, pmax: int, rel_tol: float,
+              patience: int, target: float | None, o: dict[str, Any], world_eof
+              ) -> tuple[_Run, int, int]:
+    """Run the progression from every frame (:func:`_frames`) of every level-1 start
+    ``(model, EOF, weights, record)`` for ``EXT.frame_levels`` levels (3D; in 2D every run
+    goes to the end), then only the best run on to ``pmax``; returns that run, the
+    evaluations of all of them and the number of runs.
+
+    Runs are compared by their best level's EOF; in the orthogonal distance under
+    ``w_plain``, weights they all share (a run's own EM weights would let a wrong basin weigh
+    its misfit out).  Elsewhere (3D) under each run's own weights, as before: the common
+    weights were measured on the 2D outlines only, and on the footbones segmentation
+    (bench_extended's foot section) they moved the RMS radial error from 0.4102 to 0.4113."""
+    runs = []
+    for i, (m, ew, w, _) in enumerate(starts):
+        frames = _frames(m) if multistart and pmax >= 2 else [m]
+        runs += [_Run(cur=fr, best_eof=ew, weights=w.copy(), start=i,
+                      levels=[(1, ew, m)] if pmin == 1 else []) for fr in frames]
+    n_runs = len(runs)
+
+    def score(r: _Run) -> float:
+        if not (use_weights and eof == "orthogonal"):  # unweighted: all share unit weights
+            return r.best[1]
+        return float(world_eof(r.best[2], w_plain)[0])
+
     first, dropped = max(2, pmin), 0
     for p in range(first, pmax + 1):
         for r in runs:
             if not r.stopped:
                 r.step(p, xn, work, use_weights, eof, rel_tol, patience, target, o, world_eof)
         if xn.shape[1] == 3 and p == first + EXT.frame_levels - 1 and len(runs) > 1:
-            keep = min(runs, key=lambda r: r.best[1])
+            keep = min(runs, key=score)
             dropped = sum(r.nfev for r in runs) - keep.nfev
             runs = [keep]
         if all(r.stopped for r in runs):
             break
-    run = min(runs, key=lambda r: r.best[1])
+    run = min(runs, key=score)
     if not run.stopped:
         run.stopped = "reached the maximum number of control points"
-    return run, dropped + sum(r.nfev for r in runs)
+    return run, dropped + sum(r.nfev for r in runs), n_runs
 
 
 def _scaled(pn: ExtendedParams, o: dict[str, Any]) -> ExtendedParams:

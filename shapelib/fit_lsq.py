@@ -58,7 +58,9 @@ class LsqOutcome:
     """Normalised-frame outcome of :func:`fit_superquadric_lsq`.
 
     ``stages`` records each decision that changed the result (escalated, robust, partial
-    view finished in the orthogonal distance...), for the fit's provenance.
+    view finished in the orthogonal distance...), for the fit's provenance.  ``finalists``
+    are the candidates the unweighted stages chose among, as converged there (see
+    :func:`converge_subsampled`; empty when none was compared); they do not change the fit.
     """
 
     params: SuperquadricParams
@@ -70,6 +72,7 @@ class LsqOutcome:
     robust_iters: int
     outlier_fraction: float
     stages: dict[str, Any] = field(default_factory=dict)
+    finalists: tuple[SuperquadricParams, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,7 @@ class Fit:
     robust_iters: int = 0
     n_wide: int = 0  # wide starts searched by an escalation (0: none)
     noise: float | None = None  # the inliers' local surface noise, if the stage measured it
+    finalists: tuple[SuperquadricParams, ...] = ()  # candidates compared (converge_subsampled)
 
 
 _POLISH_MESSAGES = {
@@ -174,13 +178,17 @@ def polish(prob: Problem, theta0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
 
 def converge_subsampled(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
                         eof: str, weights: np.ndarray | None, rng: np.random.Generator,
-                        incumbent: int | None = None) -> tuple[SuperquadricParams, int]:
+                        incumbent: int | None = None,
+                        seen: list[SuperquadricParams] | None = None
+                        ) -> tuple[SuperquadricParams, int]:
     """Converge starts on seeded subsamples and keep one; ``(fit, nfev)``.
 
     Given several starts, each converges on one shared subsample (``TOL.final_points``) and
     :func:`~shapelib.fit_select.choose` keeps one (the ``incumbent`` unless another is
     significantly better); it then converges on ``TOL.polish_points``, next to the optimum
-    that :func:`polish` on all points reaches in a few steps.
+    that :func:`polish` on all points reaches in a few steps.  ``seen``, if given, collects
+    the converged candidates that were compared (a list the caller owns; nothing else reads
+    it here).
     """
     dim = x.shape[1]
     nfev = 0
@@ -204,6 +212,8 @@ def converge_subsampled(x: np.ndarray, start: SuperquadricParams | list[Superqua
         idx = pick(TOL.final_points)
         done = [converge(c, idx, 15) for c in cands]
         cur = done[choose(done, x[idx], eof, incumbent=incumbent)]
+        if seen is not None:
+            seen.extend(done)
     if n > 1.5 * TOL.polish_points:
         cur = converge(cur, pick(TOL.polish_points), 40)
     return cur, nfev
@@ -220,10 +230,11 @@ def polish_all(x: np.ndarray, cur: SuperquadricParams, eof: str, weights: np.nda
 
 def staged_polish(x: np.ndarray, start: SuperquadricParams | list[SuperquadricParams],
                   eof: str, weights: np.ndarray | None, max_nfev: int,
-                  rng: np.random.Generator, incumbent: int | None = None
+                  rng: np.random.Generator, incumbent: int | None = None,
+                  seen: list[SuperquadricParams] | None = None
                   ) -> tuple[SuperquadricParams, int, bool, str]:
     """:func:`converge_subsampled`, then :func:`polish_all`; ``(fit, nfev, success, msg)``."""
-    cur, nfev = converge_subsampled(x, start, eof, weights, rng, incumbent)
+    cur, nfev = converge_subsampled(x, start, eof, weights, rng, incumbent, seen)
     cur, k, ok, msg = polish_all(x, cur, eof, weights, max_nfev)
     return cur, nfev + k, ok, msg
 
@@ -282,12 +293,13 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
     # a large cloud is polished on all points once, after the choice; a small one first
     # (its subsample stage is a single 400-point one, too coarse to judge escalation by)
     defer = len(x) > 1.5 * TOL.polish_points
+    seen: list[SuperquadricParams] = []  # every candidate compared, for Fit.finalists
 
     def settle(cands: list[SuperquadricParams], incumbent: int | None
                ) -> tuple[SuperquadricParams, int, tuple[bool, str] | None]:
         if defer:
-            return (*converge_subsampled(x, cands, eof, None, rng, incumbent), None)
-        fit, k, ok, msg = staged_polish(x, cands, eof, None, max_nfev, rng, incumbent)
+            return (*converge_subsampled(x, cands, eof, None, rng, incumbent, seen), None)
+        fit, k, ok, msg = staged_polish(x, cands, eof, None, max_nfev, rng, incumbent, seen)
         return fit, k, (ok, msg)
 
     cur, nfev, status = settle([primary] + (finalists if searching else []), 0)
@@ -310,7 +322,8 @@ def plain_stage(x: np.ndarray, primary: SuperquadricParams,
         nfev += k
     else:
         ok, msg = status
-    return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide, noise=noise)
+    return Fit(cur, np.ones(len(x)), ok, msg, nfev=nfev, n_wide=n_wide, noise=noise,
+               finalists=tuple(seen))
 
 
 def robust_stage(x: np.ndarray, cur: SuperquadricParams, eof: str, strays: Strays,
@@ -440,12 +453,15 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
                               "robust_fallback": False, "orthogonal_finish": False,
                               "rim_prior": False}
     cur, weights, ok, msg = fit.params, fit.weights, fit.success, fit.message
+    compared = fit.finalists
     kept = float(np.mean(weights >= TOL.robust_min_weight))
     if stages["robust"] and (kept < TOL.robust_collapse
                              or kept * len(x) < 3 * len(bounds(x.shape[1])[0])):
         # a robust stage that rejects most points explained a part of the shape, not strays
-        cur, k, ok, msg = staged_polish(x, finalists, eof, None, max_nfev, rng)
+        seen: list[SuperquadricParams] = []
+        cur, k, ok, msg = staged_polish(x, finalists, eof, None, max_nfev, rng, seen=seen)
         nfev += k
+        compared = tuple(seen)
         msg = (f"{msg}; the robust stage kept only {kept:.0%} of the points, so the "
                "unweighted fit is reported")
         weights = np.ones(len(x))
@@ -466,7 +482,7 @@ def fit_superquadric_lsq(x: np.ndarray, *, eof: str, seed: int, robust: str | bo
     return LsqOutcome(params=cur, weights=weights, nfev=nfev, success=ok, message=msg,
                       n_starts=n_starts, robust_iters=fit.robust_iters,
                       outlier_fraction=float(np.mean(weights < TOL.robust_min_weight)),
-                      stages=stages)
+                      stages=stages, finalists=compared)
 
 
 def _orthogonal_polish(x: np.ndarray, cur: SuperquadricParams, weights: np.ndarray | None,

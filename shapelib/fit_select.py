@@ -59,6 +59,20 @@ def significantly_worse(r2: np.ndarray, r2_ref: np.ndarray) -> bool:
     return bool(excess.mean() > TOL.tie_z * se + 1e-300)
 
 
+def tied(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> list[int]:
+    """Indices (ascending) of the candidates that tie with the best of them (lowest EOF on
+    ``x``): not :func:`significantly_worse` than it, the tie test of :func:`choose`, which
+    settles such ties by convention (incumbent, minimum volume), not by the data."""
+    dim = x.shape[1]
+    rows = []
+    for c in cands:
+        pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
+        r = pr.residuals(pr.pack(c))
+        rows.append(r * r)
+    best = int(np.argmin([r2.sum() for r2 in rows]))
+    return [i for i, r2 in enumerate(rows) if not significantly_worse(r2, rows[best])]
+
+
 def adequate(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray,
              rng: np.random.Generator, noise: float | None = None) -> bool:
     """True when the model explains the inliers down to their measured surface noise.
@@ -94,4 +108,4 @@ def partial_view(params: SuperquadricParams, x: np.ndarray, weights: np.ndarray)
 
 
 __all__ = ["adequate", "choose", "consensus", "eof_cost", "partial_view",
-           "significantly_worse"]
+           "significantly_worse", "tied"]

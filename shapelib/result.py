@@ -63,6 +63,12 @@ class FitResult:
     provenance : dict
         Where the fit was computed: library versions, ``git_revision``, ``platform``,
         ``kernels`` (see :func:`shapelib.provenance.provenance`).
+    finalists : tuple of SuperquadricParams
+        The candidates the plain fit's unweighted stages chose ``params`` among (one per
+        converged start, world units, as converged on the stage's subsample; empty when no
+        choice was made, e.g. a single start or the robust stage).  Not part of the result's
+        value (not compared, not in :meth:`to_dict`): the extended fit starts from those of
+        them that tie with ``params`` (:func:`shapelib.fit_extended.fit_extended`).
     """
 
     model: str
@@ -82,6 +88,7 @@ class FitResult:
     points: np.ndarray | None = field(default=None, repr=False, compare=False)
     requested: dict[str, Any] = field(default_factory=dict, compare=False)
     provenance: dict[str, Any] = field(default_factory=dict, compare=False)
+    finalists: tuple[SuperquadricParams, ...] = field(default=(), repr=False, compare=False)
 
     def residual_profile(self) -> np.ndarray:
         """How the points deviate from the fitted model: the data's level of the signature.

@@ -16,7 +16,7 @@ import shapelib
 from shapelib.contour import curve_points, foot_angles, orthogonal_residuals
 from shapelib.errors import InvalidParameterError
 from shapelib.extended import ExtendedParams, generate_extended
-from shapelib.fit_extended import check_ext_eof, ext_eof_value
+from shapelib.fit_extended import _tied_finalists, check_ext_eof, ext_eof_value
 
 OUTLINES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "outlines"
 SIZE = np.array([1.3, 0.6])
@@ -199,8 +199,10 @@ def test_real_outlines_beat_the_plain_error(name, index, ratio):
     assert (_contour_rms(xy, res.params.polyline(4000))
             < ratio * _contour_rms(xy, plain.mesh(1000)))
     # level 1 is a plain superellipse refined in the same distance: never worse than the plain
-    # fit it starts from
+    # model it starts from (the plain fit's answer or a finalist tied with it, see
+    # fit_extended's module docstring)
     lvl1 = res.history[0]
     assert lvl1["control_points"] == 1 and len(lvl1["controls"]) == 1
-    plain_orth = ext_eof_value(ExtendedParams.from_plain(plain.params), xy, "orthogonal")
+    start = [plain.params, *_tied_finalists(plain, xy, "eof2")][res.metrics["start_finalist"]]
+    plain_orth = ext_eof_value(ExtendedParams.from_plain(start), xy, "orthogonal")
     assert lvl1["eof"] <= plain_orth * (1 + 1e-9)
