@@ -453,23 +453,9 @@ def _progress(starts: list[tuple[ExtendedParams, float, np.ndarray, dict[str, An
         if all(r.stopped for r in runs):
             break
     run = min(runs, key=score)
-    if run.start != 0:  # the plain answer's run holds unless significantly worse
-        run = _hold_incumbent(run, min((r for r in runs if r.start == 0), key=score), xn,
-                              w_plain)
     if not run.stopped:
         run.stopped = "reached the maximum number of control points"
     return run, dropped + sum(r.nfev for r in runs), n_runs
-
-
-def _hold_incumbent(best: _Run, incumbent: _Run, xn: np.ndarray, w: np.ndarray) -> _Run:
-    """``best`` if the incumbent's best level is significantly worse than its under weights
-    ``w`` (the paired test of :func:`~shapelib.fit_select.choose` on the points' weighted
-    squared orthogonal distances), else ``incumbent``: as in the plain fit, a near-tie does
-    not move the answer off its default path, which a resampling of the points could flip."""
-    from .fit_select import significantly_worse
-
-    r2 = [w * _orthogonal_distances(r.best[2], xn) ** 2 for r in (incumbent, best)]
-    return best if significantly_worse(r2[0], r2[1]) else incumbent
 
 
 def _scaled(pn: ExtendedParams, o: dict[str, Any]) -> ExtendedParams:
