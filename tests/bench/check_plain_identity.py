@@ -9,8 +9,8 @@ Fits every Momocs outline (``../shared/data/outlines/*.jsonl``, default plain 2D
 first ``--psb`` models of the shared PSB training split (default plain 3D fit) and records,
 per shape, a SHA-256 of the fitted parameters' bytes (size, eps, rotation, translation), the
 EOF's and ``nfev``.  ``--against`` compares with a file written by another version and prints
-how many differ (exit status 1 when any does).  Run it with ``PYTHONPATH`` set to the version
-under test.
+how many differ (exit status 1 when any does).  It imports the ``shapelib`` that
+``PYTHONPATH`` names (run it from outside a checkout, e.g. ``cd /tmp``), and prints its path.
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
-import shapelib  # noqa: E402
+import shapelib  # noqa: E402  (the version on PYTHONPATH: no sys.path insert here)
 
 
 def _digest(res) -> dict:
