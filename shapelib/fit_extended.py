@@ -10,9 +10,10 @@ The pipeline (the method's progressive recovery, Table 1):
    convention (the incumbent, else the minimum volume), for its own stability and canonical
    form, not by the data, and its choice is no evidence for the extended model.  Every
    distinct level-1 optimum starts a progression (optima whose costs agree within
-   ``EXT.lm_rtol`` are one); measured on the Momocs outlines: the plain fit's minimum-volume
-   basin of six apodemus outlines had a 1.4x contour error at p = 1 where a tied basin had
-   the lowest, yet the lowest at p = 10.
+   ``EXT.lm_rtol`` are one).  Measured on the Momocs outlines: the plain fit's minimum-volume
+   basin of six apodemus outlines had 1.4x the contour error of a tied basin at p = 1
+   (bench_extended's measure; 1.15x in the orthogonal distance), and the lower one at
+   p = 10; the best run over the tied starts takes each where it is better.
 2. Levels ``p = 2, 3, ...``: each exponent spline is resampled to ``p`` control values (a warm
    start from the previous level's curve) and every parameter is re-fitted by bounded LM
    (:func:`~shapelib.extended_problem.polish_ext`: the compiled Marquardt loop, or scipy's
