@@ -113,6 +113,21 @@ class Tolerances:
         superquadric's samples is hundreds of standard errors worse; basins of a real shape
         that a resampling reorders are within a few.  10 made PSB fits a little more stable
         but chose the smaller, wrong basin on 4 of the 20 half views of bench_fit.
+    choose_criterion : {"eof", "ties", "surface"}
+        How a 3D fit chooses among its candidates (2D fits always use ``"eof"``): ``"eof"``
+        (the default) as described under ``tie_z``, the incumbent or the minimum volume
+        settling ties; ``"ties"``: the same test, its ties settled by the lowest two-sided
+        surface distance (:mod:`shapelib.fit_criterion`); ``"surface"``: the lowest
+        distance alone.  With either of the latter an ``"auto"`` robust fit also faces the
+        unweighted one (:func:`~shapelib.fit_select.robust_or_plain`).  Measured by
+        ``tests/bench/analyze_stability_search.py`` (two subsets of 150 PSB models,
+        two-halves top-1 %, one run): ``"eof"`` 0.640 / 0.727, ``"ties"`` 0.710 / 0.763
+        (0.727 / 0.820 with ``tie_z=10``), ``"surface"`` 0.690 / 0.830, at 11-20 ms more
+        CPU per 1,024-point half than ``"eof"``'s 32 ms; on bench_fit's cases
+        (``analyze_choose_synthetic.py``) ``"surface"`` loses the half views (the true
+        surface hangs half in empty space), ``"ties"`` with ``tie_z=10`` sits at their
+        floors, and the robust/unweighted comparison triples the 20 %-outlier case's CPU.
+        So the default stays ``"eof"``.
     probe_rounds, escalate_rounds : tuple of (int, int)
         Successive-halving schedules of the probe, ``(keep, Marquardt steps)`` per round: the
         first ranking of the moment starts, and the escalation's wider start set.  Every
@@ -191,6 +206,7 @@ class Tolerances:
     rim_points: int = 1000
     rim_se_floor: float = 5e-3
     tie_z: float = 3.0
+    choose_criterion: str = "eof"
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 

@@ -33,7 +33,30 @@ Variants (``TOL`` fields of :mod:`shapelib.defaults`, or :func:`shapelib.fit` op
   instead of only when the fit's residual is far above the measured noise (a test whose
   verdict can also differ between the halves of one model);
 * ``tie_z=0`` / ``1``: the lowest EOF wins every choice (or ties only within 1 standard error)
-  instead of ties within 3 going to the incumbent or the minimum volume.
+  instead of ties within 3 going to the incumbent or the minimum volume;
+* ``choose_criterion=surface``: every 3D choice by the two-sided surface distance
+  (:mod:`shapelib.fit_criterion`: data -> model orthogonal distances, model -> data nearest
+  points of a fixed octant sample of the model), no tie rule, and an ``"auto"`` robust fit
+  facing the unweighted one on the same criterion
+  (:func:`shapelib.fit_select.robust_or_plain`); also with ``robust=False``;
+* ``choose_criterion=ties``: the EOF's paired test still decides, the distance (instead of
+  the incumbent or the minimum volume) settles its ties; also with ``tie_z=10`` (more
+  choices left to the distance).
+
+Results of the ``choose_criterion`` variants (``--out stability_choose``, one run, load 4-6
+on two cores; two subsets, top-1 %, CPU median per half; ``results/stability_choose.json``):
+``default`` 0.640 / 0.727 (32-33 ms); ``surface`` 0.690 / 0.830 (43-51 ms); ``surface,
+robust=False`` 0.730 / 0.823 (45-56 ms); ``ties`` 0.710 / 0.763 (47-54 ms); ``ties, tie_z=10``
+0.727 / 0.820 (44 ms).  Only the last lifts both subsets by 0.05, but
+``analyze_choose_synthetic.py`` (``results/choose_synthetic.json``) finds it at bench_fit's
+floors on half views (half-cut 0.8, near-cube 0.9, against 1.0 and 1.0 by default) and every
+variant that compares the robust and the unweighted fit triples the CPU of the 20 %-outlier
+case (21 -> 73 ms, bench_fit's target 25); ``surface`` loses all three half-view cases
+(0.5, 0.6, 0.85: the true model's unseen half hangs in empty space, which the model -> data
+side penalises).  A polish in the distance (Marquardt on both sides, ICP-style
+correspondences; tried at commit f60c1d8 and removed) gave 0.620 / 0.673 after the
+``surface`` choice and 0.653 / 0.703 alone, at ~95 ms per half.  So ``TOL.choose_criterion``
+stays ``"eof"``.
 
 Prints a table and writes ``tests/bench/results/<out>.json``.
 """
@@ -76,6 +99,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "robust=False, escalate=True": ({}, {"robust": False, "escalate": True}),
     "tie_z=0": ({"tie_z": 0.0}, {}),
     "tie_z=1": ({"tie_z": 1.0}, {}),
+    "choose_criterion=surface": ({"choose_criterion": "surface"}, {}),
+    "choose_criterion=surface, robust=False": ({"choose_criterion": "surface"},
+                                               {"robust": False}),
+    "choose_criterion=ties": ({"choose_criterion": "ties"}, {}),
+    "choose_criterion=ties, tie_z=10": ({"choose_criterion": "ties", "tie_z": 10.0}, {}),
 }
 
 
@@ -132,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--subset", type=int, default=150, help="models per subset (two subsets)")
     ap.add_argument("--cache", type=Path, default=None, help="gallery fits cache directory")
     ap.add_argument("--variants", default="",
-                    help="comma list of variant names to run (default all)")
+                    help="';'-separated variant names to run (default all; names hold commas)")
     ap.add_argument("--out", default="stability_search")
     args = ap.parse_args(argv)
     if not (DATA / "psb-train.npz").exists():
@@ -152,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     k = max(1, n_all // 100)
     results: dict[str, Any] = {}
     rows = []
-    pick = [v.strip() for v in args.variants.split(",") if v.strip()] or list(VARIANTS)
+    pick = [v.strip() for v in args.variants.split(";") if v.strip()] or list(VARIANTS)
     unknown = set(pick) - set(VARIANTS)
     if unknown:
         ap.error(f"--variants: unknown {sorted(unknown)}")
