@@ -151,13 +151,21 @@ class _Decomposer:
         self.tree = cKDTree(x[self.keep])
         self._samples: dict[int, tuple[FitResult, np.ndarray, np.ndarray]] = {}
         self._outside: dict[tuple[int, int], tuple[FitResult, np.ndarray]] = {}
+        self._fits: dict[tuple[Any, ...], tuple[np.ndarray, FitResult]] = {}
+        self.n_cached = 0
 
     # ---------------------------------------------------------------- fits
     def fit(self, idx: np.ndarray, model: str = "superquadric",
-            extra: dict[str, Any] | None = None, final: bool = False) -> FitResult | None:
+            extra: dict[str, Any] | None = None, final: bool = False,
+            start: FitResult | None = None) -> FitResult | None:
         """The part fit of ``x[idx]`` (in the search: of its points not flagged as strays),
-        or None when those points cannot be fitted (too few, coplanar or collinear)."""
-        from .fit import fit
+        or None when those points cannot be fitted (too few, coplanar or collinear).
+
+        ``start`` (search fits only): a warm start, polished from that part's parameters
+        alone instead of the fit's multistart search (module docstring, "Cost").  Fits are
+        cached by point set (and options): a set fitted once is not fitted again.
+        """
+        from .fit import _fit, fit
 
         opts = {**self.opts, **(extra or {})}
         if model != "extended":
@@ -166,10 +174,24 @@ class _Decomposer:
             opts.setdefault("finish", "orthogonal" if final and self.dim == 3 else "eof")
         if not final:
             idx = idx[self.keep[idx]]
+        warm = start is not None and not final and model != "extended" and \
+            opts.get("optimizer", "lm") == "lm"
+        key = (idx.tobytes(), model, final, repr(sorted(extra.items())) if extra else "")
+        # a set's fresh (searched) fit is reused for a warm refit of it too
+        hit = self._fits.get((*key, False)) or (self._fits.get((*key, True)) if warm else None)
+        if hit is not None:
+            self.n_cached += 1
+            return hit[1]
         try:
-            res = fit(self.x[idx], model=model, seed=self.seed, **opts)
+            if warm:
+                assert start is not None
+                res = _fit(self.x[idx], model=model, seed=self.seed, start=start.params,
+                           **opts)
+            else:
+                res = fit(self.x[idx], model=model, seed=self.seed, **opts)
         except InvalidPointsError:
             return None
+        self._fits[(*key, warm)] = (idx, res)
         self.nfev += int(res.nfev)
         self.n_fits += 1
         return res
@@ -322,7 +344,7 @@ class _Decomposer:
             fits = [fits[k] for k in keep]
             failed = False
             for k in changed:
-                g = self.fit(np.flatnonzero(new == k))
+                g = self.fit(np.flatnonzero(new == k), start=fits[k])
                 if g is None:
                     failed = True
                     break
@@ -399,7 +421,7 @@ class _Decomposer:
             _, i, j = best
             labels = st.labels.copy()
             labels[labels == j] = i
-            g = self.fit(np.flatnonzero(labels == i))
+            g = self.fit(np.flatnonzero(labels == i), start=st.fits[i])
             if g is None:  # pragma: no cover - a union of two fittable parts is fittable
                 break
             fits = list(st.fits)
@@ -415,22 +437,39 @@ class _Decomposer:
             st = merged
         return st
 
+    def split_state(self, st: _State, k: int, a: np.ndarray, b: np.ndarray,
+                    extra: dict[str, Any] | None) -> _State | None:
+        """``st`` with part ``k``'s points ``a`` kept as part ``k`` and ``b`` made a new last
+        part, both fitted (with fit options ``extra``), or None if one cannot be."""
+        fa, fb = self.fit(a, extra=extra), self.fit(b, extra=extra)
+        if fa is None or fb is None:
+            return None
+        labels = st.labels.copy()
+        labels[b] = len(st.fits)
+        return _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
+
     def try_split(self, st: _State, k: int, tau2: float, cur: float,
                   history: list[dict[str, Any]]) -> _State | None:
         """The state with part ``k`` split (its first candidate that lowers the criterion,
         then reassigned between the halves), or None."""
         n_old = len(st.fits)
+        cands = self.splits(st.indices(k), st.fits[k], tau2)
+        # several candidates: ranked on cheap fits (the first moment start alone), the
+        # best one then fitted with the full search (module docstring, "Cost")
+        cheap = {"multistart": False} if len(cands) > 1 else None
         best: tuple[float, _State, str] | None = None
-        for a, b, how in self.splits(st.indices(k), st.fits[k], tau2):
-            fa, fb = self.fit(a), self.fit(b)
-            if fa is None or fb is None:
+        for a, b, how in cands:
+            trial = self.split_state(st, k, a, b, cheap)
+            if trial is None:
                 continue
-            labels = st.labels.copy()
-            labels[b] = n_old
-            trial = _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
             bt = self.bic(trial, tau2)
             if best is None or bt < best[0]:
                 best = (bt, trial, how)
+        if best is not None and cheap is not None:
+            b = best[1].indices(n_old)
+            a = np.flatnonzero(best[1].labels == k)
+            full = self.split_state(st, k, a, b, None)
+            best = None if full is None else (self.bic(full, tau2), full, best[2])
         if best is None or best[0] >= cur:
             history.append({"part": k, "n_parts": n_old, "bic": cur, "accepted": False,
                             "how": "none" if best is None else best[2]})
@@ -533,12 +572,13 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         st, history, reason, bic, single_rms = dec.run(max_parts)
         r = dec.residuals(st)
         fits = list(st.fits)
-        if part_model == "extended" or robust is not False or dim == 3:
-            for k in range(len(fits)):
-                g = dec.fit(st.indices(k), model=part_model,
-                            extra={**ext_only, "robust": robust}, final=True)
-                if g is not None:
-                    fits[k] = g
+        # every final part fitted afresh (the search's fits may be warm-started ones, which
+        # their own config would not replay)
+        for k in range(len(fits)):
+            g = dec.fit(st.indices(k), model=part_model,
+                        extra={**ext_only, "robust": robust}, final=True)
+            if g is not None:
+                fits[k] = g
     vols = np.array([max(float(f.volume), 0.0) for f in fits])
     vshare = vols / vols.sum() if vols.sum() > 0 else np.full(len(fits), 1.0 / len(fits))
     parts = tuple(
@@ -556,7 +596,8 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
     metrics: dict[str, Any] = {
         "criterion": "bic", "bic": bic, "history": history,
         "rms_radial": float(np.sqrt(np.mean(r ** 2))), "single_rms_radial": single_rms,
-        "frame": whole_frame(x), "n_fits": dec.n_fits, "versions": versions(),
+        "frame": whole_frame(x), "n_fits": dec.n_fits,
+        "n_cached_fits": dec.n_cached, "versions": versions(),
     }
     return PartsResult(parts=parts, eof=float(sum(f.eof for f in fits)),
                        eof_name=fits[0].eof_name, success=not bad, message=message,

@@ -114,8 +114,15 @@ def fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | N
 def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | None = None,
         optimizer: str = "lm", robust: str | bool = "auto", multistart: bool = True,
         max_nfev: int | None = None, escalate: str | bool = "auto", finish: str = "auto",
-        kernels: str | None = None, **options: Any) -> FitResult:
-    """:func:`fit` with ``kernels`` already in use."""
+        kernels: str | None = None, start: SuperquadricParams | None = None,
+        **options: Any) -> FitResult:
+    """:func:`fit` with ``kernels`` already in use.
+
+    ``start`` (plain LM fits only, world frame): polish from these parameters alone instead
+    of searching the moment starts -- a warm start, for :mod:`shapelib.decomposition`'s
+    refits of a part whose points changed a little.  Not part of :func:`fit`'s API: such a
+    fit's ``config`` does not replay it (the decomposition's final parts are fitted without).
+    """
     from .validate import check_budget, check_count, check_optimizer, check_options, check_points
 
     t0 = time.perf_counter()
@@ -177,9 +184,10 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
     with single_threaded_blas():
         used_kernels = _kernels.state()
         if opt == "lm":
+            warm = None if start is None else _to_frame(start, frame, centre, scale)
             out = fit_superquadric_lsq(xn, eof=eof_name, seed=int(seed), robust=robust,
                                        multistart=multistart, max_nfev=nfev_budget,
-                                       finish=finish_mode, escalate=escalate)
+                                       finish=finish_mode, escalate=escalate, start=warm)
         else:
             out = _fit_ga(xn, eof=eof_name, seed=int(seed), robust=robust, hybrid=opt == "hybrid",
                           max_nfev=nfev_budget, **options)
@@ -223,6 +231,17 @@ def _fit(points: Any, model: str = "superquadric", *, seed: int = 0, eof: str | 
         requested=requested, provenance=where,
     )
     return res
+
+
+def _to_frame(p: SuperquadricParams, frame: np.ndarray, centre: np.ndarray, scale: float
+              ) -> SuperquadricParams:
+    """World-frame parameters ``p`` in a fit's normalised principal frame (the inverse of
+    the map back to the world in :func:`_fit`)."""
+    rot = frame.T @ p.rotation
+    if np.linalg.det(rot) < 0:  # an improper frame: flip one object axis (a symmetry)
+        rot[:, -1] *= -1.0
+    return SuperquadricParams(size=p.size / scale, eps=p.eps, rotation=rot,
+                              translation=frame.T @ (p.translation - centre) / scale)
 
 
 def _fit_parts(points: np.ndarray, *, seed: int, eof: str | None, optimizer: str,
