@@ -344,7 +344,7 @@ class _Decomposer:
             fits = [fits[k] for k in keep]
             failed = False
             for k in changed:
-                g = self.fit(np.flatnonzero(new == k), start=fits[k])
+                g = self.fit(np.flatnonzero(new == k), start=fits[k] if among is None else None)
                 if g is None:
                     failed = True
                     break
@@ -465,7 +465,7 @@ class _Decomposer:
             bt = self.bic(trial, tau2)
             if best is None or bt < best[0]:
                 best = (bt, trial, how)
-        if best is not None and cheap is not None:
+        if best is not None and cheap is not None and best[0] < cur:
             b = best[1].indices(n_old)
             a = np.flatnonzero(best[1].labels == k)
             full = self.split_state(st, k, a, b, None)

@@ -29,10 +29,11 @@ def _recovery_errors(res: PartsResult, truth, x: np.ndarray) -> list[tuple[float
     return out
 
 
-RECOVERED = [("snowman", 0), ("snowman", 1), ("hammer", 1), ("ell2", 0), ("ell2", 1)]
+RECOVERED = [("snowman", 0), ("snowman", 1), ("hammer", 0), ("hammer", 1), ("ell2", 0),
+             ("ell2", 1)]
 #: Measured failures of the current algorithm: each checks the same rule and is reported as
 #: an expected failure while it fails, so a fix shows up as a pass.
-NOT_YET = [("hammer", 0, "3 parts found for 2"), ("tee3", 0, "over-split: 4 parts for 3"),
+NOT_YET = [("tee3", 0, "over-split: 4 parts for 3"),
            ("star4", 0, "4 parts but one size 17% off"),
            ("table5", 0, "first split rejected: 1 part for 5")]
 
