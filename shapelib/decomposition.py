@@ -10,10 +10,11 @@ reassignment and merging, in the manner of k-means over surfaces):
    largest connected group of its badly explained points (farther than the criterion's
    ``tau``, linked within a few point spacings: a limb the part does not cover) against the
    rest; 2-means in space started along its principal axis.  Each half is fitted.
-3. Keep the candidate with the lowest criterion (below) when it is lower than the current
-   one, else mark the part final.  After an accepted split, one round of reassignment
-   between the two halves (each point to the half whose surface is nearest, radial
-   distance; both refitted), kept when the criterion is no worse.
+3. Keep the first candidate (in the order of a cheap fit's criterion, see "Cost") whose
+   criterion (below) is lower than the current one, else mark the part final.  After an
+   accepted split, one round of reassignment between the two halves (each point to the half
+   whose surface is nearest, radial distance; both refitted), kept when the criterion is no
+   worse.
 4. Merge parts while that lowers the criterion: part ``j``'s points given to part ``i`` as
    fitted (chosen without a refit, then kept only if the refitted union still lowers it).
    This removes duplicates:
@@ -46,6 +47,25 @@ left out of the search's fits and of the criterion, and from the criterion's tru
 final parts are refitted with ``robust`` (default ``"auto"``) and, with ``model="extended"``,
 as extended superquadrics (the structure is found with plain parts, so the criterion compares
 like with like and the search runs at the plain fit's speed).
+
+Cost.  Measured on 20 PSB train models (``tests/bench/profile_decompose.py --n 20``) before
+these rules, 47% of the CPU went to the candidate splits' part fits, 19% to the
+reassignments' refits, 13% to the criterion, 10% to the final (orthogonal) refits.  So:
+
+- the final reassignment's and the merges' refits start from the part's previous parameters
+  (a warm start: one polish instead of the multistart search; measured 3-4x cheaper at the
+  same EOF); the reassignment between a split's halves refits afresh (warm starts there
+  flipped a near-tied "keep the reassignment" decision with the point order);
+- with several candidates, each is first fitted with the first moment start alone and the
+  candidates are then fully fitted in the order of that cheap criterion, up to the first
+  whose full fit lowers it.  (Taking the cheap winner alone, fully fitted, halved the CPU
+  but missed splits on real scans: a cheap fit's criterion and the full search's differ in
+  both directions);
+- fits are cached by point set and options, so a set is never fitted twice.
+
+The search's fits may thus be warm-started ones, whose ``config`` would not replay them;
+every final part is therefore fitted afresh from its points (with the final options), and
+the decomposition replays from ``res.config`` because every step is deterministic.
 
 Criterion (a Bayesian information criterion on noise-scaled, two-sided residuals): over the
 ``N`` points not flagged as strays, with ``r_i`` the radial distance of point ``i`` to its
@@ -450,26 +470,27 @@ class _Decomposer:
 
     def try_split(self, st: _State, k: int, tau2: float, cur: float,
                   history: list[dict[str, Any]]) -> _State | None:
-        """The state with part ``k`` split (its first candidate that lowers the criterion,
-        then reassigned between the halves), or None."""
+        """The state with part ``k`` split (its candidates fully fitted in the order of their
+        cheap criterion, the first that lowers it taken, then reassigned between the
+        halves), or None."""
         n_old = len(st.fits)
         cands = self.splits(st.indices(k), st.fits[k], tau2)
-        # several candidates: ranked on cheap fits (the first moment start alone), the
-        # best one then fitted with the full search (module docstring, "Cost")
-        cheap = {"multistart": False} if len(cands) > 1 else None
+        if len(cands) > 1:
+            # ranked on cheap fits (the first moment start alone; module docstring, "Cost")
+            cheap = [(self.split_state(st, k, a, b, {"multistart": False}), i)
+                     for i, (a, b, _) in enumerate(cands)]
+            ranked = sorted((self.bic(t, tau2), i) for t, i in cheap if t is not None)
+            cands = [cands[i] for _, i in ranked]
         best: tuple[float, _State, str] | None = None
-        for a, b, how in cands:
-            trial = self.split_state(st, k, a, b, cheap)
+        for a, b, how in cands:  # fully fitted in that order, up to the first that lowers it
+            trial = self.split_state(st, k, a, b, None)
             if trial is None:
                 continue
             bt = self.bic(trial, tau2)
             if best is None or bt < best[0]:
                 best = (bt, trial, how)
-        if best is not None and cheap is not None and best[0] < cur:
-            b = best[1].indices(n_old)
-            a = np.flatnonzero(best[1].labels == k)
-            full = self.split_state(st, k, a, b, None)
-            best = None if full is None else (self.bic(full, tau2), full, best[2])
+            if bt < cur:
+                break
         if best is None or best[0] >= cur:
             history.append({"part": k, "n_parts": n_old, "bic": cur, "accepted": False,
                             "how": "none" if best is None else best[2]})

@@ -222,6 +222,13 @@ def mesh(params: SuperquadricParams, resolution: int = 64) -> trimesh.Trimesh:
         Number of latitude steps; longitude uses twice as many.  The mesh is watertight: one
         vertex at each pole and rings that wrap around in longitude.
     """
+    verts, faces = _mesh_arrays(params, resolution)
+    return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
+
+
+def _mesh_arrays(params: SuperquadricParams, resolution: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and outward-oriented faces (F, 3) of :func:`mesh`, without building a
+    ``Trimesh`` (whose construction and volume dominate :func:`sample_surface`'s cost)."""
     if params.dim != 3:
         raise ValueError("mesh() is for 3D models; use polyline() in 2D")
     n_eta = max(int(resolution), 4)
@@ -240,10 +247,11 @@ def mesh(params: SuperquadricParams, resolution: int = 64) -> trimesh.Trimesh:
     cap_s = np.stack([np.full(n_om, south), nxt[0], idx[0]], axis=-1)
     cap_n = np.stack([np.full(n_om, north), idx[-1], nxt[-1]], axis=-1)
     faces = np.vstack([quads_a, quads_b, cap_s, cap_n])
-    m = trimesh.Trimesh(vertices=verts, faces=faces, process=False)
-    if m.volume < 0:  # keep outward orientation whatever the rotation's handedness
-        m.invert()
-    return m
+    tri = verts[faces]
+    # signed volume (divergence theorem): keep outward orientation whatever the handedness
+    if np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) < 0:
+        faces = np.ascontiguousarray(np.fliplr(faces))
+    return verts, faces
 
 
 def polyline(params: SuperquadricParams, n: int = 256) -> np.ndarray:
@@ -267,9 +275,10 @@ def sample_surface(params: SuperquadricParams, n: int, seed: int = 0,
     """
     rng = np.random.default_rng(seed)
     if params.dim == 3:
-        m = mesh(params, resolution)
-        tri = m.triangles
-        area = m.area_faces
+        verts, faces = _mesh_arrays(params, resolution)
+        tri = verts[faces]
+        e = tri[:, 1:, :] - tri[:, :2, :]  # the face areas exactly as trimesh computes them
+        area = np.sqrt((np.cross(e[:, 0], e[:, 1]) ** 2).sum(axis=1)) / 2.0
         face = rng.choice(len(area), size=n, p=area / area.sum())
         u, v = rng.random(n), rng.random(n)
         flip = u + v > 1

@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python tests/bench/diag_decompose.py [--n 40] [--options '{"reassign_rounds": 0}']
+    python tests/bench/diag_decompose.py [--n 40] [--options '{"reassign_rounds": 0}'] [--scans]
 
 On ``--n`` evenly spaced PSB train models (the same models as ``bench_decompose.py --n``),
 prints per model the parts, CPU time (``time.process_time()``, one pinned core), the two
@@ -10,6 +10,8 @@ halves of ``bench_decompose``'s two-sided distance -- cloud-to-model (``d_data``
 parts do not reach) and model-to-cloud (``d_model``: part surface hanging off the data),
 each over the box diagonal -- their mean (the benchmark's figure) and the number of part
 fits; then the medians.  ``--options`` (JSON) are passed to :func:`shapelib.decompose`.
+``--scans``: the same for the meshes in ``../shared/data/scans`` (2,048 samples each, as in
+``bench_decompose``) instead, with the single plain fit's distance and the result's message.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=40, help="PSB models (evenly spaced)")
     ap.add_argument("--options", default="{}", help="decompose() options, JSON")
+    ap.add_argument("--scans", action="store_true", help="the shared scans instead of PSB")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"shared data not found at {DATA}; nothing to measure")
@@ -57,6 +60,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts = json.loads(args.options)
     pin_one_core()
     shapelib.warmup()
+    if args.scans:
+        return scans(opts)
     data = np.load(DATA / "psb-train.npz")
     idx = np.unique(np.linspace(0, len(data["points"]) - 1, args.n).round().astype(int))
     rows = []
@@ -74,6 +79,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     med = {"options": args.options, **{c: float(np.median([r[c] for r in rows]))
                                        for c in cols[2:]}}
     print(table([med], ["options", *cols[2:]]))
+    return 0
+
+
+def scans(opts: dict[str, Any]) -> int:
+    rows = []
+    for path in sorted((DATA / "scans").iterdir()):
+        x = shapelib.load_points(path, n_samples=2048, seed=0)
+        nrm = cloud_normals(x)
+        t = time.process_time()
+        res = shapelib.decompose(x, **opts)
+        cpu = time.process_time() - t
+        a, b = halves(res, x, nrm)
+        sa, sb = halves(shapelib.fit(x), x, nrm)
+        rows.append({"scan": path.name, "n_parts": res.n_parts, "cpu_s": cpu, "d_data": a,
+                     "d_model": b, "distance": 0.5 * (a + b), "single": 0.5 * (sa + sb),
+                     "n_fits": res.metrics["n_fits"], "message": res.message})
+    print(table(rows, ["scan", "n_parts", "cpu_s", "d_data", "d_model", "distance", "single",
+                       "n_fits", "message"]))
     return 0
 
 
