@@ -241,3 +241,32 @@ def test_a_real_scan_decomposes(shared_data) -> None:
     assert res.n_parts > 1
     assert res.metrics["rms_radial"] < 0.5 * res.metrics["single_rms_radial"]
     assert sum(len(p.indices) for p in res.parts) == len(x)
+
+
+def test_a_warm_start_at_the_optimum_stays_there() -> None:
+    # the search's warm-started refits (shapelib.fit._fit(start=...)): started from a
+    # converged fit of the same points, in any pose, the polish ends where it began
+    from shapelib.fit import _fit
+    from shapelib.rotation import random_rotation
+
+    rng = np.random.default_rng(11)
+    x = shapelib.generate("superquadric", size=(1.0, 0.6, 0.3), eps=(0.4, 1.2), n=1500,
+                          noise=0.005, seed=4)
+    x = x @ random_rotation(rng, 3).T + rng.normal(size=3)
+    ref = shapelib.fit(x, robust=False, finish="eof")
+    warm = _fit(x, robust=False, finish="eof", start=ref.params)
+    assert warm.metrics["n_starts"] == 1
+    assert warm.eof <= ref.eof * (1 + 1e-6)
+    np.testing.assert_allclose(np.sort(warm.params.size), np.sort(ref.params.size), rtol=1e-3)
+    np.testing.assert_allclose(warm.params.translation, ref.params.translation, atol=1e-3)
+
+
+def test_final_2d_parts_replay_as_plain_fits() -> None:
+    # without the robust stage in 2D the final parts are refitted too (the search's fits may
+    # be warm-started ones, which their config would not replay)
+    x, _ = union_cloud(UNIONS_2D["ell2"], 800, 0, noise=NOISE)
+    res = shapelib.decompose(x, robust=False)
+    assert res.n_parts == 2
+    for p in res.parts:
+        again = shapelib.fit(x[p.indices], **p.fit.config)
+        assert again.params.to_dict() == p.params.to_dict()

@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import quad
 
 from shapelib import superquadric as sq
@@ -314,3 +316,28 @@ def test_sample_surface_is_seeded() -> None:
     np.testing.assert_array_equal(sq.sample_surface(p, 100, seed=3),
                                   sq.sample_surface(p, 100, seed=3))
     assert not np.array_equal(sq.sample_surface(p, 100, seed=3), sq.sample_surface(p, 100, seed=4))
+
+
+@settings(max_examples=25, deadline=None)
+@given(size=st.tuples(*[st.floats(0.05, 3.0)] * 3), eps=st.tuples(*[st.floats(0.1, 1.9)] * 2),
+       rot_seed=st.integers(0, 2**16), seed=st.integers(0, 2**16),
+       resolution=st.sampled_from([8, 32, 96]))
+def test_sample_surface_samples_the_mesh_by_area(size, eps, rot_seed, seed, resolution) -> None:
+    # sample_surface computes the faces and their areas without a Trimesh: the same points
+    # bit for bit as sampling mesh()'s triangles by trimesh's own face areas
+    p = SuperquadricParams(size=size, eps=eps,
+                           rotation=random_rotation(np.random.default_rng(rot_seed), 3),
+                           translation=np.random.default_rng(rot_seed).normal(size=3))
+    m = sq.mesh(p, resolution)
+    assert m.volume > 0  # outward faces
+    rng = np.random.default_rng(seed)
+    n = 200
+    area = m.area_faces
+    face = rng.choice(len(area), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = m.triangles[face]
+    want = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    np.testing.assert_array_equal(sq.sample_surface(p, n, seed=seed, resolution=resolution),
+                                  want)
