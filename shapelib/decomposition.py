@@ -10,10 +10,11 @@ reassignment and merging, in the manner of k-means over surfaces):
    largest connected group of its badly explained points (farther than the criterion's
    ``tau``, linked within a few point spacings: a limb the part does not cover) against the
    rest; 2-means in space started along its principal axis.  Each half is fitted.
-3. Keep the candidate with the lowest criterion (below) when it is lower than the current
-   one, else mark the part final.  After an accepted split, one round of reassignment
-   between the two halves (each point to the half whose surface is nearest, radial
-   distance; both refitted), kept when the criterion is no worse.
+3. Keep the first candidate (in the order of a cheap fit's criterion, see "Cost") whose
+   criterion (below) is lower than the current one, else mark the part final.  After an
+   accepted split, one round of reassignment between the two halves (each point to the half
+   whose surface is nearest, radial distance; both refitted), kept when the criterion is no
+   worse.
 4. Merge parts while that lowers the criterion: part ``j``'s points given to part ``i`` as
    fitted (chosen without a refit, then kept only if the refitted union still lowers it).
    This removes duplicates:
@@ -46,6 +47,25 @@ left out of the search's fits and of the criterion, and from the criterion's tru
 final parts are refitted with ``robust`` (default ``"auto"``) and, with ``model="extended"``,
 as extended superquadrics (the structure is found with plain parts, so the criterion compares
 like with like and the search runs at the plain fit's speed).
+
+Cost.  Measured on 20 PSB train models (``tests/bench/profile_decompose.py --n 20``) before
+these rules, 47% of the CPU went to the candidate splits' part fits, 19% to the
+reassignments' refits, 13% to the criterion, 10% to the final (orthogonal) refits.  So:
+
+- the final reassignment's and the merges' refits start from the part's previous parameters
+  (a warm start: one polish instead of the multistart search; measured 3-4x cheaper at the
+  same EOF); the reassignment between a split's halves refits afresh (warm starts there
+  flipped a near-tied "keep the reassignment" decision with the point order);
+- with several candidates, each is first fitted with the first moment start alone and the
+  candidates are then fully fitted in the order of that cheap criterion, up to the first
+  whose full fit lowers it.  (Taking the cheap winner alone, fully fitted, halved the CPU
+  but missed splits on real scans: a cheap fit's criterion and the full search's differ in
+  both directions);
+- fits are cached by point set and options, so a set is never fitted twice.
+
+The search's fits may thus be warm-started ones, whose ``config`` would not replay them;
+every final part is therefore fitted afresh from its points (with the final options), and
+the decomposition replays from ``res.config`` because every step is deterministic.
 
 Criterion (a Bayesian information criterion on noise-scaled, two-sided residuals): over the
 ``N`` points not flagged as strays, with ``r_i`` the radial distance of point ``i`` to its
@@ -151,13 +171,21 @@ class _Decomposer:
         self.tree = cKDTree(x[self.keep])
         self._samples: dict[int, tuple[FitResult, np.ndarray, np.ndarray]] = {}
         self._outside: dict[tuple[int, int], tuple[FitResult, np.ndarray]] = {}
+        self._fits: dict[tuple[Any, ...], tuple[np.ndarray, FitResult]] = {}
+        self.n_cached = 0
 
     # ---------------------------------------------------------------- fits
     def fit(self, idx: np.ndarray, model: str = "superquadric",
-            extra: dict[str, Any] | None = None, final: bool = False) -> FitResult | None:
+            extra: dict[str, Any] | None = None, final: bool = False,
+            start: FitResult | None = None) -> FitResult | None:
         """The part fit of ``x[idx]`` (in the search: of its points not flagged as strays),
-        or None when those points cannot be fitted (too few, coplanar or collinear)."""
-        from .fit import fit
+        or None when those points cannot be fitted (too few, coplanar or collinear).
+
+        ``start`` (search fits only): a warm start, polished from that part's parameters
+        alone instead of the fit's multistart search (module docstring, "Cost").  Fits are
+        cached by point set (and options): a set fitted once is not fitted again.
+        """
+        from .fit import _fit, fit
 
         opts = {**self.opts, **(extra or {})}
         if model != "extended":
@@ -166,10 +194,24 @@ class _Decomposer:
             opts.setdefault("finish", "orthogonal" if final and self.dim == 3 else "eof")
         if not final:
             idx = idx[self.keep[idx]]
+        warm = start is not None and not final and model != "extended" and \
+            opts.get("optimizer", "lm") == "lm"
+        key = (idx.tobytes(), model, final, repr(sorted(extra.items())) if extra else "")
+        # a set's fresh (searched) fit is reused for a warm refit of it too
+        hit = self._fits.get((*key, False)) or (self._fits.get((*key, True)) if warm else None)
+        if hit is not None:
+            self.n_cached += 1
+            return hit[1]
         try:
-            res = fit(self.x[idx], model=model, seed=self.seed, **opts)
+            if warm:
+                assert start is not None
+                res = _fit(self.x[idx], model=model, seed=self.seed, start=start.params,
+                           **opts)
+            else:
+                res = fit(self.x[idx], model=model, seed=self.seed, **opts)
         except InvalidPointsError:
             return None
+        self._fits[(*key, warm)] = (idx, res)
         self.nfev += int(res.nfev)
         self.n_fits += 1
         return res
@@ -322,7 +364,7 @@ class _Decomposer:
             fits = [fits[k] for k in keep]
             failed = False
             for k in changed:
-                g = self.fit(np.flatnonzero(new == k))
+                g = self.fit(np.flatnonzero(new == k), start=fits[k] if among is None else None)
                 if g is None:
                     failed = True
                     break
@@ -399,7 +441,7 @@ class _Decomposer:
             _, i, j = best
             labels = st.labels.copy()
             labels[labels == j] = i
-            g = self.fit(np.flatnonzero(labels == i))
+            g = self.fit(np.flatnonzero(labels == i), start=st.fits[i])
             if g is None:  # pragma: no cover - a union of two fittable parts is fittable
                 break
             fits = list(st.fits)
@@ -415,22 +457,40 @@ class _Decomposer:
             st = merged
         return st
 
+    def split_state(self, st: _State, k: int, a: np.ndarray, b: np.ndarray,
+                    extra: dict[str, Any] | None) -> _State | None:
+        """``st`` with part ``k``'s points ``a`` kept as part ``k`` and ``b`` made a new last
+        part, both fitted (with fit options ``extra``), or None if one cannot be."""
+        fa, fb = self.fit(a, extra=extra), self.fit(b, extra=extra)
+        if fa is None or fb is None:
+            return None
+        labels = st.labels.copy()
+        labels[b] = len(st.fits)
+        return _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
+
     def try_split(self, st: _State, k: int, tau2: float, cur: float,
                   history: list[dict[str, Any]]) -> _State | None:
-        """The state with part ``k`` split (its first candidate that lowers the criterion,
-        then reassigned between the halves), or None."""
+        """The state with part ``k`` split (its candidates fully fitted in the order of their
+        cheap criterion, the first that lowers it taken, then reassigned between the
+        halves), or None."""
         n_old = len(st.fits)
+        cands = self.splits(st.indices(k), st.fits[k], tau2)
+        if len(cands) > 1:
+            # ranked on cheap fits (the first moment start alone; module docstring, "Cost")
+            cheap = [(self.split_state(st, k, a, b, {"multistart": False}), i)
+                     for i, (a, b, _) in enumerate(cands)]
+            ranked = sorted((self.bic(t, tau2), i) for t, i in cheap if t is not None)
+            cands = [cands[i] for _, i in ranked]
         best: tuple[float, _State, str] | None = None
-        for a, b, how in self.splits(st.indices(k), st.fits[k], tau2):
-            fa, fb = self.fit(a), self.fit(b)
-            if fa is None or fb is None:
+        for a, b, how in cands:  # fully fitted in that order, up to the first that lowers it
+            trial = self.split_state(st, k, a, b, None)
+            if trial is None:
                 continue
-            labels = st.labels.copy()
-            labels[b] = n_old
-            trial = _State(labels, [*st.fits[:k], fa, *st.fits[k + 1:], fb])
             bt = self.bic(trial, tau2)
             if best is None or bt < best[0]:
                 best = (bt, trial, how)
+            if bt < cur:
+                break
         if best is None or best[0] >= cur:
             history.append({"part": k, "n_parts": n_old, "bic": cur, "accepted": False,
                             "how": "none" if best is None else best[2]})
@@ -533,12 +593,13 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
         st, history, reason, bic, single_rms = dec.run(max_parts)
         r = dec.residuals(st)
         fits = list(st.fits)
-        if part_model == "extended" or robust is not False or dim == 3:
-            for k in range(len(fits)):
-                g = dec.fit(st.indices(k), model=part_model,
-                            extra={**ext_only, "robust": robust}, final=True)
-                if g is not None:
-                    fits[k] = g
+        # every final part fitted afresh (the search's fits may be warm-started ones, which
+        # their own config would not replay)
+        for k in range(len(fits)):
+            g = dec.fit(st.indices(k), model=part_model,
+                        extra={**ext_only, "robust": robust}, final=True)
+            if g is not None:
+                fits[k] = g
     vols = np.array([max(float(f.volume), 0.0) for f in fits])
     vshare = vols / vols.sum() if vols.sum() > 0 else np.full(len(fits), 1.0 / len(fits))
     parts = tuple(
@@ -556,7 +617,8 @@ def decompose(points: Any, max_parts: int = 8, seed: int = 0, model: str = "supe
     metrics: dict[str, Any] = {
         "criterion": "bic", "bic": bic, "history": history,
         "rms_radial": float(np.sqrt(np.mean(r ** 2))), "single_rms_radial": single_rms,
-        "frame": whole_frame(x), "n_fits": dec.n_fits, "versions": versions(),
+        "frame": whole_frame(x), "n_fits": dec.n_fits,
+        "n_cached_fits": dec.n_cached, "versions": versions(),
     }
     return PartsResult(parts=parts, eof=float(sum(f.eof for f in fits)),
                        eof_name=fits[0].eof_name, success=not bad, message=message,
