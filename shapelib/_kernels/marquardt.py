@@ -1,7 +1,10 @@
 """Normal equations and the projected Marquardt loop of the plain fit, compiled.
 
-The loop never needs ``J``: each point's Jacobian column is folded straight into ``J^T J`` and
-``J^T r``.  :func:`lm` is :func:`shapelib.lm.lm_probe` (and, in batch mode,
+Each evaluation writes the residuals and Jacobian columns into one reused buffer and returns
+the cost; the loop folds them into ``J^T J`` and ``J^T r`` only for an accepted step that
+another step follows (a rejected candidate, the last step and the converged one never need
+them).  The arithmetic of every figure is unchanged (fits are bit for bit those of the eager
+fold).  :func:`lm` is :func:`shapelib.lm.lm_probe` (and, in batch mode,
 :func:`shapelib.lm.lm_probe_batch`) step for step.
 """
 
@@ -19,15 +22,17 @@ from .pose import prepare
 #: The non-batch Marquardt loop also stops when an accepted step moves no parameter by more
 #: than this fraction of (1 + |value|) (MINPACK's xtol test, in the same spirit).
 _XTOL = 1e-9
+#: ``ext`` of a plain model (unused by its columns).
+_NO_EXT = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, np.zeros((4, 1)), 0)
 #: The extended loop divides the damping by this after an accepted step (the plain one by 10):
 #: dividing by 10 there made every other step fail on the Momocs outlines.
 _EXT_DOWN = 3.0
 
 
 @jit_fast
-def _accumulate(jc, r, lo, m, sw, jtj, g):  # type: ignore[no-untyped-def]
-    """Add ``J^T J`` (upper triangle) and ``J^T r`` of points lo..lo+m-1 (weights ``sw`` if
-    any; ``r`` and ``jc`` are weighted in place); returns their ``sum r^2``."""
+def _weigh_cost(jc, r, lo, m, sw):  # type: ignore[no-untyped-def]
+    """Weight residuals and Jacobian columns of points lo..lo+m-1 by ``sw`` in place (if
+    any); returns their ``sum r^2``."""
     n = jc.shape[0]
     weighted = sw.shape[0] > 0
     if weighted:
@@ -39,6 +44,13 @@ def _accumulate(jc, r, lo, m, sw, jtj, g):  # type: ignore[no-untyped-def]
     cost = 0.0
     for i in range(m):
         cost += r[lo + i] * r[lo + i]
+    return cost
+
+
+@jit_fast
+def _accumulate(jc, r, lo, m, jtj, g):  # type: ignore[no-untyped-def]
+    """Add ``J^T J`` (upper triangle) and ``J^T r`` of points lo..lo+m-1 (already weighted)."""
+    n = jc.shape[0]
     for a in range(n):
         acc = 0.0
         for i in range(m):
@@ -49,51 +61,56 @@ def _accumulate(jc, r, lo, m, sw, jtj, g):  # type: ignore[no-untyped-def]
             for i in range(m):
                 acc += jc[a, i] * jc[b, i]
             jtj[a, b] += acc
-    return cost
+
+
+@jit
+def _evaluate(kind, xt, sw, theta, r0, code, ext, r, jc):  # type: ignore[no-untyped-def]
+    """Weighted residuals ``r`` (N,) and Jacobian columns ``jc`` (n, N) of a plain (``kind``
+    0) or extended (1) model at ``theta``; returns ``sum r^2``.  The normal equations are
+    folded from them apart (:func:`_fold`), so that a rejected step never pays for them."""
+    if kind == 0:
+        d = xt.shape[0]
+        rot = np.zeros((d, d))
+        aux = np.zeros((3, 3))
+        s3 = prepare(d, theta, r0, rot, aux)
+        columns(xt, 0, xt.shape[1], theta, rot, aux, code, s3, True, r, jc)
+    else:
+        _ext_columns(xt, theta, r0, code, ext, True, r, jc)
+    return _weigh_cost(jc, r, 0, r.shape[0], sw)
 
 
 @jit
 def normal_equations(xt, sw, theta, r0, code, jtj, g):  # type: ignore[no-untyped-def]
     """``sum r^2``; fills ``jtj = J^T J`` (n, n) and ``g = J^T r`` (n,) of a plain model."""
-    d, n_pts = xt.shape
-    rot = np.zeros((d, d))
-    aux = np.zeros((3, 3))
-    s3 = prepare(d, theta, r0, rot, aux)
-    r = np.empty(n_pts)
-    jc = np.empty((theta.shape[0], n_pts))
-    columns(xt, 0, n_pts, theta, rot, aux, code, s3, True, r, jc)
-    return _fold(jc, r, sw, jtj, g)
+    r = np.empty(xt.shape[1])
+    jc = np.empty((theta.shape[0], xt.shape[1]))
+    no_ext = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, np.zeros((4, 1)), 0)
+    cost = _evaluate(0, xt, sw, theta, r0, code, no_ext, r, jc)
+    _fold(jc, r, jtj, g)
+    return cost
 
 
 @jit
 def ext_normal_equations(xt, sw, theta, r0, code, ext, jtj, g):  # type: ignore[no-untyped-def]
     """:func:`normal_equations` of an extended model (arguments of
     :func:`.extended.ext_residuals_jacobian`)."""
-    n_pts = xt.shape[1]
-    r = np.empty(n_pts)
-    jc = np.empty((theta.shape[0], n_pts))
-    _ext_columns(xt, theta, r0, code, ext, True, r, jc)
-    return _fold(jc, r, sw, jtj, g)
-
-
-@inline
-def _fold(jc, r, sw, jtj, g):  # type: ignore[no-untyped-def]
-    """``J^T J`` (both triangles) and ``J^T r`` of unweighted columns; returns ``sum r^2``."""
-    n = jc.shape[0]
-    jtj[:, :] = 0.0
-    g[:] = 0.0
-    cost = _accumulate(jc, r, 0, r.shape[0], sw, jtj, g)
-    for a in range(n):
-        for b in range(a):
-            jtj[a, b] = jtj[b, a]
+    r = np.empty(xt.shape[1])
+    jc = np.empty((theta.shape[0], xt.shape[1]))
+    cost = _evaluate(1, xt, sw, theta, r0, code, ext, r, jc)
+    _fold(jc, r, jtj, g)
     return cost
 
 
-@jit
-def _normal(kind, xt, sw, theta, r0, code, ext, jtj, g):  # type: ignore[no-untyped-def]
-    if kind == 0:
-        return normal_equations(xt, sw, theta, r0, code, jtj, g)
-    return ext_normal_equations(xt, sw, theta, r0, code, ext, jtj, g)
+@inline
+def _fold(jc, r, jtj, g):  # type: ignore[no-untyped-def]
+    """``J^T J`` (both triangles) and ``J^T r`` of weighted columns ``jc``, residuals ``r``."""
+    n = jc.shape[0]
+    jtj[:, :] = 0.0
+    g[:] = 0.0
+    _accumulate(jc, r, 0, r.shape[0], jtj, g)
+    for a in range(n):
+        for b in range(a):
+            jtj[a, b] = jtj[b, a]
 
 
 @jit
@@ -180,17 +197,20 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
         theta[m] = min(max(theta0[m], lower[m]), upper[m])
     jtj = np.empty((n, n))
     g = np.empty(n)
-    jtj_c = np.empty((n, n))
-    g_c = np.empty(n)
     step = np.empty(n)
     cand = np.empty(n)
-    cost = _normal(kind, xt, sw, theta, r0, code, ext, jtj, g)
+    # one buffer of residuals and columns: a candidate's normal equations are folded only
+    # when it is accepted and another step follows (the current ones live in jtj, g)
+    r = np.empty(xt.shape[1])
+    jc = np.empty((n, xt.shape[1]))
+    cost = _evaluate(kind, xt, sw, theta, r0, code, ext, r, jc)
+    _fold(jc, r, jtj, g)
     nfev = 1
     lam = lam0
     status = 0
     jtj_a = np.empty((n, n))
     g_a = np.empty(n)
-    for _ in range(iters):
+    for it in range(iters):
         _hold_active(theta, lower, upper, jtj, g, jtj_a, g_a)
         ok = _solve_damped(jtj_a, g_a, lam, step)
         if not ok:
@@ -201,7 +221,7 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
             continue
         for m in range(n):
             cand[m] = min(max(theta[m] + step[m], lower[m]), upper[m])
-        c_c = _normal(kind, xt, sw, cand, r0, code, ext, jtj_c, g_c)
+        c_c = _evaluate(kind, xt, sw, cand, r0, code, ext, r, jc)
         nfev += 1
         if math.isfinite(c_c) and c_c < cost:
             rel = (cost - c_c) / max(cost, 1e-300)
@@ -209,8 +229,6 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
             for m in range(n):
                 moved = max(moved, abs(cand[m] - theta[m]) / (1.0 + abs(theta[m])))
             theta[:] = cand
-            jtj[:, :] = jtj_c
-            g[:] = g_c
             cost = c_c
             lam = max(lam / (10.0 if kind == 0 else _EXT_DOWN), 1e-9)
             # converged: the cost stopped falling, or (exact data, where the cost falls by
@@ -218,6 +236,8 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
             if not batch and (rel < rtol or moved < _XTOL):
                 status = 1
                 break
+            if it + 1 < iters:
+                _fold(jc, r, jtj, g)
         else:
             lam, stop = _reject(lam, batch)
             if stop:
@@ -227,9 +247,6 @@ def marquardt(kind, xt, sw, theta0, r0, code, ext, lower, upper, iters, lam0, rt
 
 
 # Plain Python over the compiled loop: one compiled loop serves every model.
-_NO_EXT = (np.zeros((1, 1)), np.zeros((1, 1)), 0.0, np.zeros((4, 1)), 0)
-
-
 def lm(xt, sw, theta0, r0, code, lower, upper, iters, lam0, rtol, batch):  # type: ignore[no-untyped-def]
     """:func:`marquardt` on a plain model (arguments of :func:`.eof_columns.residuals_jacobian`);
     ``(theta, cost, nfev, status)``."""
