@@ -131,6 +131,20 @@ def jit_fast(f):  # type: ignore[no-untyped-def]
                       fastmath={"reassoc", "contract", "nsz"})(f)
 
 
+def jit_fma(f):  # type: ignore[no-untyped-def]
+    """:func:`jit` allowing fused multiply-add (``contract``) and nothing else.
+
+    For the plain EOFs' point loops (:mod:`.eof_columns`), whose cost is the Horner
+    polynomials of :mod:`.vecmath`: one FMA per term instead of a multiply and an add
+    (measured 17% off a 2,048-point evaluation).  Each fused operation rounds once instead
+    of twice, so values move by an ulp or so; no reassociation, so a reduction's order is
+    the source's.
+    """
+    if not HAVE_NUMBA:
+        return f
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})(f)
+
+
 def inline(f):  # type: ignore[no-untyped-def]
     """A helper inlined into its callers (so their point loops stay vectorisable)."""
     if not HAVE_NUMBA:

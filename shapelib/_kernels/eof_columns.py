@@ -4,7 +4,8 @@ The mathematics is exactly that of :meth:`shapelib.eof.Problem.evaluate` (the te
 the two against each other and against finite differences).  Parameter vectors are laid out as
 in :mod:`shapelib.eof`: 3D ``[ln a (3), e1, e2, v (3), t (3)]`` with rotation ``r0 @ exp(v)``;
 2D ``[ln a (2), e, phi, t (2)]``.  ``sw`` holds the square roots of per-point weights, or is
-empty for unit weights.
+empty for unit weights.  The point loops are compiled with fused multiply-add
+(:func:`._jit.jit_fma`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import math
 
 import numpy as np
 
-from ._jit import TINY, inline, jit
+from ._jit import TINY, inline, jit, jit_fma
 from .pose import prepare, unroll3
 from .vecmath import logaddexp, vexp, vlog
 
@@ -54,7 +55,7 @@ def _outer(zf, rad, lin, e, lf, rho):  # type: ignore[no-untyped-def]
     return val, res, outer, add_e
 
 
-@jit
+@jit_fma
 def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
     """Residuals ``r[i]`` and Jacobian columns ``jc[:, i - lo]`` (11, m) of points lo..hi-1.
 
@@ -132,7 +133,7 @@ def _columns3(xt, lo, hi, theta, rot, jr, code, s3, want, r, jc):  # type: ignor
             jc[10, m] = -(u0 * r20 + u1 * r21 + u2 * r22)
 
 
-@jit
+@jit_fma
 def _columns2(xt, lo, hi, theta, rot, drot, code, s3, want, r, jc):  # type: ignore[no-untyped-def]
     """:func:`_columns3` in 2D: ``xt`` (2, N), ``jc`` (6, m)."""
     t0, t1 = theta[4], theta[5]
