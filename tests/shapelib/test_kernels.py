@@ -107,6 +107,34 @@ def test_compiled_marquardt_follows_the_numpy_loop(dim, monkeypatch):
     np.testing.assert_allclose(tk, tn, rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.parametrize("dim,eof,weighted", [(2, "eof2", True), (3, "eof3", True),
+                                              (3, "radial", False)])
+def test_compiled_marquardt_follows_the_numpy_loop_through_rejected_steps(dim, eof, weighted):
+    """The compiled loop folds a candidate's normal equations only when it keeps the step:
+    after a rejected step it must solve again with the current point's, as numpy does."""
+    prob, theta = _case(5, dim, eof, n=300, weighted=weighted)
+    lo = np.full(prob.n, -1e6)
+    hi = np.full(prob.n, 1e6)
+    sl = prob.i_eps
+    lo[sl], hi[sl] = 0.1, 1.9
+    costs: list[float] = []
+
+    def recording(t):
+        r, j = prob.evaluate_numpy(t)
+        costs.append(float(r @ r))
+        return r, j
+
+    # undamped Gauss-Newton steps from a poor start overshoot: some are rejected
+    th_n, c_n, n_n = lm_probe(recording, theta, lo, hi, iters=15, lam0=1e-9, rtol=1e-12)
+    best = np.minimum.accumulate(costs)
+    rejected = [i for i in range(1, len(costs)) if not costs[i] < best[i - 1]]
+    assert rejected and rejected[0] < len(costs) - 1  # a rejection, and steps after it
+    th_k, c_k, n_k = lm_problem(prob, theta, lo, hi, iters=15, lam0=1e-9, rtol=1e-12)
+    assert n_k == n_n
+    np.testing.assert_allclose(c_k, c_n, rtol=1e-8)
+    np.testing.assert_allclose(th_k, th_n, rtol=1e-6, atol=1e-8)
+
+
 def test_batch_costs_match_single_evaluations():
     prob, theta = _case(5, 3, "eof3", n=250, weighted=False)
     rng = np.random.default_rng(1)
