@@ -258,21 +258,73 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None, *,
     w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=float)
     x = x - (w / w.sum()) @ x
     r = np.linalg.norm(x, axis=1)
+    # an exact power-of-two rescale (every distance keeps its bits, up to the same factor)
+    # so that the raw fourth powers summed below can neither overflow nor underflow
+    e = -int(np.frexp(float(r.max()))[1])
+    x, r = np.ldexp(x, e), np.ldexp(r, e)
     order = np.argsort(r, kind="stable")
     rows = order if all_pairs else order[:: -(-len(x) // DISTANCE_ROWS)]
     cols = order if all_pairs else order[:: max(1, len(x) // DISTANCE_COLS)]
-    a, b = x[rows], x[cols]
-    d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
-    d = np.sqrt(np.maximum(d2, 0.0))
-    pw = w[rows][:, None] * w[cols][None, :]
     # a point with itself by index (its computed distance is rounding noise), duplicates
-    # below 1e-6 of the radius (far above that noise)
-    keep = (rows[:, None] != cols[None, :]) & (d > 1e-6 * float(r.max()))
-    pw = np.where(keep, pw, 0.0)
-    pw = pw / pw.sum()
-    d = d / float(np.sum(pw * d))
-    out = [float(np.sum(pw * d**k)) for k in DISTANCE_POWERS]
-    return np.array(out + [float(np.sum(pw / (d + DISTANCE_SOFTENING)))])
+    # below 1e-6 of the radius (far above that noise) are left out
+    rows, cols = np.ascontiguousarray(rows), np.ascontiguousarray(cols)  # (vectorised loops)
+    a, b, wr, wc = x[rows], x[cols], w[rows], w[cols]
+    tiny = 1e-6 * float(r.max())
+    from . import _kernels
+
+    sums = np.empty((6, len(rows)))
+    inv = np.empty(len(rows))
+    if _kernels.enabled():  # two compiled passes over the pairs, no matrix
+        _kernels.distance_power_rows(a, b, rows, cols, wc, tiny, sums)
+        s0, s1, *s = sums @ wr
+        _kernels.distance_inverse_rows(a, b, rows, cols, wc, tiny,
+                                       DISTANCE_SOFTENING * s1 / s0, inv)
+    else:
+        d = _distance_power_rows_numpy(a, b, rows, cols, wc, tiny, sums)
+        s0, s1, *s = sums @ wr
+        inv = np.where(d > 0.0, 1.0 / (d + DISTANCE_SOFTENING * s1 / s0), 0.0) @ wc
+    m = s1 / s0  # the weighted mean distance: E[(d/m)^k] = sum p d^k / (s0 m^k)
+    out = [sk / (s0 * m**k) for sk, k in zip(s, DISTANCE_POWERS, strict=True)]
+    return np.array(out + [float(inv @ wr) * m / s0])
+
+
+#: Rows of the pair matrix per block of :func:`_distance_power_rows_numpy` (its six power
+#: planes, 6 x 128 x 512 float64, stay in cache).
+_DISTANCE_BLOCK = 128
+
+
+def _distance_power_rows_numpy(a: np.ndarray, b: np.ndarray, ri: np.ndarray, ci: np.ndarray,
+                               wc: np.ndarray, tiny: float, out: np.ndarray) -> np.ndarray:
+    """The reference of :func:`shapelib._kernels.distance_power_rows` (same sums, same
+    ``d``); returns the distances (R, C), 0 where a pair is left out.
+
+    Blocks of rows: the distances of a block, its power planes (products of ``d`` and
+    ``d^2``, no ``power`` call) and their column-weighted sums (matrix-vector products).
+    """
+    nr, nc = len(a), len(b)
+    a2, b2 = np.sum(a * a, axis=1), np.sum(b * b, axis=1)
+    d = np.empty((nr, nc))
+    blk = max(1, min(nr, _DISTANCE_BLOCK))
+    planes = np.empty((6, blk, nc))
+    for s in range(0, nr, blk):
+        e = min(nr, s + blk)
+        p = planes[:, : e - s]
+        np.add(a2[s:e, None], b2[None, :], out=p[1])
+        np.matmul(a[s:e], b.T, out=p[2])
+        p[2] *= 2.0
+        np.subtract(p[1], p[2], out=p[2])
+        np.maximum(p[2], 0.0, out=p[2])
+        dd = np.sqrt(p[2], out=d[s:e])
+        np.greater(dd, tiny, out=p[0])                 # the kept pairs: 1.0, else 0.0
+        p[0][ri[s:e, None] == ci[None, :]] = 0.0
+        dd *= p[0]                                     # left-out pairs: d = 0, every power 0
+        p[1] = dd
+        np.multiply(dd, dd, out=p[2])
+        np.multiply(p[2], dd, out=p[3])
+        np.multiply(p[2], p[2], out=p[4])
+        np.sqrt(dd, out=p[5])
+        out[:, s:e] = p @ wc                           # six matrix-vector products
+    return d
 
 
 __all__ = ["cloud_descriptors", "descriptor_names", "distance_moments", "distance_names",

@@ -11,14 +11,14 @@ Modules: :mod:`._jit` (decorators, the switch), :mod:`.vecmath` (vectorisable ex
 :mod:`.pose` (rotations), :mod:`.eof_columns` (plain EOFs), :mod:`.spline_eof` and
 :mod:`.contour` (extended EOFs, 2D orthogonal distance; entry points in :mod:`.extended`),
 :mod:`.marquardt` (normal equations, the LM loop), :mod:`.orthogonal` (3D foot points),
-:mod:`.descriptors` (harmonic power, plane variance), :mod:`.rim` (the rim's angular-gap
-test), :mod:`.warmup`.
+:mod:`.descriptors` (harmonic power, distance sums, plane variance), :mod:`.rim` (the
+rim's angular-gap test), :mod:`.warmup`.
 """
 
 from __future__ import annotations
 
 from ._jit import HAVE_NUMBA, KERNELS, enabled, state, use
-from .descriptors import harmonic_power, plane_variance
+from .descriptors import distance_inverse_rows, distance_power_rows, harmonic_power, plane_variance
 from .eof_columns import EOF_CODES, costs, radial_distance, residuals_jacobian
 from .extended import ORTHOGONAL, ext_residuals_jacobian
 from .marquardt import ext_normal_equations, lm, lm_ext, lm_many, marquardt, normal_equations
@@ -27,7 +27,8 @@ from .rim import rim_gaps
 from .vecmath import vexp_array, vlog_array
 from .warmup import warmup
 
-__all__ = ["EOF_CODES", "HAVE_NUMBA", "KERNELS", "ORTHOGONAL", "costs", "enabled",
+__all__ = ["EOF_CODES", "HAVE_NUMBA", "KERNELS", "ORTHOGONAL", "costs", "distance_inverse_rows",
+           "distance_power_rows", "enabled",
            "ext_normal_equations", "ext_residuals_jacobian", "harmonic_power", "lm", "lm_ext",
            "lm_many", "marquardt", "normal_equations", "orthogonal3", "plane_variance",
            "radial_distance", "residuals_jacobian", "rim_gaps", "state", "use", "vexp_array",

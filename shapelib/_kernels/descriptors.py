@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ._jit import jit
+from ._jit import jit, jit_fast
 from .neighbourhood import scatter3, smallest_eigenvalue3
 
 
@@ -99,3 +99,73 @@ def plane_variance(x, nb, out):  # type: ignore[no-untyped-def]
         c11 /= k
         h = 0.5 * (c00 - c11)
         out[i] = 0.5 * (c00 + c11) - math.sqrt(h * h + c01 * c01)
+
+
+@jit_fast
+def distance_power_rows(a, b, ri, ci, wc, tiny, out):  # type: ignore[no-untyped-def]
+    """Column-weighted power sums of each row's pairwise distances (the first pass of
+    :func:`shapelib.descriptors.distance_moments`; no distance matrix is formed).
+
+    With ``d_ij = sqrt(max(|a_i|^2 + |b_j|^2 - 2 a_i . b_j, 0))`` (the numpy reference's
+    formula) and a pair kept when ``d_ij > tiny`` and ``ri[i] != ci[j]``:
+    ``out[k, i] = sum_j wc[j] d_ij^p`` over the kept pairs for ``p = 0, 1, 2, 3, 4, 0.5``
+    (powers as products, one square root for ``d^0.5``).  Reassociated within a row so that
+    the loop vectorises (several partial sums, as a BLAS matrix-vector product).
+    a (R, 3), b (C, 3), ri (R,) int, ci (C,) int, wc (C,), out (6, R).
+    """
+    b0 = np.ascontiguousarray(b[:, 0])
+    b1 = np.ascontiguousarray(b[:, 1])
+    b2 = np.ascontiguousarray(b[:, 2])
+    bb = (b0 * b0 + b1 * b1) + b2 * b2
+    for i in range(a.shape[0]):
+        x0 = a[i, 0]
+        x1 = a[i, 1]
+        x2 = a[i, 2]
+        aa = (x0 * x0 + x1 * x1) + x2 * x2
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        s5 = 0.0
+        for j in range(b.shape[0]):
+            d = math.sqrt(max((aa + bb[j]) - 2.0 * ((x0 * b0[j] + x1 * b1[j]) + x2 * b2[j]),
+                              0.0))
+            w = wc[j] if (d > tiny) & (ri[i] != ci[j]) else 0.0
+            dd = d * d
+            s0 += w
+            s1 += w * d
+            s2 += w * dd
+            s3 += w * (dd * d)
+            s4 += w * (dd * dd)
+            s5 += w * math.sqrt(d)
+        out[0, i] = s0
+        out[1, i] = s1
+        out[2, i] = s2
+        out[3, i] = s3
+        out[4, i] = s4
+        out[5, i] = s5
+
+
+@jit_fast
+def distance_inverse_rows(a, b, ri, ci, wc, tiny, c, out):  # type: ignore[no-untyped-def]
+    """``out[i] = sum_j wc[j] / (d_ij + c)`` over the kept pairs of
+    :func:`distance_power_rows` (its second pass: ``c`` needs the mean distance).
+    a (R, 3), b (C, 3), ri (R,) int, ci (C,) int, wc (C,), out (R,).
+    """
+    b0 = np.ascontiguousarray(b[:, 0])
+    b1 = np.ascontiguousarray(b[:, 1])
+    b2 = np.ascontiguousarray(b[:, 2])
+    bb = (b0 * b0 + b1 * b1) + b2 * b2
+    for i in range(a.shape[0]):
+        x0 = a[i, 0]
+        x1 = a[i, 1]
+        x2 = a[i, 2]
+        aa = (x0 * x0 + x1 * x1) + x2 * x2
+        s = 0.0
+        for j in range(b.shape[0]):
+            d = math.sqrt(max((aa + bb[j]) - 2.0 * ((x0 * b0[j] + x1 * b1[j]) + x2 * b2[j]),
+                              0.0))
+            w = wc[j] if (d > tiny) & (ri[i] != ci[j]) else 0.0
+            s += w / (d + c)
+        out[i] = s

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from ._jit import HAVE_NUMBA
-from .descriptors import harmonic_power, plane_variance
+from .descriptors import distance_inverse_rows, distance_power_rows, harmonic_power, plane_variance
 from .eof_columns import residuals_jacobian
 from .extended import ORTHOGONAL, ext_residuals_jacobian
 from .marquardt import lm, lm_ext
@@ -63,6 +63,9 @@ def warmup() -> float:
     u = rng.normal(size=(16, 3))
     harmonic_power(u / np.linalg.norm(u, axis=1)[:, None], np.ones((16, 3)), 8,
                    np.ones((9, 9)), np.zeros((3, 8)))
+    idx = np.arange(16)
+    distance_power_rows(u, u, idx, idx, np.ones(16), 1e-9, np.empty((6, 16)))
+    distance_inverse_rows(u, u, idx, idx, np.ones(16), 1e-9, 0.05, np.empty(16))
     nb = np.arange(24).reshape(2, 12) % 16
     for d in (3, 2):  # a KD-tree's neighbour indices are intp (int64 here)
         plane_variance(np.ascontiguousarray(u[:, :d]), nb.astype(np.intp), np.empty(2))

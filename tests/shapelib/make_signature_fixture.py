@@ -1,10 +1,15 @@
 """Write ``tests/shapelib/data/signatures.npz``: signatures of seeded inputs, every space.
 
 Run from the repository root (``python tests/shapelib/make_signature_fixture.py``) only when
-a signature space is meant to change; ``test_signature_fixture.py`` checks that the code
-still produces these vectors.  The inputs (parameters and points) are stored too, so the
-fixture depends on nothing but :mod:`shapelib.signature`.  Written by the code of commit
-8312a56 (before :mod:`shapelib.signature` became a package).
+a signature space is meant to change (``--keep-inputs``: recompute the vectors of the stored
+inputs only, when a change of the code moves a vector by rounding: the samplers that made the
+inputs have changed their rounding since, so a full rewrite would replace every input too);
+``test_signature_fixture.py`` checks that the code still produces these vectors.  The inputs
+(parameters and points) are stored too, so the fixture depends on nothing but
+:mod:`shapelib.signature`.  Written by the code of commit 8312a56 (before
+:mod:`shapelib.signature` became a package); its vectors last recomputed with
+``--keep-inputs`` on branch ``upload`` (the distance moments' power sums: 1 float32 ulp in
+entry 33 of the two ``combined-3d`` bare vectors of case 6, nothing else).
 """
 
 from __future__ import annotations
@@ -85,11 +90,24 @@ def signatures(c: dict[str, Any]) -> dict[str, np.ndarray]:
     return out
 
 
+def stored_cases() -> list[dict[str, Any]]:
+    """The inputs the fixture holds now (``i/in/key`` arrays), in order."""
+    data = np.load(OUT, allow_pickle=False)
+    n = 1 + max(int(k.split("/")[0]) for k in data.files)
+    out = []
+    for i in range(n):
+        c = {k.split("/")[2]: data[k] for k in data.files if k.startswith(f"{i}/in/")}
+        c["kind"] = str(c["kind"])
+        out.append(c)
+    return out
+
+
 def main() -> None:
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
     arrays: dict[str, np.ndarray] = {}
-    for i, c in enumerate(cases()):
+    keep = "--keep-inputs" in sys.argv[1:]
+    for i, c in enumerate(stored_cases() if keep else cases()):
         for k, v in c.items():
             arrays[f"{i}/in/{k}"] = np.asarray(v)
         for k, v in signatures(c).items():

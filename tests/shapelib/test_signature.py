@@ -292,7 +292,13 @@ def test_scale_features():
     np.testing.assert_allclose(f["log_size"], np.log([2.0, 1.0, 0.5]))
     g = scale_features(p.replace(size=p.size * 10))
     assert g["log_volume_root"] == pytest.approx(f["log_volume_root"] + np.log(10))
-    np.testing.assert_array_equal(signature(p), signature(p.replace(size=p.size * 10)))
+    # a power-of-two scale is exact in binary floating point, and so is every step after it:
+    # the same bits; any other scale changes the float64 profile by rounding (~1e-15), which
+    # the float32 signature may show in its last place
+    for s in (8.0, 0.25):
+        np.testing.assert_array_equal(signature(p), signature(p.replace(size=p.size * s)))
+    np.testing.assert_allclose(signature(p), signature(p.replace(size=p.size * 10)),
+                               rtol=2.0**-23, atol=0)
 
 
 # ---------------------------------------------------------------------------- extended (fake)
