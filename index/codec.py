@@ -35,9 +35,15 @@ def points_sha256(points: np.ndarray) -> str:
     return h.hexdigest()
 
 
+#: zlib level of stored points: 1 costs 0.8 ms of CPU per 2,048-point scan against 4.1 ms at
+#: level 6 (every upload pays it), for blobs 7.5% larger (27.1 KB against 25.2 KB, PSB
+#: models); any level decompresses the same way.
+POINTS_ZLIB_LEVEL = 1
+
+
 def compress_points(points: np.ndarray) -> bytes:
     """Compressed bytes of the float64 array (shape stored separately)."""
-    return zlib.compress(canonical_points(points).tobytes(), 6)
+    return zlib.compress(canonical_points(points).tobytes(), POINTS_ZLIB_LEVEL)
 
 
 def decompress_points(
