@@ -35,9 +35,10 @@ def points_sha256(points: np.ndarray) -> str:
     return h.hexdigest()
 
 
-#: zlib level of stored points: 1 costs 0.8 ms of CPU per 2,048-point scan against 4.1 ms at
-#: level 6 (every upload pays it), for blobs 7.5% larger (27.1 KB against 25.2 KB, PSB
-#: models); any level decompresses the same way.
+#: zlib level of stored points (every upload pays it; any level decompresses the same way).
+#: Per 2,048-point scan, level 1 against 6: 1.2 against 1.45 ms of CPU and +0.4% bytes for
+#: an XYZ upload (parsed text: full float64 mantissas, nearly incompressible at any level),
+#: 0.8 against 4.1 ms and +7.5% for float32 coordinates widened to float64 (the PSB arrays).
 POINTS_ZLIB_LEVEL = 1
 
 
