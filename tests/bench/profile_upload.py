@@ -245,9 +245,11 @@ def update_ab(base: str, branch: str) -> None:
              f"`results/{branch}.json` on this branch; load average "
              f"{runs[0]['loadavg'][0]:.1f} and {runs[1]['loadavg'][0]:.1f}), CPU p50 in ms:",
              "", f"| stage | {base} | {branch} |", "| --- | --- | --- |"]
-    for st in ("fit_here", "child", "store", "index_save"):
-        lines.append(f"| {st} | {stages[0][st]['cpu_p50_ms']:.0f} | "
-                     f"{stages[1][st]['cpu_p50_ms']:.0f} |")
+    for st in ("fit_here", "  fit_only", "  signature", "  result_dict", "  compress", "child",
+               "store", "index_save"):
+        if st in stages[0] and st in stages[1]:  # (older commits have no breakdown)
+            lines.append(f"| {st} | {stages[0][st]['cpu_p50_ms']:.1f} | "
+                         f"{stages[1][st]['cpu_p50_ms']:.1f} |")
     text = DOC.read_text()
     head, sep, rest = text.partition(AB_BEGIN)
     if not sep:
