@@ -19,7 +19,9 @@ most ``--max-requests`` requests in all) over a mix:
     Shape Benchmark training models (2,048 surface points each, ``../shared/data``), as XYZ
     files: the seeded specimens, the query and every upload are different models.
 
-Afterwards every upload answered 201 is fetched back (``GET /specimens/{id}`` and its fit) to
+The load phase ends early when every distinct real scan has been uploaded (``issue17``: 703
+after 200 seeded; the JSON says ``scans_exhausted``).  Afterwards every upload answered 201
+is fetched back (``GET /specimens/{id}`` and its fit) to
 check nothing was lost.  The CPU seconds of the whole server process tree (workers, fit
 workers) over the load phase are divided by the requests answered, and the load average is
 recorded before and after.  Prints a table and writes ``tests/bench/results/load.json``
@@ -86,6 +88,10 @@ class Shapes:
 
     def query(self) -> bytes:
         return xyz(self.psb[-1]) if self.psb is not None else synthetic(7, 500)
+
+    def exhausted(self, seq: int, first: int) -> bool:
+        """True when upload ``seq`` would need a real scan beyond the last distinct one."""
+        return self.psb is not None and first + seq >= len(self.psb) - 1
 
     def upload(self, seq: int, first: int) -> bytes:
         if self.psb is None:
@@ -202,10 +208,11 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
     issued = 0
     upload_seq = 0
     stop = time.monotonic() + seconds
+    exhausted = False  # every distinct real scan uploaded: the load phase ends there
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
     async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as c:
-        async def one(route: str, rng: np.random.Generator) -> httpx.Response:
-            nonlocal upload_seq
+        async def one(route: str, rng: np.random.Generator) -> httpx.Response | None:
+            nonlocal upload_seq, stop, exhausted
             if route == "GET /search":
                 return await c.get("/search", params={"fit_id": int(rng.choice(fit_ids)),
                                                       "k": 10})
@@ -214,6 +221,9 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
                                     data={"k": "10"})
             if route == "GET /specimens":
                 return await c.get("/specimens", params={"limit": 50})
+            if shapes.exhausted(upload_seq + 1, first_upload):
+                exhausted, stop = True, min(stop, time.monotonic())
+                return None
             upload_seq += 1
             seq = upload_seq
             r = await c.post("/specimens",
@@ -234,6 +244,9 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
                 t = time.perf_counter()
                 try:
                     r = await one(route, rng)
+                    if r is None:  # not issued: no distinct scan left
+                        issued -= 1
+                        break
                     code = r.status_code
                 except httpx.HTTPError:
                     code = -1
@@ -280,7 +293,8 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
             "loadavg_before": load0, "loadavg_after": load1,
             "total_ok": sum(row["ok"] for row in rows),
             "total_errors": sum(row["errors"] for row in rows), "rps": total / wall,
-            "uploads_201": len(created), "uploads_listed": listed, "lost": lost}
+            "uploads_201": len(created), "uploads_listed": listed, "lost": lost,
+            "scans_exhausted": exhausted}
 
 
 def probe_search(base: str, fit_ids: list[int], seconds: float, interval: float,
@@ -340,7 +354,9 @@ def render(payload: dict[str, Any]) -> str:
             f"({payload['server_cpu_ms_per_request']:.0f} ms per request) in "
             f"{payload['wall_s']:.0f} s, i.e. {payload['server_cpu_s'] / payload['wall_s']:.2f} "
             f"of the {m.get('cores', '?')} cores{_per_upload(payload)}.  "
-            f"GET /search (probe) is one request at a time every {PROBE_INTERVAL_S * 1e3:.0f} "
+            + ("The load phase ended early: every distinct real scan had been uploaded.  "
+               if payload.get("scans_exhausted") else "")
+            + f"GET /search (probe) is one request at a time every {PROBE_INTERVAL_S * 1e3:.0f} "
             "ms from a process of its own during the load: the load's clients share one event "
             "loop, so their latencies include waits on it.  Targets: "
             + "; ".join(f"{k} **{'met' if v else 'not met'}**" for k, v in met.items()) + "."]
@@ -429,6 +445,9 @@ def main() -> None:
           f"({res['rps']:.1f}/s), {res['total_errors']} errors; {res['uploads_201']} uploads "
           f"stored, {res['uploads_listed']} listed, {len(res['lost'])} lost "
           f"(seeding {args.specimens} specimens took {seed_s:.1f} s)")
+    if res["scans_exhausted"]:
+        print(f"the load phase ended after {res['wall_s']:.1f} s: every distinct real scan "
+              "was uploaded")
     print(f"CPU by role: {res['server_cpu_by_role_s']}{_per_upload(res)}")
     print(f"server CPU {res['server_cpu_s']:.1f} s ({res['server_cpu_ms_per_request']:.1f} ms "
           f"per request); load average {res['loadavg_before'][0]:.1f} before, "
