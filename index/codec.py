@@ -35,9 +35,16 @@ def points_sha256(points: np.ndarray) -> str:
     return h.hexdigest()
 
 
+#: zlib level of stored points (every upload pays it; any level decompresses the same way).
+#: Per 2,048-point scan, level 1 against 6: 1.2 against 1.45 ms of CPU and +0.4% bytes for
+#: an XYZ upload (parsed text: full float64 mantissas, nearly incompressible at any level),
+#: 0.8 against 4.1 ms and +7.5% for float32 coordinates widened to float64 (the PSB arrays).
+POINTS_ZLIB_LEVEL = 1
+
+
 def compress_points(points: np.ndarray) -> bytes:
     """Compressed bytes of the float64 array (shape stored separately)."""
-    return zlib.compress(canonical_points(points).tobytes(), 6)
+    return zlib.compress(canonical_points(points).tobytes(), POINTS_ZLIB_LEVEL)
 
 
 def decompress_points(
