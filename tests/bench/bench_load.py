@@ -17,7 +17,12 @@ most ``--max-requests`` requests in all) over a mix:
     ``GET /search?fit_id=...`` 65 %, ``POST /specimens`` of distinct real scans 25 %,
     ``POST /search`` with a real scan 5 %, ``GET /specimens`` 5 %.  The scans are Princeton
     Shape Benchmark training models (2,048 surface points each, ``../shared/data``), as XYZ
-    files: the seeded specimens, the query and every upload are different models.
+    files: the seeded specimens and every upload are different models.  Each ``POST
+    /search`` sends the next seeded model in turn (``--query varied``, the default: what a
+    user looking up stored specimens sends); ``--query fixed`` sends the last PSB model
+    every time, as runs before 2026-12-22 did.  That model is the costliest fit of the 904
+    (211 ms of CPU against a median of 33 ms, ``bench_real.py``), so a fixed query makes 5 %
+    of the requests take about half of the fit workers' CPU.
 
 The load phase ends early when every distinct real scan has been uploaded (``issue17``: 703
 after 200 seeded; the JSON says ``scans_exhausted``).  Afterwards every upload answered 201
@@ -88,6 +93,13 @@ class Shapes:
 
     def query(self) -> bytes:
         return xyz(self.psb[-1]) if self.psb is not None else synthetic(7, 500)
+
+    def queries(self, varied: bool, seeded: int) -> list[bytes]:
+        """Bodies of ``POST /search``, sent in turn: the seeded models (``varied``, real
+        scans only, encoded before the clock starts) or the one :meth:`query`."""
+        if varied and self.psb is not None:
+            return [xyz(self.psb[k]) for k in range(seeded)]
+        return [self.query()]
 
     def exhausted(self, seq: int, first: int) -> bool:
         """True when upload ``seq`` would need a real scan beyond the last distinct one."""
@@ -194,9 +206,10 @@ def summarise(route: str, lat: list[float], errors: int, codes: dict[int, int],
 
 async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: float,
                    max_requests: int, mix: tuple[tuple[str, float], ...], shapes: Shapes,
-                   server_pid: int) -> dict[str, Any]:
+                   server_pid: int, varied_query: bool = True) -> dict[str, Any]:
     MIX = mix  # noqa: N806
-    query = shapes.query()
+    queries = shapes.queries(varied_query, len(fit_ids))
+    query_seq = 0
     first_upload = len(fit_ids)
     shapes.encode_uploads(first_upload)
     lat: dict[str, list[float]] = {r: [] for r, _ in MIX}
@@ -212,12 +225,14 @@ async def run_load(base: str, fit_ids: list[int], *, clients: int, seconds: floa
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
     async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as c:
         async def one(route: str, rng: np.random.Generator) -> httpx.Response | None:
-            nonlocal upload_seq, stop, exhausted
+            nonlocal upload_seq, stop, exhausted, query_seq
             if route == "GET /search":
                 return await c.get("/search", params={"fit_id": int(rng.choice(fit_ids)),
                                                       "k": 10})
             if route == "POST /search":
-                return await c.post("/search", files={"file": ("q.xyz", query)},
+                query_seq += 1
+                body = queries[query_seq % len(queries)]
+                return await c.post("/search", files={"file": ("q.xyz", body)},
                                     data={"k": "10"})
             if route == "GET /specimens":
                 return await c.get("/specimens", params={"limit": 50})
@@ -338,9 +353,13 @@ def render(payload: dict[str, Any]) -> str:
     if "GET /search (probe)" in rows:
         met["GET /search p99 <= 50 ms (probe)"] = rows["GET /search (probe)"]["p99_ms"] <= 50
     met["upload p50 <= 2 s"] = up["p50_ms"] <= 2000
+    query = cfg.get("query", "fixed")
     out = [f"`python tests/bench/bench_load.py --mix issue17 --workers {cfg['workers']} "
-           f"--seconds {cfg['seconds']:g}` ({cfg['clients']} clients, {cfg['specimens']} "
-           f"specimens seeded; {m.get('cores', '?')} cores, {m.get('date', '?')}; load "
+           f"--seconds {cfg['seconds']:g} --query {query}` ({cfg['clients']} clients, "
+           f"{cfg['specimens']} specimens seeded, POST /search "
+           + ("sending the seeded scans in turn" if query == "varied"
+              else "sending one scan, PSB's costliest fit") + "; "
+           f"{m.get('cores', '?')} cores, {m.get('date', '?')}; load "
            f"average {payload['loadavg_before'][0]:.1f} before and "
            f"{payload['loadavg_after'][0]:.1f} after, the server at niceness "
            f"{cfg.get('server_nice', 0)}, its fit workers at +10):", "",
@@ -392,6 +411,9 @@ def main() -> None:
     ap.add_argument("--specimens", type=int, default=200, help="seeded before the load")
     ap.add_argument("--mix", choices=sorted(MIXES), default="issue7")
     ap.add_argument("--workers", type=int, default=1, help="server processes (serve --workers)")
+    ap.add_argument("--query", choices=("varied", "fixed"), default="varied",
+                    help="POST /search bodies: the seeded scans in turn, or the last PSB "
+                         "model every time (real scans only; see the module docstring)")
     ap.add_argument("--render", action="store_true",
                     help="only rewrite docs/reliability.md from results/load_issue17.json")
     args = ap.parse_args()
@@ -421,7 +443,8 @@ def main() -> None:
             probe.start()
             res = asyncio.run(run_load(base, fit_ids, clients=args.clients,
                                        seconds=args.seconds, max_requests=args.max_requests,
-                                       mix=mix, shapes=shapes, server_pid=proc.pid))
+                                       mix=mix, shapes=shapes, server_pid=proc.pid,
+                                       varied_query=args.query == "varied"))
             plat, pcodes = q.get(timeout=args.seconds + 120)
             probe.join(timeout=30)
             perr = sum(n for code, n in pcodes.items() if code != 200)
@@ -437,7 +460,7 @@ def main() -> None:
     payload = {"config": {"clients": args.clients, "seconds": args.seconds,
                           "max_requests": args.max_requests, "specimens": args.specimens,
                           "mix": dict(mix), "mix_name": args.mix, "workers": args.workers,
-                          "host": HOST, "server_nice": os.nice(0)},
+                          "host": HOST, "server_nice": os.nice(0), "query": args.query},
                "seed_s": seed_s, **res}
     cols = ["route", "requests", "ok", "errors", "rps", "p50_ms", "p90_ms", "p99_ms", "max_ms"]
     print(table(res["rows"], cols))
@@ -454,9 +477,11 @@ def main() -> None:
           f"{res['loadavg_after'][0]:.1f} after")
     for row in res["rows"]:
         print(f"  {row['route']}: status codes {row['status_codes']}")
-    path = write_json("load" if args.mix == "issue7" else "load_issue17", payload)
+    name = "load" if args.mix == "issue7" else "load_issue17"
+    fixed = args.mix == "issue17" and args.query == "fixed"
+    path = write_json(name + ("_fixed" if fixed else ""), payload)
     print(f"wrote {path.relative_to(REPO)}")
-    if args.mix == "issue17":
+    if args.mix == "issue17" and not fixed:
         import json
 
         update_doc(json.loads(path.read_text()))

@@ -231,6 +231,12 @@ class _Offset:
     def query(self) -> bytes:
         return self.shapes.query()
 
+    def queries(self, varied: bool, seeded: int) -> list[bytes]:
+        return self.shapes.queries(varied, seeded)
+
+    def exhausted(self, seq: int, first: int) -> bool:
+        return self.shapes.exhausted(seq + self.skip, first)
+
     def upload(self, seq: int, first: int) -> bytes:
         return self.shapes.upload(seq + self.skip, first)
 
