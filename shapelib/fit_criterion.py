@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .octant import octant_triangles
 from .params import SuperquadricParams
 
 #: Grid steps per octant of :func:`surface_sample` (``8 * 2 * n * n`` triangles; 8: 1,024).
@@ -55,19 +56,7 @@ def surface_sample(params: SuperquadricParams, resolution: int = SAMPLE_RESOLUTI
     weights : (8 * 2 * resolution**2,) float
         Their areas (world units squared).
     """
-    n = int(resolution)
-    a, e = np.asarray(params.size, float), np.asarray(params.eps, float)
-    t = np.linspace(0.0, np.pi / 2, n + 1)
-    cos, sin = np.cos(t), np.sin(t)
-    cos[-1] = 0.0  # exactly: cos(pi/2) ** 0.1 would be 0.02, not 0
-    ce, se = cos ** e[0], sin ** e[0]
-    co, so = cos ** e[1], sin ** e[1]
-    v = np.stack([a[0] * np.outer(ce, co), a[1] * np.outer(ce, so),
-                  a[2] * np.outer(se, np.ones(n + 1))], axis=-1)  # (n+1, n+1, 3)
-    p00, p01, p10, p11 = v[:-1, :-1], v[:-1, 1:], v[1:, :-1], v[1:, 1:]
-    tri = np.concatenate([np.stack([p00, p01, p11], axis=-2).reshape(-1, 3, 3),
-                          np.stack([p00, p11, p10], axis=-2).reshape(-1, 3, 3)])
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tri, area = octant_triangles(params.size, params.eps, int(resolution))
     cen = tri.mean(axis=1)
     obj = (cen[None, :, :] * _SIGNS[:, None, :]).reshape(-1, 3)
     world = obj @ np.asarray(params.rotation, float).T + np.asarray(params.translation, float)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import gammaln
 
+from ..octant import octant_triangles
+
 
 def _moments_3d(a: np.ndarray, e: np.ndarray, orders: list[tuple[int, int, int]]
                 ) -> np.ndarray:
@@ -142,17 +144,7 @@ def _surface_moments_3d(a: np.ndarray, e: np.ndarray, n: int) -> np.ndarray:
     ``n`` x ``n`` grid of ``eta``, ``omega`` in [0, pi/2], each flat triangle integrated
     exactly by the degree-4 rule (times 8 for the octants).
     """
-    t = np.linspace(0.0, np.pi / 2, n + 1)
-    cos, sin = np.cos(t), np.sin(t)
-    cos[-1] = 0.0  # exactly: cos(pi/2) ** 0.1 would be 0.02, not 0
-    ce, se = cos ** e[0], sin ** e[0]
-    co, so = cos ** e[1], sin ** e[1]
-    v = np.stack([a[0] * np.outer(ce, co), a[1] * np.outer(ce, so),
-                  a[2] * np.outer(se, np.ones(n + 1))], axis=-1)  # (n+1, n+1, 3)
-    p00, p01, p10, p11 = v[:-1, :-1], v[:-1, 1:], v[1:, :-1], v[1:, 1:]
-    tri = np.concatenate([np.stack([p00, p01, p11], axis=-2).reshape(-1, 3, 3),
-                          np.stack([p00, p11, p10], axis=-2).reshape(-1, 3, 3)])
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tri, area = octant_triangles(a, e, n)
     q = np.einsum("qk,fkd->fqd", _TRI_BARY, tri)  # (F, 6, 3) quadrature points
     wq = area[:, None] * _TRI_W[None, :]
     x2 = q * q
