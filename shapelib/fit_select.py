@@ -25,6 +25,17 @@ def consensus(params: SuperquadricParams, x: np.ndarray, tol: float) -> int:
     return int(np.count_nonzero(np.abs(radial_distance(params, x)) < tol))
 
 
+def squared_residuals(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> np.ndarray:
+    """Squared EOF residuals ``(K, N)`` of each candidate on the points ``x`` (N, d)."""
+    dim = x.shape[1]
+    rows = []
+    for c in cands:
+        pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
+        r = pr.residuals(pr.pack(c))
+        rows.append(r * r)
+    return np.asarray(rows)
+
+
 def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
            incumbent: int | None = None, data: np.ndarray | None = None) -> int:
     """Index of the chosen candidate among fits of the same points ``x``.
@@ -68,12 +79,7 @@ def choose(cands: list[SuperquadricParams], x: np.ndarray, eof: str,
 
         crit = SurfaceDistance(x if data is None else data)
         return int(np.argmin([crit(c) for c in cands]))
-    rows = []
-    for c in cands:
-        pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
-        r = pr.residuals(pr.pack(c))
-        rows.append(r * r)
-    r2 = np.asarray(rows)
+    r2 = squared_residuals(cands, x, eof)
     best = int(np.argmin(r2.sum(axis=1)))
     excess = r2 - r2[best]
     se = excess.std(axis=1) / np.sqrt(r2.shape[1])
@@ -134,12 +140,7 @@ def tied(cands: list[SuperquadricParams], x: np.ndarray, eof: str) -> list[int]:
     """Indices (ascending) of the candidates that tie with the best of them (lowest EOF on
     ``x``): not :func:`significantly_worse` than it, the tie test of :func:`choose`, which
     settles such ties by convention (incumbent, minimum volume), not by the data."""
-    dim = x.shape[1]
-    rows = []
-    for c in cands:
-        pr = Problem(x=x, eof=eof, r0=c.rotation if dim == 3 else np.eye(3))
-        r = pr.residuals(pr.pack(c))
-        rows.append(r * r)
+    rows = list(squared_residuals(cands, x, eof))
     best = int(np.argmin([r2.sum() for r2 in rows]))
     return [i for i, r2 in enumerate(rows) if not significantly_worse(r2, rows[best])]
 
