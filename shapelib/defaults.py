@@ -210,6 +210,11 @@ class Tolerances:
     probe_rounds: tuple[tuple[int, int], ...] = ((99, 4), (4, 6))
     escalate_rounds: tuple[tuple[int, int], ...] = ((99, 10), (6, 15), (3, 15))
 
+    def __post_init__(self) -> None:
+        if self.choose_criterion not in ("eof", "ties", "surface"):
+            raise ValueError(f"choose_criterion must be 'eof', 'ties' or 'surface', got "
+                             f"{self.choose_criterion!r}")
+
 
 TOL = Tolerances()
 

@@ -160,3 +160,11 @@ def test_default_fit_does_not_compare_paths() -> None:
     res = shapelib.fit(pts, seed=0)
     assert res.config["robust"] is True
     assert "compared" not in res.message
+
+
+def test_an_unknown_choose_criterion_is_refused() -> None:
+    from shapelib.defaults import Tolerances
+
+    with pytest.raises(ValueError, match="choose_criterion"):
+        Tolerances(choose_criterion="nearest")
+    assert Tolerances(choose_criterion="ties").choose_criterion == "ties"
