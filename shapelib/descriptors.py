@@ -51,6 +51,8 @@ from math import factorial
 
 import numpy as np
 
+from .errors import InvalidPointsError
+
 #: Spherical-harmonic degrees and radial powers of the ``harmonics`` block.
 SH_DEGREES = tuple(range(1, 9))
 SH_POWERS = (0, 1, 2)
@@ -255,13 +257,22 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None, *,
         ``d`` the distance over its weighted mean (scale-free).
     """
     x = np.asarray(points, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3 or len(x) < 2:
+        raise InvalidPointsError(f"distance moments need an (N, 3) array of N >= 2 points, "
+                                 f"got shape {x.shape}")
+    if not np.isfinite(x).all():
+        raise InvalidPointsError("distance moments need finite points (NaN or inf found)")
     w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (len(x),) or not (np.isfinite(w).all() and (w >= 0).all() and w.sum() > 0):
+        raise InvalidPointsError(f"distance moments need {len(x)} finite non-negative "
+                                 "weights, not all zero")
     x = x - (w / w.sum()) @ x
-    r = np.linalg.norm(x, axis=1)
     # an exact power-of-two rescale (every distance keeps its bits, up to the same factor)
-    # so that the raw fourth powers summed below can neither overflow nor underflow
-    e = -int(np.frexp(float(r.max()))[1])
-    x, r = np.ldexp(x, e), np.ldexp(r, e)
+    # so that the squares and raw fourth powers below can neither overflow nor underflow
+    # (taken from the largest coordinate: a radius of 1e-300 or 1e300 would itself)
+    e = -int(np.frexp(float(np.abs(x).max()))[1])
+    x = np.ldexp(x, e)
+    r = np.linalg.norm(x, axis=1)
     order = np.argsort(r, kind="stable")
     rows = order if all_pairs else order[:: -(-len(x) // DISTANCE_ROWS)]
     cols = order if all_pairs else order[:: max(1, len(x) // DISTANCE_COLS)]
@@ -274,14 +285,18 @@ def distance_moments(points: np.ndarray, weights: np.ndarray | None = None, *,
 
     sums = np.empty((6, len(rows)))
     inv = np.empty(len(rows))
-    if _kernels.enabled():  # two compiled passes over the pairs, no matrix
+    compiled = _kernels.enabled()  # two compiled passes over the pairs, no matrix
+    if compiled:
         _kernels.distance_power_rows(a, b, rows, cols, wc, tiny, sums)
-        s0, s1, *s = sums @ wr
+    else:
+        d = _distance_power_rows_numpy(a, b, rows, cols, wc, tiny, sums)
+    s0, s1, *s = sums @ wr
+    if not s0 > 0.0:
+        raise InvalidPointsError("distance moments need at least two distinct points")
+    if compiled:
         _kernels.distance_inverse_rows(a, b, rows, cols, wc, tiny,
                                        DISTANCE_SOFTENING * s1 / s0, inv)
     else:
-        d = _distance_power_rows_numpy(a, b, rows, cols, wc, tiny, sums)
-        s0, s1, *s = sums @ wr
         inv = np.where(d > 0.0, 1.0 / (d + DISTANCE_SOFTENING * s1 / s0), 0.0) @ wc
     m = s1 / s0  # the weighted mean distance: E[(d/m)^k] = sum p d^k / (s0 m^k)
     out = [sk / (s0 * m**k) for sk, k in zip(s, DISTANCE_POWERS, strict=True)]

@@ -195,6 +195,10 @@ def _model_profile(params: SuperquadricParams) -> np.ndarray:
         m = mesh(canon, _MODEL_RESOLUTION)
         pts, wts = m.triangles_center, m.area_faces
         coarse_mesh = mesh(canon, _MODEL_RESOLUTION // 2)  # all pairs: about 1.3 M
+        if not (np.isfinite(coarse_mesh.triangles_center).all()
+                and np.isfinite(coarse_mesh.area_faces).all()):
+            raise InvalidParameterError("the model is degenerate: its surface has non-finite "
+                                        "points or areas (sizes spanning 1e300, ...)")
         dist = distance_moments(coarse_mesh.triangles_center, coarse_mesh.area_faces,
                                 all_pairs=True)
         return np.concatenate([_profile_from(canon, pts, np.zeros(len(pts)), wts),

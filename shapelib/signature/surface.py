@@ -75,7 +75,11 @@ def surface_quadrature(params: Any, resolution: int = SURFACE_RESOLUTION
     """
     q = _extended(params)
     m = q.mesh(int(resolution))
-    return q.project(m.triangles_center), np.asarray(m.area_faces, float)
+    pts, w = q.project(m.triangles_center), np.asarray(m.area_faces, float)
+    if not (np.isfinite(pts).all() and np.isfinite(w).all()):
+        raise InvalidParameterError("the model is degenerate: its surface has non-finite "
+                                    "points or areas (sizes spanning 1e300, ...)")
+    return pts, w
 
 
 def surface_raw(params: Any) -> np.ndarray:

@@ -106,3 +106,30 @@ def test_compiled_and_numpy_paths_agree_on_a_fit_sized_cloud() -> None:
         b = distance_moments(x, w)
     np.testing.assert_allclose(a, b, rtol=1e-13, atol=0)
     assert not np.array_equal(a, reference(x))   # the weights count
+
+
+@pytest.mark.parametrize("points", [np.empty((0, 3)), np.ones((1, 3)), np.zeros((5, 2)),
+                                    np.ones((4, 3)),
+                                    np.array([[0.0, 0, 0], [1, 0, 0], [np.nan, 0, 0]]),
+                                    np.array([[0.0, 0, 0], [np.inf, 0, 0], [1, 1, 1]])])
+def test_bad_points_are_one_clear_error(points: np.ndarray) -> None:
+    from shapelib.errors import InvalidPointsError
+
+    with pytest.raises(InvalidPointsError, match="distance moments need"):
+        distance_moments(points)
+
+
+def test_bad_weights_are_one_clear_error() -> None:
+    from shapelib.errors import InvalidPointsError
+
+    x = np.random.default_rng(3).normal(size=(20, 3))
+    for w in (np.full(20, np.nan), -np.ones(20), np.zeros(20), np.ones(19)):
+        with pytest.raises(InvalidPointsError, match="weights"):
+            distance_moments(x, weights=w)
+
+
+@pytest.mark.parametrize("scale", [2.0 ** -990, 2.0 ** 990])
+def test_extreme_scales_give_the_unit_scale_moments(scale: float) -> None:
+    # radii of ~1e-298 / 1e298: their squares would underflow / overflow
+    x = np.random.default_rng(4).normal(size=(300, 3))
+    np.testing.assert_array_equal(distance_moments(x * scale), distance_moments(x))
